@@ -1,0 +1,37 @@
+//! (B) Immersion and Invariance adaptive control, eqs. (15)–(19), (28), and (C) its improved
+//! form of Theorem 4, eq. (31).
+//!
+//! The estimate is τ̂est = τ̂n + σ α with tuning functions α1 = ρ1 v cos θ / m and
+//! α2 = ρ2 ω / J; the laws for τ̂n make the off-manifold coordinates ξ = τ̂est − τd obey
+//! ξ̇1 = −σ1ρ1 cos²θ/m² ξ1, ξ̇2 = −σ2ρ2/J² ξ2 exactly (eq. 20). The improved law adds
+//! −ve φ1 and −ωe φ2, which gives V̇D of eq. (33).
+
+use super::{LawOutput, Terms};
+
+/// Law B (`improved` = false) or C (`improved` = true) with `tau_n` = (τ̂n1, τ̂n2).
+pub(super) fn evaluate(t: &Terms, tau_n: [f64; 2], improved: bool) -> LawOutput {
+    let (g, veh, s) = (t.gains, t.vehicle, t.state);
+    let m = veh.mass_kg;
+    let j = veh.inertia_kg_m2;
+    let phi1 = veh.phi1(t.cos_theta);
+    let phi2 = veh.phi2();
+
+    let alpha1 = g.rho1 * s.v * t.cos_theta / m;
+    let alpha2 = g.rho2 * s.omega / j;
+    let estimate = [tau_n[0] + g.sigma1 * alpha1, tau_n[1] + g.sigma2 * alpha2];
+    let tau = t.certainty_equivalent_torques(estimate);
+
+    let dalpha1_dtheta = -g.rho1 * s.v * t.sin_theta / m;
+    let dalpha1_dv = g.rho1 * t.cos_theta / m;
+    let dalpha2_domega = g.rho2 / j;
+    let mut rate = [
+        -g.sigma1 * dalpha1_dtheta * s.omega
+            - g.sigma1 * dalpha1_dv * (veh.a() * tau[0] + phi1 * estimate[0]),
+        -g.sigma2 * dalpha2_domega * (veh.b() * tau[1] + phi2 * estimate[1]),
+    ];
+    if improved {
+        rate[0] -= t.ve * phi1;
+        rate[1] -= t.omega_e * phi2;
+    }
+    LawOutput { tau, estimate, adaptive_rate: rate }
+}

@@ -1,0 +1,296 @@
+//! The adaptive dynamic loop: four laws behind one interface, each turning the kinematic
+//! loop's (vd, ωd, v̇d, ω̇d) into generalised torques (τ1, τ2) while it estimates the lumped
+//! uncertainty (τd1, τd2) of eq. (1).
+//!
+//! - [`Law::Lyapunov`]: traditional Lyapunov adaptive control, eq. (13).
+//! - [`Law::Ii`]: Immersion and Invariance, eqs. (15)–(19), (28).
+//! - [`Law::ImprovedIi`]: improved I&I of Theorem 4, eq. (31) — the default.
+//! - [`Law::Sontag`]: Sontag's universal formula with law-A estimates (our instantiation).
+//!
+//! A [`ControlLaw`] is pure: it evaluates the torques and the rate of its two adaptive states
+//! for given states. A [`Controller`] owns the adaptive states and advances them inside each
+//! [`Controller::tick`] (explicit Euler over the measured dt); the closed-loop simulator
+//! instead integrates them together with the plant (see [`crate::closed_loop`]).
+
+mod immersion_invariance;
+mod sontag;
+mod traditional;
+
+use crate::kinematic::{Kinematic, KinematicGains};
+use crate::math::sin_cos;
+use crate::plant::State;
+use crate::reference::Sample;
+use crate::vehicle::{ParamError, Vehicle, require_positive};
+
+/// Which dynamic loop to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(rename_all = "kebab-case"))]
+pub enum Law {
+    /// (A) Traditional Lyapunov adaptive, eq. (13).
+    Lyapunov,
+    /// (B) Immersion and Invariance, eq. (28).
+    Ii,
+    /// (C) Improved I&I, eq. (31).
+    #[default]
+    ImprovedIi,
+    /// (D) Sontag's universal formula with law-A estimates.
+    Sontag,
+}
+
+impl Law {
+    /// All four laws, in the order the paper discusses them.
+    pub const ALL: [Law; 4] = [Law::Lyapunov, Law::Sontag, Law::Ii, Law::ImprovedIi];
+
+    /// The name used on the command line and in configs.
+    pub fn name(self) -> &'static str {
+        match self {
+            Law::Lyapunov => "lyapunov",
+            Law::Ii => "ii",
+            Law::ImprovedIi => "improved-ii",
+            Law::Sontag => "sontag",
+        }
+    }
+}
+
+/// Controller gains (Table 2 and the baselines' adaptation gains).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct Gains {
+    /// k1, eq. (6), 1/s.
+    pub k1: f64,
+    /// k2, eq. (6), 1/s.
+    pub k2: f64,
+    /// k3, eq. (6), 1/m².
+    pub k3: f64,
+    /// k4, velocity-error gain of τ1, 1/s.
+    pub k4: f64,
+    /// k5, yaw-rate-error gain of τ2, 1/s.
+    pub k5: f64,
+    /// ρ1, I&I tuning-function gain of α1, eq. (15).
+    pub rho1: f64,
+    /// ρ2, I&I tuning-function gain of α2, eq. (15).
+    pub rho2: f64,
+    /// σ1, I&I adaptation gain, eq. (15).
+    pub sigma1: f64,
+    /// σ2, I&I adaptation gain, eq. (15).
+    pub sigma2: f64,
+    /// γ1, adaptation gain of laws A and D (not given by the paper).
+    pub gamma1: f64,
+    /// γ2, adaptation gain of laws A and D (not given by the paper).
+    pub gamma2: f64,
+    /// Reproduce the paper's printed "+ xe" inside τ2 (eqs. 13, 28, 31), which breaks the
+    /// Lyapunov identities (14), (29), (33). Off by default; not used by law D.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub paper_literal: bool,
+}
+
+impl Gains {
+    /// Table 2 as printed (k1 = k2 = k3 = 1), with our baseline choice γ1 = γ2 = 10.
+    pub const PAPER_TABLE2: Gains = Gains {
+        k1: 1.0,
+        k2: 1.0,
+        k3: 1.0,
+        k4: 30.0,
+        k5: 30.0,
+        rho1: 15.0,
+        rho2: 15.0,
+        sigma1: 10.0,
+        sigma2: 10.0,
+        gamma1: 10.0,
+        gamma2: 10.0,
+        paper_literal: false,
+    };
+
+    /// Table 2 with k1 = k2 = k3 = 10, the gains that reproduce Table 4 (see the README).
+    pub const FITTED: Gains = Gains { k1: 10.0, k2: 10.0, k3: 10.0, ..Gains::PAPER_TABLE2 };
+
+    /// Checks every gain is finite and positive.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        let all = [
+            ("k1", self.k1),
+            ("k2", self.k2),
+            ("k3", self.k3),
+            ("k4", self.k4),
+            ("k5", self.k5),
+            ("rho1", self.rho1),
+            ("rho2", self.rho2),
+            ("sigma1", self.sigma1),
+            ("sigma2", self.sigma2),
+            ("gamma1", self.gamma1),
+            ("gamma2", self.gamma2),
+        ];
+        all.into_iter().try_for_each(|(name, value)| require_positive(name, value))
+    }
+
+    /// The gains of the kinematic loop.
+    pub fn kinematic(&self) -> KinematicGains {
+        KinematicGains { k1: self.k1, k2: self.k2, k3: self.k3 }
+    }
+}
+
+/// Every term of one evaluation of the dual loop, for logging, telemetry and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Output {
+    /// Generalised inputs (τ1, τ2), N·m: τ1 = τR + τL, τ2 = τR − τL.
+    pub tau: [f64; 2],
+    /// The kinematic loop's terms (errors, vd, ωd and their derivatives).
+    pub kinematic: Kinematic,
+    /// ve = vd − v, m/s (eq. 11).
+    pub ve: f64,
+    /// ωe = ωd − ω, rad/s (eq. 11).
+    pub omega_e: f64,
+    /// The law's current estimate of (τd1, τd2), N·m: τ̂d for A and D, τ̂est for B and C.
+    pub estimate: [f64; 2],
+    /// Time derivative of the law's two adaptive states (τ̂d or τ̂n), N·m/s.
+    pub adaptive_rate: [f64; 2],
+}
+
+impl Output {
+    /// Estimation errors estimate − τd: the off-manifold coordinates ξ of eq. (20) for the
+    /// I&I laws, −τ̃ for the baselines.
+    pub fn estimation_error(&self, tau_d: [f64; 2]) -> [f64; 2] {
+        [self.estimate[0] - tau_d[0], self.estimate[1] - tau_d[1]]
+    }
+
+    /// True when the torques and adaptive rates are finite.
+    pub fn is_finite(&self) -> bool {
+        self.tau.iter().chain(&self.adaptive_rate).all(|c| c.is_finite())
+    }
+}
+
+/// What one law computes: torques, the current estimate and the adaptive-state rate.
+pub(crate) struct LawOutput {
+    tau: [f64; 2],
+    estimate: [f64; 2],
+    adaptive_rate: [f64; 2],
+}
+
+/// The quantities every law uses at one instant.
+pub(crate) struct Terms<'a> {
+    vehicle: &'a Vehicle,
+    gains: &'a Gains,
+    state: &'a State,
+    sin_theta: f64,
+    cos_theta: f64,
+    kin: &'a Kinematic,
+    ve: f64,
+    omega_e: f64,
+}
+
+impl Terms<'_> {
+    /// τ1, τ2 of eqs. (13), (28), (31) for the estimate `est` of (τd1, τd2).
+    fn certainty_equivalent_torques(&self, est: [f64; 2]) -> [f64; 2] {
+        let (g, k, veh) = (self.gains, self.kin, self.vehicle);
+        let literal = if g.paper_literal { k.xe } else { 0.0 };
+        [
+            (k.dvd - veh.phi1(self.cos_theta) * est[0] + k.xe + g.k4 * self.ve) / veh.a(),
+            (k.domega_d - veh.phi2() * est[1]
+                + k.sin_theta_e / g.k3
+                + g.k5 * self.omega_e
+                + literal)
+                / veh.b(),
+        ]
+    }
+}
+
+/// A dual-loop control law: vehicle model, gains and law. Pure: no state of its own.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ControlLaw {
+    /// Nominal vehicle parameters the law is designed with.
+    pub vehicle: Vehicle,
+    /// Gains.
+    pub gains: Gains,
+    /// Which dynamic loop.
+    pub law: Law,
+}
+
+impl ControlLaw {
+    /// A validated control law.
+    pub fn new(vehicle: Vehicle, gains: Gains, law: Law) -> Result<Self, ParamError> {
+        vehicle.validate()?;
+        gains.validate()?;
+        Ok(ControlLaw { vehicle, gains, law })
+    }
+
+    /// Evaluates the dual loop for the measured `state`, the reference `r` and the law's two
+    /// adaptive states `adaptive` (τ̂d for A and D, τ̂n for B and C).
+    pub fn evaluate(&self, state: &State, r: &Sample, adaptive: [f64; 2]) -> Output {
+        self.evaluate_with_trig(state, sin_cos(state.theta), r, sin_cos(r.pose.theta), adaptive)
+    }
+
+    /// [`ControlLaw::evaluate`] given (sin θ, cos θ) and (sin θr, cos θr).
+    pub(crate) fn evaluate_with_trig(
+        &self,
+        state: &State,
+        trig: (f64, f64),
+        r: &Sample,
+        trig_r: (f64, f64),
+        adaptive: [f64; 2],
+    ) -> Output {
+        let kin = self.gains.kinematic().evaluate_with_trig(state, trig, r, trig_r);
+        let terms = Terms {
+            vehicle: &self.vehicle,
+            gains: &self.gains,
+            state,
+            sin_theta: trig.0,
+            cos_theta: trig.1,
+            kin: &kin,
+            ve: kin.vd - state.v,
+            omega_e: kin.omega_d - state.omega,
+        };
+        let out = match self.law {
+            Law::Lyapunov => traditional::evaluate(&terms, adaptive),
+            Law::Ii => immersion_invariance::evaluate(&terms, adaptive, false),
+            Law::ImprovedIi => immersion_invariance::evaluate(&terms, adaptive, true),
+            Law::Sontag => sontag::evaluate(&terms, adaptive),
+        };
+        Output {
+            tau: out.tau,
+            kinematic: kin,
+            ve: terms.ve,
+            omega_e: terms.omega_e,
+            estimate: out.estimate,
+            adaptive_rate: out.adaptive_rate,
+        }
+    }
+}
+
+/// A control law with its adaptive states, stepped once per control tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Controller {
+    law: ControlLaw,
+    adaptive: [f64; 2],
+}
+
+impl Controller {
+    /// A controller whose adaptive states start at `initial` (τ̂d(0) for A and D,
+    /// τ̂n(0) for B and C; Table 3 uses 10, 10), N·m.
+    pub fn new(law: ControlLaw, initial: [f64; 2]) -> Self {
+        Controller { law, adaptive: initial }
+    }
+
+    /// The law this controller runs.
+    pub fn law(&self) -> &ControlLaw {
+        &self.law
+    }
+
+    /// The current adaptive states.
+    pub fn adaptive_state(&self) -> [f64; 2] {
+        self.adaptive
+    }
+
+    /// One control tick: evaluates the law for the measured `state` and reference `r`, then
+    /// advances the adaptive states by `dt`, s (explicit Euler). A non-finite output or dt
+    /// leaves the adaptive states untouched, so one bad sample cannot poison the estimates;
+    /// the caller sees it through [`Output::is_finite`].
+    pub fn tick(&mut self, state: &State, r: &Sample, dt: f64) -> Output {
+        let out = self.law.evaluate(state, r, self.adaptive);
+        if out.is_finite() && dt.is_finite() && dt >= 0.0 {
+            self.adaptive[0] += dt * out.adaptive_rate[0];
+            self.adaptive[1] += dt * out.adaptive_rate[1];
+        }
+        out
+    }
+}

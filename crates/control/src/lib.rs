@@ -1,0 +1,30 @@
+//! Control core of the UGV gateway: the dual-loop adaptive tracking controller of
+//! Zhang et al., "Adaptive Asymptotic Tracking Control for the Dynamic Models of
+//! Differential-Drive Unmanned Ground Vehicles Under Parametric Uncertainties"
+//! (Drones 2026, 10, 465), with the signs restored in `CONTROL.md`.
+//!
+//! The crate reads no clock and opens no socket: time and step sizes are arguments. It is
+//! `#![no_std]` without the default `std` feature (math then comes from `libm`), so the same
+//! law can run on a motor controller.
+//!
+//! Data flow of one control tick:
+//! measured [`State`] + [`reference::Sample`] → [`kinematic`] loop (eqs. 4–6, vd, ωd) →
+//! [`adaptive`] dynamic loop (eqs. 13, 28, 31 or Sontag's formula) → (τ1, τ2), which
+//! [`Vehicle::wheel_torques`] splits into wheel torques.
+#![cfg_attr(not(feature = "std"), no_std)]
+
+pub mod adaptive;
+pub mod closed_loop;
+pub mod integrate;
+pub mod kinematic;
+pub mod lyapunov;
+mod math;
+pub mod metrics;
+pub mod plant;
+pub mod reference;
+pub mod simulate;
+pub mod vehicle;
+
+pub use adaptive::{ControlLaw, Controller, Gains, Law, Output};
+pub use plant::{Disturbance, State};
+pub use vehicle::{ParamError, Vehicle, WheelTorques};

@@ -1,0 +1,85 @@
+//! The plant, eq. (1): unicycle kinematics driven by second-order dynamics with lumped
+//! uncertainty,
+//! ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, v̇ = a τ1 + φ1 τd1, ω̇ = b τ2 + φ2 τd2.
+
+use crate::math::sin_cos;
+use crate::vehicle::Vehicle;
+
+/// The plant state ζ = [x, y, θ, v, ω] in the world frame (ENU, θ counter-clockwise from +x).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct State {
+    /// East position x, m.
+    pub x: f64,
+    /// North position y, m.
+    pub y: f64,
+    /// Heading θ, rad, continuous (not wrapped).
+    pub theta: f64,
+    /// Forward speed v, m/s.
+    pub v: f64,
+    /// Yaw rate ω, rad/s.
+    pub omega: f64,
+}
+
+impl State {
+    /// The state as the array [x, y, θ, v, ω].
+    pub fn to_array(self) -> [f64; 5] {
+        [self.x, self.y, self.theta, self.v, self.omega]
+    }
+
+    /// The state from the array [x, y, θ, v, ω].
+    pub fn from_array(a: [f64; 5]) -> Self {
+        State { x: a[0], y: a[1], theta: a[2], v: a[3], omega: a[4] }
+    }
+
+    /// True when every component is finite.
+    pub fn is_finite(&self) -> bool {
+        self.to_array().iter().all(|c| c.is_finite())
+    }
+}
+
+/// The lumped uncertainty (τd1, τd2) of eq. (1), constant or stepping once in time
+/// (the paper's friction-step scenario: 5 until t = 10 s, 60 after).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Disturbance {
+    /// (τd1, τd2) until the step, N·m.
+    pub before: [f64; 2],
+    /// Time of the step, s, and (τd1, τd2) for t > step time.
+    pub step: Option<(f64, [f64; 2])>,
+}
+
+impl Disturbance {
+    /// A constant uncertainty.
+    pub fn constant(tau_d: [f64; 2]) -> Self {
+        Disturbance { before: tau_d, step: None }
+    }
+
+    /// (τd1, τd2) at time `t`, s.
+    pub fn at(&self, t: f64) -> [f64; 2] {
+        match self.step {
+            Some((t_step, after)) if t > t_step => after,
+            _ => self.before,
+        }
+    }
+}
+
+/// ζ̇ of eq. (1) given cos θ and sin θ already computed (the closed loop shares them).
+pub(crate) fn rate_with_trig(
+    vehicle: &Vehicle,
+    state: &State,
+    (sin_t, cos_t): (f64, f64),
+    tau: [f64; 2],
+    tau_d: [f64; 2],
+) -> [f64; 5] {
+    [
+        state.v * cos_t,
+        state.v * sin_t,
+        state.omega,
+        vehicle.a() * tau[0] + vehicle.phi1(cos_t) * tau_d[0],
+        vehicle.b() * tau[1] + vehicle.phi2() * tau_d[1],
+    ]
+}
+
+/// ζ̇ of eq. (1) for generalised inputs `tau` = (τ1, τ2) and uncertainty `tau_d` = (τd1, τd2).
+pub fn rate(vehicle: &Vehicle, state: &State, tau: [f64; 2], tau_d: [f64; 2]) -> [f64; 5] {
+    rate_with_trig(vehicle, state, sin_cos(state.theta), tau, tau_d)
+}

@@ -1,0 +1,100 @@
+//! Vehicle parameters of the plant, eq. (1), and the split of the generalised inputs
+//! (τ1, τ2) into wheel torques: τ1 = τR + τL, τ2 = τR − τL.
+
+/// A parameter outside its allowed range, named with its value and the range.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+#[error("{name} = {value} is out of range: must be {allowed}")]
+pub struct ParamError {
+    /// Name of the offending parameter, as the configuration spells it.
+    pub name: &'static str,
+    /// The rejected value.
+    pub value: f64,
+    /// The allowed range, in words.
+    pub allowed: &'static str,
+}
+
+/// Checks that `value` is finite and strictly positive.
+pub fn require_positive(name: &'static str, value: f64) -> Result<(), ParamError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ParamError { name, value, allowed: "finite and > 0" })
+    }
+}
+
+/// Checks that `value` is finite.
+pub fn require_finite(name: &'static str, value: f64) -> Result<(), ParamError> {
+    if value.is_finite() { Ok(()) } else { Err(ParamError { name, value, allowed: "finite" }) }
+}
+
+/// Physical parameters of a differential-drive vehicle (Table 1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields))]
+pub struct Vehicle {
+    /// Mass m, kg.
+    pub mass_kg: f64,
+    /// Moment of inertia J about the vertical axis, kg·m².
+    pub inertia_kg_m2: f64,
+    /// Driving-wheel radius r, m.
+    pub wheel_radius_m: f64,
+    /// Half the wheelbase R (the distance from the centre to each wheel), m.
+    pub half_wheelbase_m: f64,
+}
+
+/// Torques on the right and left wheels, N·m.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WheelTorques {
+    /// Right wheel τR, N·m.
+    pub right: f64,
+    /// Left wheel τL, N·m.
+    pub left: f64,
+}
+
+impl Vehicle {
+    /// Table 1 of the paper: m = 15 kg, J = 15 kg·m², r = 0.127 m, 2R = 0.5 m.
+    pub const PAPER: Vehicle = Vehicle {
+        mass_kg: 15.0,
+        inertia_kg_m2: 15.0,
+        wheel_radius_m: 0.127,
+        half_wheelbase_m: 0.25,
+    };
+
+    /// Checks every parameter is finite and positive.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        require_positive("mass_kg", self.mass_kg)?;
+        require_positive("inertia_kg_m2", self.inertia_kg_m2)?;
+        require_positive("wheel_radius_m", self.wheel_radius_m)?;
+        require_positive("half_wheelbase_m", self.half_wheelbase_m)
+    }
+
+    /// a = 1/(r m), input gain of the linear velocity, eq. (1), 1/(kg·m).
+    pub fn a(&self) -> f64 {
+        1.0 / (self.wheel_radius_m * self.mass_kg)
+    }
+
+    /// b = R/(r J), input gain of the angular velocity, eq. (1), 1/(kg·m²).
+    pub fn b(&self) -> f64 {
+        self.half_wheelbase_m / (self.wheel_radius_m * self.inertia_kg_m2)
+    }
+
+    /// φ1 = cos θ / m, regressor of τd1, eq. (1), 1/kg.
+    pub fn phi1(&self, cos_theta: f64) -> f64 {
+        cos_theta / self.mass_kg
+    }
+
+    /// φ2 = 1/J, regressor of τd2, eq. (1), 1/(kg·m²).
+    pub fn phi2(&self) -> f64 {
+        1.0 / self.inertia_kg_m2
+    }
+
+    /// Splits generalised inputs (τ1, τ2) into wheel torques: τR = (τ1 + τ2)/2, τL = (τ1 − τ2)/2.
+    pub fn wheel_torques(tau: [f64; 2]) -> WheelTorques {
+        WheelTorques { right: 0.5 * (tau[0] + tau[1]), left: 0.5 * (tau[0] - tau[1]) }
+    }
+
+    /// Inverse of [`Vehicle::wheel_torques`]: τ1 = τR + τL, τ2 = τR − τL.
+    pub fn generalised_inputs(wheels: WheelTorques) -> [f64; 2] {
+        [wheels.right + wheels.left, wheels.right - wheels.left]
+    }
+}

@@ -1,0 +1,106 @@
+//! `ugv-sim`: the closed-loop simulator that reproduces the paper's comparison.
+//!
+//! - `run`: one closed-loop run, metrics on stdout, optional CSV.
+//! - `table4`: the spiral for the four controllers and both gain presets beside Table 4.
+//! - `figures`: Figures 4–12 as SVG and PNG.
+//! - `accuracy`: RK4 step sizes and Dormand–Prince against a fine reference, with timings.
+
+mod accuracy;
+mod cli;
+mod csv_out;
+mod figures;
+mod run;
+mod scenario;
+mod table4;
+
+use std::io::Write;
+use std::path::PathBuf;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(version, about = "Closed-loop simulator of the dual-loop adaptive UGV controller")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// One closed-loop run: prints its metrics, optionally writes every sample as CSV.
+    Run {
+        #[command(flatten)]
+        scenario: cli::ScenarioArgs,
+        /// Write the samples here as CSV.
+        #[arg(long)]
+        csv: Option<PathBuf>,
+        /// Spacing of CSV rows, s (default: the scenario's, 0.01 s).
+        #[arg(long)]
+        sample_every: Option<f64>,
+    },
+    /// The spiral for all four controllers and both gain presets, beside the paper's Table 4.
+    Table4 {
+        /// Emit JSON (preset → controller → metric → value) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Spiral reading.
+        #[arg(long, default_value = "S3", value_parser = cli::parse_spiral)]
+        spiral: ugv_control::reference::SpiralReading,
+        /// Length of each run, s.
+        #[arg(long, default_value_t = 50.0)]
+        horizon: f64,
+        /// Baseline adaptation gain γ1 = γ2 (laws A and D).
+        #[arg(long)]
+        gamma: Option<f64>,
+    },
+    /// The paper's Figures 4-12 as SVG and PNG.
+    Figures {
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Gain preset.
+        #[arg(long, default_value = "fitted")]
+        preset: String,
+    },
+    /// RK4 at several steps and Dormand-Prince 5(4) against a dt = 1e-5 reference.
+    Accuracy {
+        #[command(flatten)]
+        scenario: cli::ScenarioArgs,
+    },
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Run { scenario, csv, sample_every } => {
+            let mut s = scenario.scenario()?;
+            if let Some(every) = sample_every {
+                s.run.sample_every_s = every;
+            }
+            let result = run::run(&s)?;
+            let mut out = std::io::stdout().lock();
+            table4::print_metrics(&mut out, &result.metrics)?;
+            if let Some(path) = csv {
+                let file = std::fs::File::create(&path)
+                    .with_context(|| format!("creating {}", path.display()))?;
+                let mut w = std::io::BufWriter::new(file);
+                csv_out::write(&mut w, &result.samples)?;
+                w.flush()?;
+            }
+            Ok(())
+        }
+        Command::Table4 { json, spiral, horizon, gamma } => {
+            let table = table4::compute(spiral, horizon, gamma)?;
+            let mut out = std::io::stdout().lock();
+            if json {
+                serde_json::to_writer_pretty(&mut out, &table4::to_json(&table))?;
+                writeln!(out)?;
+            } else {
+                table4::print(&mut out, &table)?;
+            }
+            Ok(())
+        }
+        Command::Figures { out, preset } => figures::render_all(&out, &preset),
+        Command::Accuracy { scenario } => accuracy::report(&scenario.scenario()?),
+    }
+}
