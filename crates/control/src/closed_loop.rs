@@ -8,9 +8,9 @@
 
 use crate::adaptive::{ControlLaw, Output};
 use crate::integrate::Ode;
-use crate::math::sin_cos;
 use crate::plant::{self, Disturbance, State};
 use crate::reference::{self, Pose, ReferenceInputs, Sample};
+use libm::sincos as sin_cos;
 
 /// Dimension of the closed-loop state.
 pub const DIM: usize = 10;
@@ -27,6 +27,14 @@ pub struct LoopState {
 }
 
 impl LoopState {
+    /// Table 3 of the paper: x = −2, y = 0.5, θ = −0.5, v = ω = 0; xr = −1.5, yr = 0,
+    /// θr = 0.4538; adaptive states 10, 10.
+    pub const TABLE3: LoopState = LoopState {
+        plant: State { x: -2.0, y: 0.5, theta: -0.5, v: 0.0, omega: 0.0 },
+        reference: Pose { x: -1.5, y: 0.0, theta: 0.4538 },
+        adaptive: [10.0, 10.0],
+    };
+
     /// As the flat ODE state.
     pub fn to_array(&self) -> [f64; DIM] {
         let (p, r, a) = (self.plant, self.reference, self.adaptive);
@@ -57,6 +65,7 @@ pub struct ClosedLoop<R> {
 
 impl<R: ReferenceInputs> ClosedLoop<R> {
     /// The controller's output and the closed-loop vector field at (t, y).
+    #[inline]
     pub fn evaluate(&self, t: f64, y: &[f64; DIM]) -> (Output, [f64; DIM]) {
         let s = LoopState::from_array(y);
         let trig = sin_cos(s.plant.theta);
@@ -64,7 +73,7 @@ impl<R: ReferenceInputs> ClosedLoop<R> {
         let r = Sample { pose: s.reference, inputs: self.reference.inputs(t) };
         let out = self.law.evaluate_with_trig(&s.plant, trig, &r, trig_r, s.adaptive);
         let p = plant::rate_with_trig(
-            &self.law.vehicle,
+            self.law.dynamics(),
             &s.plant,
             trig,
             out.tau,
@@ -77,6 +86,7 @@ impl<R: ReferenceInputs> ClosedLoop<R> {
 }
 
 impl<R: ReferenceInputs> Ode<DIM> for ClosedLoop<R> {
+    #[inline]
     fn rate(&self, t: f64, y: &[f64; DIM]) -> [f64; DIM] {
         self.evaluate(t, y).1
     }

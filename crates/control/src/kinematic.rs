@@ -3,9 +3,9 @@
 //! through the error dynamics of eq. (10), so the dynamic loop needs no numerical
 //! differentiation.
 
-use crate::math::sin_cos;
 use crate::plant::State;
 use crate::reference::Sample;
+use libm::sincos as sin_cos;
 
 /// Gains of the virtual control, eq. (6), all > 0.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -48,6 +48,7 @@ impl KinematicGains {
     }
 
     /// [`KinematicGains::evaluate`] given (sin θ, cos θ) and (sin θr, cos θr).
+    #[inline]
     pub(crate) fn evaluate_with_trig(
         &self,
         state: &State,

@@ -4,21 +4,23 @@
 //! (Drones 2026, 10, 465), with the signs restored in `CONTROL.md`.
 //!
 //! The crate reads no clock and opens no socket: time and step sizes are arguments. It is
-//! `#![no_std]` without the default `std` feature (math then comes from `libm`), so the same
-//! law can run on a motor controller.
+//! `#![no_std]` (math from `libm`, whose `sincos` is also faster here than std's `sin_cos`)
+//! and allocates nothing, so the same law can run on a motor controller.
 //!
 //! Data flow of one control tick:
 //! measured [`State`] + [`reference::Sample`] → [`kinematic`] loop (eqs. 4–6, vd, ωd) →
 //! [`adaptive`] dynamic loop (eqs. 13, 28, 31 or Sontag's formula) → (τ1, τ2), which
 //! [`Vehicle::wheel_torques`] splits into wheel torques.
-#![cfg_attr(not(feature = "std"), no_std)]
+#![no_std]
+
+#[cfg(test)]
+extern crate std;
 
 pub mod adaptive;
 pub mod closed_loop;
 pub mod integrate;
 pub mod kinematic;
 pub mod lyapunov;
-mod math;
 pub mod metrics;
 pub mod plant;
 pub mod reference;

@@ -3,8 +3,8 @@
 //! errors (|ξ1|, |ξ2| for the I&I laws, |τ̂d − τd| for the baselines), and the settling time
 //! after a friction step.
 
-use crate::math::sqrt;
 use crate::simulate::Step;
+use libm::sqrt;
 
 /// Names of the five tracking errors, in the order of [`Metrics::rms`] and [`Metrics::max`].
 pub const ERROR_NAMES: [&str; 5] = ["xe", "ye", "thetae", "ve", "omegae"];

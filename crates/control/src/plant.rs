@@ -2,8 +2,8 @@
 //! uncertainty,
 //! ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, v̇ = a τ1 + φ1 τd1, ω̇ = b τ2 + φ2 τd2.
 
-use crate::math::sin_cos;
-use crate::vehicle::Vehicle;
+use crate::vehicle::{Dynamics, Vehicle};
+use libm::sincos as sin_cos;
 
 /// The plant state ζ = [x, y, θ, v, ω] in the world frame (ENU, θ counter-clockwise from +x).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -63,8 +63,9 @@ impl Disturbance {
 }
 
 /// ζ̇ of eq. (1) given cos θ and sin θ already computed (the closed loop shares them).
+#[inline]
 pub(crate) fn rate_with_trig(
-    vehicle: &Vehicle,
+    d: &Dynamics,
     state: &State,
     (sin_t, cos_t): (f64, f64),
     tau: [f64; 2],
@@ -74,12 +75,12 @@ pub(crate) fn rate_with_trig(
         state.v * cos_t,
         state.v * sin_t,
         state.omega,
-        vehicle.a() * tau[0] + vehicle.phi1(cos_t) * tau_d[0],
-        vehicle.b() * tau[1] + vehicle.phi2() * tau_d[1],
+        d.a * tau[0] + d.phi1(cos_t) * tau_d[0],
+        d.b * tau[1] + d.phi2() * tau_d[1],
     ]
 }
 
 /// ζ̇ of eq. (1) for generalised inputs `tau` = (τ1, τ2) and uncertainty `tau_d` = (τd1, τd2).
 pub fn rate(vehicle: &Vehicle, state: &State, tau: [f64; 2], tau_d: [f64; 2]) -> [f64; 5] {
-    rate_with_trig(vehicle, state, sin_cos(state.theta), tau, tau_d)
+    rate_with_trig(&vehicle.dynamics(), state, sin_cos(state.theta), tau, tau_d)
 }

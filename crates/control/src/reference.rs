@@ -4,7 +4,7 @@
 //! the paper's Section 5 (line, sine, circle, spiral in its four readings S1–S4).
 
 use crate::integrate::{Ode, rk4_step};
-use crate::math::sin_cos;
+use libm::sincos as sin_cos;
 
 /// Reference inputs at one instant: vr (m/s), ωr (rad/s), v̇r (m/s²), ω̇r (rad/s²).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -96,16 +96,18 @@ impl ReferenceInputs for PaperReference {
             }
             PaperReference::Circle => Inputs { v: 1.0, omega: 2.0, ..Inputs::default() },
             PaperReference::Spiral(reading) => {
-                let d = t + 10.0;
-                let ramp = t / d; // t/(t+10), whose derivative is 10/(t+10)²
-                let dramp = 10.0 / (d * d);
+                let inv = 1.0 / (t + 10.0);
+                let ramp = t * inv; // t/(t+10), whose derivative is 10/(t+10)²
+                let dramp = 10.0 * inv * inv;
                 let (v, dv) = match reading {
                     SpiralReading::S1 | SpiralReading::S3 => (1.5 - 1.5 * ramp, -1.5 * dramp),
                     SpiralReading::S2 | SpiralReading::S4 => (1.5 + 1.5 * ramp, 1.5 * dramp),
                 };
                 let (omega, domega) = match reading {
                     SpiralReading::S1 | SpiralReading::S2 => (1.0 + 2.0 * ramp, 2.0 * dramp),
-                    SpiralReading::S3 | SpiralReading::S4 => ((1.0 + 2.0 * t) / d, 19.0 / (d * d)),
+                    SpiralReading::S3 | SpiralReading::S4 => {
+                        ((1.0 + 2.0 * t) * inv, 19.0 * inv * inv)
+                    }
                 };
                 Inputs { v, omega, dv, domega }
             }

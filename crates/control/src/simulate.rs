@@ -5,8 +5,8 @@
 use crate::adaptive::Output;
 use crate::closed_loop::{ClosedLoop, LoopState};
 use crate::integrate::rk4_step_from;
-use crate::math::round;
 use crate::reference::ReferenceInputs;
+use libm::round;
 
 /// Why a simulation cannot start.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]

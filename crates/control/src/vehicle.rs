@@ -68,24 +68,18 @@ impl Vehicle {
         require_positive("half_wheelbase_m", self.half_wheelbase_m)
     }
 
-    /// a = 1/(r m), input gain of the linear velocity, eq. (1), 1/(kg·m).
-    pub fn a(&self) -> f64 {
-        1.0 / (self.wheel_radius_m * self.mass_kg)
-    }
-
-    /// b = R/(r J), input gain of the angular velocity, eq. (1), 1/(kg·m²).
-    pub fn b(&self) -> f64 {
-        self.half_wheelbase_m / (self.wheel_radius_m * self.inertia_kg_m2)
-    }
-
-    /// φ1 = cos θ / m, regressor of τd1, eq. (1), 1/kg.
-    pub fn phi1(&self, cos_theta: f64) -> f64 {
-        cos_theta / self.mass_kg
-    }
-
-    /// φ2 = 1/J, regressor of τd2, eq. (1), 1/(kg·m²).
-    pub fn phi2(&self) -> f64 {
-        1.0 / self.inertia_kg_m2
+    /// The coefficients of eq. (1), computed once (they sit on the control tick's hot path).
+    pub fn dynamics(&self) -> Dynamics {
+        let a = 1.0 / (self.wheel_radius_m * self.mass_kg);
+        let b = self.half_wheelbase_m / (self.wheel_radius_m * self.inertia_kg_m2);
+        Dynamics {
+            a,
+            b,
+            inv_a: 1.0 / a,
+            inv_b: 1.0 / b,
+            inv_mass: 1.0 / self.mass_kg,
+            inv_inertia: 1.0 / self.inertia_kg_m2,
+        }
     }
 
     /// Splits generalised inputs (τ1, τ2) into wheel torques: τR = (τ1 + τ2)/2, τL = (τ1 − τ2)/2.
@@ -96,5 +90,34 @@ impl Vehicle {
     /// Inverse of [`Vehicle::wheel_torques`]: τ1 = τR + τL, τ2 = τR − τL.
     pub fn generalised_inputs(wheels: WheelTorques) -> [f64; 2] {
         [wheels.right + wheels.left, wheels.right - wheels.left]
+    }
+}
+
+/// The coefficients of eq. (1) derived from a [`Vehicle`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Dynamics {
+    /// a = 1/(r m), input gain of the linear velocity, 1/(kg·m).
+    pub a: f64,
+    /// b = R/(r J), input gain of the angular velocity, 1/(kg·m²).
+    pub b: f64,
+    /// 1/a = r m, kg·m.
+    pub inv_a: f64,
+    /// 1/b = r J / R, kg·m².
+    pub inv_b: f64,
+    /// 1/m, 1/kg.
+    pub inv_mass: f64,
+    /// 1/J = φ2, 1/(kg·m²).
+    pub inv_inertia: f64,
+}
+
+impl Dynamics {
+    /// φ1 = cos θ / m, regressor of τd1, 1/kg.
+    pub fn phi1(&self, cos_theta: f64) -> f64 {
+        cos_theta * self.inv_mass
+    }
+
+    /// φ2 = 1/J, regressor of τd2, 1/(kg·m²).
+    pub fn phi2(&self) -> f64 {
+        self.inv_inertia
     }
 }

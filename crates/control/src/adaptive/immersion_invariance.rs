@@ -9,25 +9,25 @@
 use super::{LawOutput, Terms};
 
 /// Law B (`improved` = false) or C (`improved` = true) with `tau_n` = (τ̂n1, τ̂n2).
+#[inline]
 pub(super) fn evaluate(t: &Terms, tau_n: [f64; 2], improved: bool) -> LawOutput {
-    let (g, veh, s) = (t.gains, t.vehicle, t.state);
-    let m = veh.mass_kg;
-    let j = veh.inertia_kg_m2;
-    let phi1 = veh.phi1(t.cos_theta);
-    let phi2 = veh.phi2();
+    let (g, d, s) = (t.gains, t.dynamics, t.state);
+    let phi1 = d.phi1(t.cos_theta);
+    let phi2 = d.phi2();
 
-    let alpha1 = g.rho1 * s.v * t.cos_theta / m;
-    let alpha2 = g.rho2 * s.omega / j;
+    // α1 = ρ1 v cos θ / m = ρ1 v φ1, α2 = ρ2 ω / J = ρ2 ω φ2.
+    let alpha1 = g.rho1 * s.v * phi1;
+    let alpha2 = g.rho2 * s.omega * phi2;
     let estimate = [tau_n[0] + g.sigma1 * alpha1, tau_n[1] + g.sigma2 * alpha2];
     let tau = t.certainty_equivalent_torques(estimate);
 
-    let dalpha1_dtheta = -g.rho1 * s.v * t.sin_theta / m;
-    let dalpha1_dv = g.rho1 * t.cos_theta / m;
-    let dalpha2_domega = g.rho2 / j;
+    let dalpha1_dtheta = -g.rho1 * s.v * t.sin_theta * d.inv_mass;
+    let dalpha1_dv = g.rho1 * phi1;
+    let dalpha2_domega = g.rho2 * phi2;
     let mut rate = [
         -g.sigma1 * dalpha1_dtheta * s.omega
-            - g.sigma1 * dalpha1_dv * (veh.a() * tau[0] + phi1 * estimate[0]),
-        -g.sigma2 * dalpha2_domega * (veh.b() * tau[1] + phi2 * estimate[1]),
+            - g.sigma1 * dalpha1_dv * (d.a * tau[0] + phi1 * estimate[0]),
+        -g.sigma2 * dalpha2_domega * (d.b * tau[1] + phi2 * estimate[1]),
     ];
     if improved {
         rate[0] -= t.ve * phi1;

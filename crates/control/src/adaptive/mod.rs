@@ -17,10 +17,10 @@ mod sontag;
 mod traditional;
 
 use crate::kinematic::{Kinematic, KinematicGains};
-use crate::math::sin_cos;
 use crate::plant::State;
 use crate::reference::Sample;
-use crate::vehicle::{ParamError, Vehicle, require_positive};
+use crate::vehicle::{Dynamics, ParamError, Vehicle, require_positive};
+use libm::sincos as sin_cos;
 
 /// Which dynamic loop to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -169,7 +169,7 @@ pub(crate) struct LawOutput {
 
 /// The quantities every law uses at one instant.
 pub(crate) struct Terms<'a> {
-    vehicle: &'a Vehicle,
+    dynamics: &'a Dynamics,
     gains: &'a Gains,
     state: &'a State,
     sin_theta: f64,
@@ -181,16 +181,14 @@ pub(crate) struct Terms<'a> {
 
 impl Terms<'_> {
     /// τ1, τ2 of eqs. (13), (28), (31) for the estimate `est` of (τd1, τd2).
+    #[inline]
     fn certainty_equivalent_torques(&self, est: [f64; 2]) -> [f64; 2] {
-        let (g, k, veh) = (self.gains, self.kin, self.vehicle);
+        let (g, k, d) = (self.gains, self.kin, self.dynamics);
         let literal = if g.paper_literal { k.xe } else { 0.0 };
         [
-            (k.dvd - veh.phi1(self.cos_theta) * est[0] + k.xe + g.k4 * self.ve) / veh.a(),
-            (k.domega_d - veh.phi2() * est[1]
-                + k.sin_theta_e / g.k3
-                + g.k5 * self.omega_e
-                + literal)
-                / veh.b(),
+            (k.dvd - d.phi1(self.cos_theta) * est[0] + k.xe + g.k4 * self.ve) * d.inv_a,
+            (k.domega_d - d.phi2() * est[1] + k.sin_theta_e / g.k3 + g.k5 * self.omega_e + literal)
+                * d.inv_b,
         ]
     }
 }
@@ -198,12 +196,10 @@ impl Terms<'_> {
 /// A dual-loop control law: vehicle model, gains and law. Pure: no state of its own.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ControlLaw {
-    /// Nominal vehicle parameters the law is designed with.
-    pub vehicle: Vehicle,
-    /// Gains.
-    pub gains: Gains,
-    /// Which dynamic loop.
-    pub law: Law,
+    vehicle: Vehicle,
+    dynamics: Dynamics,
+    gains: Gains,
+    law: Law,
 }
 
 impl ControlLaw {
@@ -211,7 +207,27 @@ impl ControlLaw {
     pub fn new(vehicle: Vehicle, gains: Gains, law: Law) -> Result<Self, ParamError> {
         vehicle.validate()?;
         gains.validate()?;
-        Ok(ControlLaw { vehicle, gains, law })
+        Ok(ControlLaw { vehicle, dynamics: vehicle.dynamics(), gains, law })
+    }
+
+    /// Nominal vehicle parameters the law is designed with.
+    pub fn vehicle(&self) -> &Vehicle {
+        &self.vehicle
+    }
+
+    /// The coefficients of eq. (1) of that vehicle.
+    pub fn dynamics(&self) -> &Dynamics {
+        &self.dynamics
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// Which dynamic loop.
+    pub fn law(&self) -> Law {
+        self.law
     }
 
     /// Evaluates the dual loop for the measured `state`, the reference `r` and the law's two
@@ -221,6 +237,7 @@ impl ControlLaw {
     }
 
     /// [`ControlLaw::evaluate`] given (sin θ, cos θ) and (sin θr, cos θr).
+    #[inline]
     pub(crate) fn evaluate_with_trig(
         &self,
         state: &State,
@@ -231,7 +248,7 @@ impl ControlLaw {
     ) -> Output {
         let kin = self.gains.kinematic().evaluate_with_trig(state, trig, r, trig_r);
         let terms = Terms {
-            vehicle: &self.vehicle,
+            dynamics: &self.dynamics,
             gains: &self.gains,
             state,
             sin_theta: trig.0,

@@ -6,17 +6,18 @@
 //! so that V̇ = −√(LfV² + |β|⁴) when τ̂d = τd.
 
 use super::{LawOutput, Terms, traditional};
-use crate::math::sqrt;
+use libm::sqrt;
 
 /// Law D with estimates `tau_hat` = (τ̂d1, τ̂d2).
+#[inline]
 pub(super) fn evaluate(t: &Terms, tau_hat: [f64; 2]) -> LawOutput {
-    let (g, k, veh) = (t.gains, t.kin, t.vehicle);
-    let f1 = k.dvd - veh.phi1(t.cos_theta) * tau_hat[0];
-    let f2 = k.domega_d - veh.phi2() * tau_hat[1];
+    let (g, k, d) = (t.gains, t.kin, t.dynamics);
+    let f1 = k.dvd - d.phi1(t.cos_theta) * tau_hat[0];
+    let f2 = k.domega_d - d.phi2() * tau_hat[1];
     let lfv = -g.k1 * k.xe * k.xe - g.k2 / g.k3 * k.sin_theta_e * k.sin_theta_e
         + t.ve * (k.xe + f1)
         + t.omega_e * (k.sin_theta_e / g.k3 + f2);
-    let beta = [-veh.a() * t.ve, -veh.b() * t.omega_e];
+    let beta = [-d.a * t.ve, -d.b * t.omega_e];
     let beta2 = beta[0] * beta[0] + beta[1] * beta[1];
     let tau = if beta2 > 0.0 {
         let scale = -(lfv + sqrt(lfv * lfv + beta2 * beta2)) / beta2;

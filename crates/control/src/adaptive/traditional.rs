@@ -5,14 +5,16 @@
 use super::{LawOutput, Terms};
 
 /// τ̂̇d of eq. (13) for the current velocity errors.
+#[inline]
 pub(super) fn estimate_rate(t: &Terms) -> [f64; 2] {
     [
-        -t.gains.gamma1 * t.ve * t.vehicle.phi1(t.cos_theta),
-        -t.gains.gamma2 * t.omega_e * t.vehicle.phi2(),
+        -t.gains.gamma1 * t.ve * t.dynamics.phi1(t.cos_theta),
+        -t.gains.gamma2 * t.omega_e * t.dynamics.phi2(),
     ]
 }
 
 /// Law A with estimates `tau_hat` = (τ̂d1, τ̂d2).
+#[inline]
 pub(super) fn evaluate(t: &Terms, tau_hat: [f64; 2]) -> LawOutput {
     LawOutput {
         tau: t.certainty_equivalent_torques(tau_hat),
