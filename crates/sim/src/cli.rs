@@ -28,10 +28,10 @@ pub struct ScenarioArgs {
     #[arg(long, value_parser = parse_law)]
     pub controller: Option<Law>,
     /// RK4 step, s.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub dt: Option<f64>,
     /// Length of the run, s.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub horizon: Option<f64>,
     /// Override one value of Tables 1-3, e.g. `k1=10` (repeatable).
     #[arg(long = "param", value_name = "NAME=VALUE")]

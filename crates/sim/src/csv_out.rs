@@ -1,5 +1,5 @@
 //! The run CSV: one row per sample, angles continuous as integrated, `est` = the law's
-//! estimate of (τd1, τd2). Values are printed in Rust's shortest round-trip form.
+//! estimate of (τd1, τd2). Values are printed in Rust's shortest round-trip scientific form.
 
 use std::io::Write;
 
@@ -39,7 +39,7 @@ pub fn row(s: &Step) -> [f64; 18] {
 pub fn write(out: &mut impl Write, samples: &[Step]) -> std::io::Result<()> {
     writeln!(out, "{HEADER}")?;
     for s in samples {
-        let cells: Vec<String> = row(s).iter().map(|v| v.to_string()).collect();
+        let cells: Vec<String> = row(s).iter().map(|v| format!("{v:e}")).collect();
         writeln!(out, "{}", cells.join(","))?;
     }
     Ok(())

@@ -5,19 +5,12 @@
 //! - `figures`: Figures 4–12 as SVG and PNG.
 //! - `accuracy`: RK4 step sizes and Dormand–Prince against a fine reference, with timings.
 
-mod accuracy;
-mod cli;
-mod csv_out;
-mod figures;
-mod run;
-mod scenario;
-mod table4;
-
 use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use ugv_sim::{accuracy, cli, csv_out, figures, run, table4};
 
 #[derive(Parser)]
 #[command(version, about = "Closed-loop simulator of the dual-loop adaptive UGV controller")]
@@ -79,7 +72,7 @@ fn main() -> anyhow::Result<()> {
             }
             let result = run::run(&s)?;
             let mut out = std::io::stdout().lock();
-            table4::print_metrics(&mut out, &result.metrics)?;
+            table4::print_metrics(&mut out, &result.metrics, s.uncertainty.step_time_s.is_some())?;
             if let Some(path) = csv {
                 let file = std::fs::File::create(&path)
                     .with_context(|| format!("creating {}", path.display()))?;

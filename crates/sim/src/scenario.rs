@@ -328,3 +328,35 @@ pub const PARAM_NAMES: [&str; 27] = [
     "tau_hat1_0",
     "tau_hat2_0",
 ];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_presets_are_the_core_constants_and_table3() {
+        let printed = Scenario::preset("paper-table2").unwrap();
+        let fitted = Scenario::preset("fitted").unwrap();
+        assert_eq!(printed.gains, Gains::PAPER_TABLE2);
+        assert_eq!(fitted.gains, Gains::FITTED);
+        for s in [printed, fitted] {
+            assert_eq!(s.vehicle, Vehicle::PAPER);
+            assert_eq!(s.initial_state(), LoopState::TABLE3);
+            assert_eq!(s.disturbance(), Disturbance::constant([5.0, 5.0]));
+        }
+    }
+
+    #[test]
+    fn params_override_and_are_validated() {
+        let mut s = Scenario::preset("fitted").unwrap();
+        s.set_param("k4", 12.5).unwrap();
+        s.set_param("thetar0", 0.1).unwrap();
+        assert_eq!(s.gains.k4, 12.5);
+        assert_eq!(s.initial_state().reference.theta, 0.1);
+        let err = s.set_param("R", 0.0).unwrap_err().to_string();
+        assert!(err.contains("half_wheelbase_m") && err.contains("> 0"), "{err}");
+        for name in PARAM_NAMES {
+            assert!(s.clone().param_slot(name).is_some(), "{name} is documented but not settable");
+        }
+    }
+}

@@ -96,8 +96,13 @@ pub fn compute(spiral: SpiralReading, horizon: f64, gamma: Option<f64>) -> anyho
     Ok(Table { spiral, horizon, presets })
 }
 
-/// Prints one run's metrics as `name value` lines.
-pub fn print_metrics(out: &mut impl Write, m: &Metrics) -> std::io::Result<()> {
+/// Prints one run's metrics as `name value` lines; `friction_step` says whether the run had
+/// a step, so that a run that never settles says so.
+pub fn print_metrics(
+    out: &mut impl Write,
+    m: &Metrics,
+    friction_step: bool,
+) -> std::io::Result<()> {
     for (i, name) in ERROR_NAMES.iter().enumerate() {
         writeln!(out, "rms_{name} {:.3e}", m.rms[i])?;
     }
@@ -106,8 +111,14 @@ pub fn print_metrics(out: &mut impl Write, m: &Metrics) -> std::io::Result<()> {
     }
     writeln!(out, "final_error_tau_d1 {:.3e}", m.final_estimation_error[0])?;
     writeln!(out, "final_error_tau_d2 {:.3e}", m.final_estimation_error[1])?;
-    if let Some(t) = m.settling_time {
-        writeln!(out, "settling_time_s {t:.3}")?;
+    match (friction_step, m.settling_time) {
+        (_, Some(t)) => writeln!(out, "settling_time_s {t:.3}")?,
+        (true, None) => writeln!(
+            out,
+            "settling_time_s never (max(|xe|, |ye|, |θe|) > {:e} at the end)",
+            run::SETTLING_TOLERANCE
+        )?,
+        (false, None) => {}
     }
     Ok(())
 }

@@ -1,0 +1,28 @@
+#!/usr/bin/env bash
+# Runs every test of the workspace: the one command the README gives and .ci/run calls.
+# Works on a fresh clone, as root or not; installs what it needs itself.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+# The figures test renders PNG text and needs a TrueType font.
+font=/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf
+if [ -z "${UGV_FONT:-}" ] && [ ! -f "$font" ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "== installing fonts-dejavu-core (PNG figures)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q fonts-dejavu-core >/dev/null 2>&1 ||
+      { apt-get update -q >/dev/null && apt-get install -y -q fonts-dejavu-core >/dev/null; }
+  else
+    echo "need $font (Debian: apt-get install fonts-dejavu-core) or UGV_FONT=/path/to/font.ttf" >&2
+    exit 1
+  fi
+fi
+
+echo "== format"
+cargo fmt --all -- --check
+echo "== the control core builds as no_std"
+cargo build -q -p ugv-control --no-default-features
+echo "== clippy"
+cargo clippy -q --workspace --all-targets -- -D warnings
+echo "== tests"
+cargo test -q --workspace
