@@ -121,3 +121,40 @@ impl Dynamics {
         self.inv_inertia
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::string::ToString;
+
+    #[test]
+    fn wheel_torques_split_and_recombine() {
+        let w = Vehicle::wheel_torques([3.0, 1.0]);
+        assert_eq!(w, WheelTorques { right: 2.0, left: 1.0 });
+        assert_eq!(Vehicle::generalised_inputs(w), [3.0, 1.0]);
+    }
+
+    #[test]
+    fn dynamics_follow_from_the_wheel_forces() {
+        // m v̇ = (τR + τL)/r and J ω̇ = R (τR − τL)/r, so v̇ = a τ1 and ω̇ = b τ2.
+        let v = Vehicle::PAPER;
+        let d = v.dynamics();
+        let (right, left) = (2.0, 0.5);
+        let tau = Vehicle::generalised_inputs(WheelTorques { right, left });
+        let dv = (right + left) / v.wheel_radius_m / v.mass_kg;
+        let dw = v.half_wheelbase_m * (right - left) / v.wheel_radius_m / v.inertia_kg_m2;
+        assert!((d.a * tau[0] - dv).abs() < 1e-12);
+        assert!((d.b * tau[1] - dw).abs() < 1e-12);
+        assert!((d.inv_a * d.a - 1.0).abs() < 1e-15 && (d.inv_b * d.b - 1.0).abs() < 1e-15);
+    }
+
+    #[test]
+    fn validation_names_the_bad_field() {
+        let bad = Vehicle { wheel_radius_m: f64::NAN, ..Vehicle::PAPER };
+        let err = bad.validate().unwrap_err();
+        assert_eq!(err.name, "wheel_radius_m");
+        assert!(err.to_string().contains("finite and > 0"), "{err}");
+        assert!(Vehicle { mass_kg: 0.0, ..Vehicle::PAPER }.validate().is_err());
+        assert!(Vehicle::PAPER.validate().is_ok());
+    }
+}
