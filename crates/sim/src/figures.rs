@@ -322,11 +322,57 @@ pub fn all_figures(preset: &str) -> anyhow::Result<Vec<Figure>> {
     Ok(figures)
 }
 
-/// Renders Figures 4–12 into `out`, printing each file written.
-pub fn render_all(out: &Path, preset: &str) -> anyhow::Result<()> {
+/// A planned path against the path the rover drove, and the tracking errors.
+pub fn path_tracking(preset: &str, file: &Path) -> anyhow::Result<Figure> {
+    let mut s = Scenario::preset(preset)?;
+    let plan = run::load_plan(file, &s)?;
+    s.run.horizon_s = plan.duration() + 5.0;
+    let steps = run::run_plan(&s, &plan)?.samples;
+    let planned = (0..=2000)
+        .map(|k| {
+            let p = plan.sample(plan.duration() * k as f64 / 2000.0).pose;
+            (p.x, p.y)
+        })
+        .collect();
+    let driven = steps.iter().map(|s| (s.state.plant.x, s.state.plant.y)).collect();
+    let errors = |f: fn(&Step) -> f64, label: &str| Series {
+        label: label.into(),
+        points: steps.iter().map(|s| (s.t, f(s))).collect(),
+    };
+    Ok(Figure {
+        name: "path_tracking".into(),
+        panels: vec![
+            Panel {
+                title: format!("planned vs driven: {}", file.display()),
+                x_label: "x [m]".into(),
+                y_label: "y [m]".into(),
+                series: vec![
+                    Series { label: "planned".into(), points: planned },
+                    Series { label: "driven".into(), points: driven },
+                ],
+            },
+            time_panel(
+                "tracking errors (improved I&I)",
+                "[m]",
+                vec![
+                    errors(|s| s.output.kinematic.xe, "xe"),
+                    errors(|s| s.output.kinematic.ye, "ye"),
+                ],
+            ),
+        ],
+        zoom_from: None,
+    })
+}
+
+/// Renders Figures 4–12 into `out` (and the path figure of `path`), printing each file.
+pub fn render_all(out: &Path, preset: &str, path: Option<&Path>) -> anyhow::Result<()> {
     load_font()?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    for fig in all_figures(preset)? {
+    let mut figures = all_figures(preset)?;
+    if let Some(file) = path {
+        figures.push(path_tracking(preset, file)?);
+    }
+    for fig in figures {
         for path in save(out, &fig)? {
             println!("{}", path.display());
         }

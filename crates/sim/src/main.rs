@@ -31,6 +31,10 @@ enum Command {
         /// Spacing of CSV rows, s (default: the scenario's, 0.01 s).
         #[arg(long)]
         sample_every: Option<f64>,
+        /// Track a trajectory request (the planner's JSON schema, e.g. configs/paths/*.json)
+        /// instead of the scenario's reference; the horizon defaults to its duration + 5 s.
+        #[arg(long)]
+        path: Option<PathBuf>,
     },
     /// The spiral for all four controllers and both gain presets, beside the paper's Table 4.
     Table4 {
@@ -55,6 +59,9 @@ enum Command {
         /// Gain preset.
         #[arg(long, default_value = "fitted")]
         preset: String,
+        /// Also plot this trajectory request planned vs driven (`path_tracking.svg`).
+        #[arg(long)]
+        path: Option<PathBuf>,
     },
     /// RK4 at several steps and Dormand-Prince 5(4) against a dt = 1e-5 reference.
     Accuracy {
@@ -65,13 +72,32 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Run { scenario, csv, sample_every } => {
+        Command::Run { scenario, csv, sample_every, path } => {
             let mut s = scenario.scenario()?;
             if let Some(every) = sample_every {
                 s.run.sample_every_s = every;
             }
-            let result = run::run(&s)?;
             let mut out = std::io::stdout().lock();
+            let result = match path {
+                Some(file) => {
+                    let plan = run::load_plan(&file, &s)?;
+                    if scenario.horizon.is_none() {
+                        s.run.horizon_s = plan.duration() + 5.0;
+                    }
+                    let result = run::run_plan(&s, &plan)?;
+                    let end = result.samples.last().context("a run has samples")?.state.plant;
+                    let goal = plan.sample(s.run.horizon_s).pose;
+                    writeln!(out, "plan_duration_s {:.3}", plan.duration())?;
+                    writeln!(out, "plan_length_m {:.3}", plan.length_m())?;
+                    writeln!(
+                        out,
+                        "final_position_error_m {:.3e}",
+                        (end.x - goal.x).hypot(end.y - goal.y)
+                    )?;
+                    result
+                }
+                None => run::run(&s)?,
+            };
             table4::print_metrics(&mut out, &result.metrics, s.uncertainty.step_time_s.is_some())?;
             if let Some(path) = csv {
                 let file = std::fs::File::create(&path)
@@ -93,7 +119,9 @@ fn main() -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Figures { out, preset } => figures::render_all(&out, &preset),
+        Command::Figures { out, preset, path } => {
+            figures::render_all(&out, &preset, path.as_deref())
+        }
         Command::Accuracy { scenario } => accuracy::report(&scenario.scenario()?),
     }
 }

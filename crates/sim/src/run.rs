@@ -1,8 +1,12 @@
 //! One closed-loop run of a scenario: RK4 over the whole loop, metrics over every step,
 //! samples kept every `sample_every_s` for CSV and figures.
 
+use anyhow::Context;
+use ugv_control::closed_loop::{ClosedLoop, LoopState};
 use ugv_control::metrics::{Accumulator, Metrics, Settling};
+use ugv_control::reference::ReferenceInputs;
 use ugv_control::simulate::{self, Step};
+use ugv_planner::{Bounds, Plan, TrajectoryRequest};
 
 use crate::scenario::Scenario;
 
@@ -20,7 +24,41 @@ pub struct RunResult {
 /// Runs `scenario` to its horizon.
 pub fn run(scenario: &Scenario) -> anyhow::Result<RunResult> {
     scenario.validate()?;
-    let system = scenario.closed_loop()?;
+    run_system(scenario, &scenario.closed_loop()?, scenario.initial_state())
+}
+
+/// Reads a trajectory request (the planner's JSON schema) from `path` and plans it from the
+/// scenario's initial rover pose.
+pub fn load_plan(path: &std::path::Path, scenario: &Scenario) -> anyhow::Result<Plan> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let request: TrajectoryRequest = serde_json::from_str(&text)
+        .with_context(|| format!("{} is not a trajectory request", path.display()))?;
+    let rover = scenario.initial_state().plant;
+    let pose = ugv_control::reference::Pose { x: rover.x, y: rover.y, theta: rover.theta };
+    ugv_planner::plan(&request, Some(pose), &Bounds::default())
+        .with_context(|| format!("planning {}", path.display()))
+}
+
+/// Runs `scenario` with its reference replaced by `plan` (the reference pose starts at the
+/// plan's start pose and integrates eq. 3 from the plan's inputs, which reproduces the plan).
+pub fn run_plan(scenario: &Scenario, plan: &Plan) -> anyhow::Result<RunResult> {
+    scenario.validate()?;
+    let paper = scenario.closed_loop()?;
+    let system = ClosedLoop {
+        law: paper.law,
+        reference: |t: f64| plan.sample(t).inputs,
+        disturbance: paper.disturbance,
+    };
+    let initial = LoopState { reference: plan.start_pose(), ..scenario.initial_state() };
+    run_system(scenario, &system, initial)
+}
+
+fn run_system<R: ReferenceInputs>(
+    scenario: &Scenario,
+    system: &ClosedLoop<R>,
+    initial: LoopState,
+) -> anyhow::Result<RunResult> {
     let r = &scenario.run;
     let settling = scenario
         .uncertainty
@@ -31,7 +69,7 @@ pub fn run(scenario: &Scenario) -> anyhow::Result<RunResult> {
     let last = simulate::step_count(r.dt_s, r.horizon_s)?;
     let mut samples = Vec::with_capacity(last / every + 2);
     let mut index = 0;
-    simulate::run(&system, scenario.initial_state(), r.dt_s, r.horizon_s, |step| {
+    simulate::run(system, initial, r.dt_s, r.horizon_s, |step| {
         metrics.observe(step);
         if index % every == 0 || index == last {
             samples.push(*step);

@@ -115,8 +115,12 @@ fn table4_text_shows_ours_paper_and_ratio() {
 #[test]
 fn figures_are_written_as_svg_and_png() {
     let dir = scratch("figures");
-    let out = ugv_sim(&["figures", "--out", dir.to_str().unwrap()]);
+    let square = workspace().join("configs/paths/square.json");
+    let out =
+        ugv_sim(&["figures", "--out", dir.to_str().unwrap(), "--path", square.to_str().unwrap()]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let svg = std::fs::read_to_string(dir.join("path_tracking.svg")).expect("path figure");
+    assert!(svg.contains("planned") && svg.contains("driven"));
     for n in 4..=12 {
         let stem = std::fs::read_dir(&dir)
             .unwrap()
@@ -173,4 +177,63 @@ fn friction_step_run_reports_its_settling_time() {
         .parse()
         .unwrap();
     assert!(settle > 0.0 && settle < 20.0, "settling time {settle}");
+}
+
+#[test]
+fn every_shipped_config_and_path_loads() {
+    let mut seen = 0;
+    for dir in ["configs/paper", "configs/paths"] {
+        for entry in std::fs::read_dir(workspace().join(dir)).unwrap() {
+            let path = entry.unwrap().path();
+            let ext = path.extension().and_then(|e| e.to_str()).unwrap_or("");
+            let args: Vec<String> = match ext {
+                "toml" => vec![
+                    "run".into(),
+                    "--config".into(),
+                    path.display().to_string(),
+                    "--horizon".into(),
+                    "1".into(),
+                ],
+                "json" => vec![
+                    "run".into(),
+                    "--path".into(),
+                    path.display().to_string(),
+                    "--dt".into(),
+                    "1e-3".into(),
+                ],
+                _ => continue,
+            };
+            let args: Vec<&str> = args.iter().map(String::as_str).collect();
+            let out = ugv_sim(&args);
+            assert!(
+                out.status.success(),
+                "{}: {}",
+                path.display(),
+                String::from_utf8_lossy(&out.stderr)
+            );
+            if ext == "json" {
+                let text = String::from_utf8_lossy(&out.stdout);
+                let miss: f64 = text
+                    .lines()
+                    .find_map(|l| l.strip_prefix("final_position_error_m "))
+                    .expect("a final error")
+                    .parse()
+                    .unwrap();
+                assert!(miss < 0.01, "{}: ends {miss} m from the planned end", path.display());
+            }
+            seen += 1;
+        }
+    }
+    assert_eq!(seen, 5, "two scenario files and three paths");
+}
+
+#[test]
+fn a_bad_path_file_is_named_with_its_field() {
+    let file = scratch("bad-path").join("bad.json");
+    std::fs::write(
+        &file,
+        r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 0, "y_m": 0}]}"#,
+    )
+    .unwrap();
+    fails_naming(&["run", "--path", file.to_str().unwrap()], &["bad.json", "points[1]", "repeats"]);
 }
