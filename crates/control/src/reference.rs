@@ -115,8 +115,8 @@ impl ReferenceInputs for PaperReference {
     }
 }
 
-/// Eq. (3) as an ODE in (xr, yr, θr).
-struct ReferenceSystem<'a, R>(&'a R);
+/// Eq. (3) as an ODE in (xr, yr, θr), driven by any reference inputs.
+pub struct ReferenceSystem<'a, R>(pub &'a R);
 
 impl<R: ReferenceInputs> Ode<3> for ReferenceSystem<'_, R> {
     fn rate(&self, t: f64, p: &[f64; 3]) -> [f64; 3] {

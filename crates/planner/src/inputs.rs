@@ -3,9 +3,9 @@
 //! v̇r, ω̇r exist). The pose integrates eq. (3) from the start pose with RK4 on a 10 ms
 //! grid, and a sample between grid points takes one RK4 step from the one before.
 
-use ugv_control::integrate::{Ode, rk4_step};
+use ugv_control::integrate::rk4_step;
 use ugv_control::reference::{
-    Inputs, PaperReference, Pose, ReferenceInputs, Sample, SpiralReading,
+    Inputs, PaperReference, Pose, ReferenceInputs, ReferenceSystem, Sample, SpiralReading,
 };
 
 /// Spacing of the stored pose grid, s.
@@ -102,16 +102,6 @@ impl ReferenceInputs for InputSource {
     }
 }
 
-struct Eq3<'a>(&'a InputSource);
-
-impl Ode<3> for Eq3<'_> {
-    fn rate(&self, t: f64, p: &[f64; 3]) -> [f64; 3] {
-        let u = self.0.inputs(t);
-        let (s, c) = p[2].sin_cos();
-        [u.v * c, u.v * s, u.omega]
-    }
-}
-
 /// An input-driven reference over [0, duration]; at rest on its final pose after that.
 #[derive(Debug, Clone, PartialEq)]
 pub struct InputReference {
@@ -128,7 +118,7 @@ impl InputReference {
         let mut p = [start.x, start.y, start.theta];
         grid.push(p);
         for k in 0..steps {
-            p = rk4_step(&Eq3(&source), k as f64 * GRID_DT, &p, GRID_DT);
+            p = rk4_step(&ReferenceSystem(&source), k as f64 * GRID_DT, &p, GRID_DT);
             grid.push(p);
         }
         InputReference { source, duration, grid }
@@ -144,7 +134,7 @@ impl InputReference {
         let tc = t.clamp(0.0, self.duration);
         let k = ((tc / GRID_DT).floor() as usize).min(self.grid.len() - 1);
         let t_k = k as f64 * GRID_DT;
-        let p = rk4_step(&Eq3(&self.source), t_k, &self.grid[k], tc - t_k);
+        let p = rk4_step(&ReferenceSystem(&self.source), t_k, &self.grid[k], tc - t_k);
         let inputs =
             if t < 0.0 || t > self.duration { Inputs::default() } else { self.source.inputs(tc) };
         Sample { pose: Pose { x: p[0], y: p[1], theta: p[2] }, inputs }

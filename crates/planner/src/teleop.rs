@@ -5,8 +5,8 @@
 //! target becomes rest and the reference decelerates to a stop within the same limits.
 
 use serde::{Deserialize, Serialize};
-use ugv_control::integrate::{Ode, rk4_step};
-use ugv_control::reference::{Inputs, Pose, Sample};
+use ugv_control::integrate::rk4_step;
+use ugv_control::reference::{Inputs, Pose, ReferenceSystem, Sample};
 
 use crate::error::{PlanError, finite, positive};
 
@@ -74,24 +74,6 @@ pub struct Teleop {
     last_setpoint: f64,
 }
 
-/// Eq. (3) under inputs changing linearly over the tick.
-struct Ramp {
-    t0: f64,
-    v: f64,
-    omega: f64,
-    dv: f64,
-    domega: f64,
-}
-
-impl Ode<3> for Ramp {
-    fn rate(&self, t: f64, p: &[f64; 3]) -> [f64; 3] {
-        let tau = t - self.t0;
-        let v = self.v + self.dv * tau;
-        let (s, c) = p[2].sin_cos();
-        [v * c, v * s, self.omega + self.domega * tau]
-    }
-}
-
 impl Teleop {
     /// A stream starting at rest at `start` at time `t0`, s.
     pub fn new(start: Pose, t0: f64, limits: TeleopLimits) -> Self {
@@ -139,10 +121,12 @@ impl Teleop {
             |current: f64, target: f64, rate: f64| ((target - current) / dt).clamp(-rate, rate);
         self.dv = step(self.v, tv, self.limits.max_accel_mps2);
         self.domega = step(self.omega, tw, self.limits.max_angular_accel_radps2);
+        // Eq. (3) under the inputs ramping linearly over the tick.
+        let (t0, v0, w0, dv, dw) = (self.t, self.v, self.omega, self.dv, self.domega);
         let ramp =
-            Ramp { t0: self.t, v: self.v, omega: self.omega, dv: self.dv, domega: self.domega };
-        let [x, y, theta] =
-            rk4_step(&ramp, self.t, &[self.pose.x, self.pose.y, self.pose.theta], dt);
+            |t: f64| Inputs { v: v0 + dv * (t - t0), omega: w0 + dw * (t - t0), dv, domega: dw };
+        let p = [self.pose.x, self.pose.y, self.pose.theta];
+        let [x, y, theta] = rk4_step(&ReferenceSystem(&ramp), t0, &p, dt);
         self.pose = Pose { x, y, theta };
         // Land exactly on the target when the last step reaches it.
         self.v =

@@ -1,7 +1,8 @@
 //! Shared shapes and checks of the planner tests.
 #![allow(dead_code)] // each test file uses a subset
 
-use ugv_control::integrate::{Ode, rk4_step};
+use ugv_control::integrate::rk4_step;
+use ugv_control::reference::{Inputs, ReferenceSystem};
 use ugv_planner::request::Limits;
 use ugv_planner::{Bounds, Plan, TrajectoryRequest, Waypoint, WaypointPath, plan};
 
@@ -62,27 +63,18 @@ pub fn planned(req: TrajectoryRequest) -> Plan {
     plan(&req, None, &Bounds::default()).expect("plannable")
 }
 
-/// Eq. (3) driven by a plan's inputs.
-pub struct Eq3<'a>(pub &'a Plan);
-
-impl Ode<3> for Eq3<'_> {
-    fn rate(&self, t: f64, p: &[f64; 3]) -> [f64; 3] {
-        let u = self.0.sample(t).inputs;
-        [u.v * p[2].cos(), u.v * p[2].sin(), u.omega]
-    }
-}
-
 /// Largest distance between the plan's pose and eq. (3) integrated from its start pose.
 pub fn consistency_error(plan: &Plan, dt: f64) -> f64 {
     let start = plan.start_pose();
     let mut p = [start.x, start.y, start.theta];
+    let inputs = |t: f64| -> Inputs { plan.sample(t).inputs };
     let n = (plan.duration() / dt).ceil() as usize;
     let mut worst = 0.0f64;
     for k in 0..n {
         let t = k as f64 * dt;
         let s = plan.sample(t).pose;
         worst = worst.max((s.x - p[0]).hypot(s.y - p[1])).max((s.theta - p[2]).abs());
-        p = rk4_step(&Eq3(plan), t, &p, dt);
+        p = rk4_step(&ReferenceSystem(&inputs), t, &p, dt);
     }
     worst
 }
