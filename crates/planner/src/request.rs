@@ -12,6 +12,7 @@ use ugv_control::reference::SpiralReading;
 
 /// A trajectory, in any of the forms users send.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(tag = "kind", rename_all = "snake_case")]
 pub enum TrajectoryRequest {
     /// A waypoint path, smoothed and timed by the planner.
@@ -26,6 +27,7 @@ pub enum TrajectoryRequest {
 
 /// Kinematic limits of a planned path.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct Limits {
     /// Largest speed |vr|, m/s.
@@ -55,6 +57,7 @@ impl Default for Limits {
 
 /// One waypoint.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Waypoint {
     /// East, m.
@@ -75,6 +78,7 @@ fn yes() -> bool {
 
 /// A waypoint path.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct WaypointPath {
     /// The points to pass through, in order.
@@ -96,6 +100,7 @@ pub struct WaypointPath {
 
 /// One timed pose of a log.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TimedPose {
     /// Time, s (strictly increasing).
@@ -111,6 +116,7 @@ pub struct TimedPose {
 
 /// A timed pose list.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TimedPoses {
     /// The poses, times strictly increasing.
@@ -122,6 +128,7 @@ pub struct TimedPoses {
 
 /// A start pose for the input-driven references.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct StartPose {
     /// East, m.
@@ -134,6 +141,7 @@ pub struct StartPose {
 
 /// The paper's analytic references.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(rename_all = "snake_case")]
 pub enum Shape {
     /// vr = speed, ωr = 0.
@@ -150,6 +158,7 @@ pub enum Shape {
 /// the paper's values (speed 1 m/s, amplitude 1 rad/s, frequency 1 rad/s, radius 0.5 m,
 /// spiral reading S3).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct Primitive {
     /// Which curve.
@@ -168,6 +177,7 @@ pub struct Primitive {
     pub radius_m: Option<f64>,
     /// Reading of the spiral (S1–S4).
     #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[cfg_attr(feature = "openapi", schema(value_type = Option<String>, example = "S3"))]
     pub reading: Option<SpiralReading>,
     /// How long it runs, s; the reference then stops where it is.
     pub duration_s: f64,
@@ -178,6 +188,7 @@ pub struct Primitive {
 
 /// One sample of raw unicycle inputs.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct InputSample {
     /// Time, s (strictly increasing).
@@ -190,6 +201,7 @@ pub struct InputSample {
 
 /// Raw unicycle inputs, interpolated C¹ between samples.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct UnicycleSamples {
     /// The samples, times strictly increasing.

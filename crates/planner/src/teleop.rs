@@ -12,6 +12,7 @@ use crate::error::{PlanError, finite, positive};
 
 /// One operator setpoint.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields)]
 pub struct TeleopSetpoint {
     /// Desired speed, m/s.
@@ -22,6 +23,7 @@ pub struct TeleopSetpoint {
 
 /// Limits and deadline of the teleoperation stream.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[cfg_attr(feature = "openapi", derive(utoipa::ToSchema))]
 #[serde(deny_unknown_fields, default)]
 pub struct TeleopLimits {
     /// |v| cap, m/s.
@@ -88,6 +90,12 @@ impl Teleop {
             target: (0.0, 0.0),
             last_setpoint: t0,
         }
+    }
+
+    /// A stream already moving at (`v`, `omega`) that brakes to rest at once within the
+    /// limits: the controlled stop of a trajectory cancelled mid-way.
+    pub fn stopping(start: Pose, v: f64, omega: f64, t0: f64, limits: TeleopLimits) -> Self {
+        Teleop { v, omega, last_setpoint: f64::NEG_INFINITY, ..Teleop::new(start, t0, limits) }
     }
 
     /// Takes a setpoint received at time `now`, s; clamped to the speed limits. A non-finite

@@ -1,0 +1,182 @@
+//! The embedded simulator back end: the plant of eq. (1) integrated in real time on its own
+//! thread (RK4 at a fixed rate, default 1 kHz), under the newest wheel-torque command held
+//! over each step, with a configurable true uncertainty (τd1, τd2), optionally stepping.
+//!
+//! The paper's lumped τd acts while the drives are enabled. A disarmed vehicle has no drive
+//! torque and brakes to rest (v and ω decay with a time constant), as drives that idle with
+//! their brakes on would: a rover that loses its inputs stops.
+//!
+//! State and commands cross threads through lock-free triple buffers (latest value wins).
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use triple_buffer::{Input, Output, triple_buffer};
+use ugv_backend::{Backend, Fault, StateSample};
+use ugv_control::integrate::{Ode, rk4_step};
+use ugv_control::{Disturbance, State, Vehicle, WheelTorques, plant};
+
+/// Settings of the simulated vehicle.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimSettings {
+    /// The true vehicle (the controller may be configured with other nominal values).
+    pub vehicle: Vehicle,
+    /// The true uncertainty (τd1, τd2), N·m.
+    pub disturbance: Disturbance,
+    /// Where the vehicle starts.
+    pub initial: State,
+    /// Integration and state-publication rate, Hz.
+    pub rate_hz: f64,
+    /// Time constant of the brakes of a disarmed vehicle, s.
+    pub brake_time_constant_s: f64,
+}
+
+/// Switches shared with the simulation thread.
+#[derive(Debug, Default)]
+struct Switches {
+    armed: AtomicBool,
+    publishing: AtomicBool,
+    stop: AtomicBool,
+}
+
+/// A handle on the running simulation for tests and the operator: pause the state stream
+/// (to exercise the gateway's watchdog) and read the ground truth.
+#[derive(Debug, Clone)]
+pub struct SimHandle {
+    switches: Arc<Switches>,
+}
+
+impl SimHandle {
+    /// Stops (false) or resumes (true) publishing state samples; the vehicle keeps moving.
+    pub fn set_publishing(&self, on: bool) {
+        self.switches.publishing.store(on, Ordering::Release);
+    }
+
+    /// Whether the simulated drives are enabled.
+    pub fn armed(&self) -> bool {
+        self.switches.armed.load(Ordering::Acquire)
+    }
+}
+
+/// The simulated vehicle as a [`Backend`].
+pub struct EmbeddedSim {
+    state: Output<Option<StateSample>>,
+    commands: Input<WheelTorques>,
+    switches: Arc<Switches>,
+    thread: Option<JoinHandle<()>>,
+}
+
+struct Braking {
+    tau: f64,
+}
+
+impl Ode<5> for Braking {
+    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
+        let (s, c) = y[2].sin_cos();
+        [y[3] * c, y[3] * s, y[4], -y[3] / self.tau, -y[4] / self.tau]
+    }
+}
+
+struct Driven {
+    vehicle: Vehicle,
+    tau: [f64; 2],
+    tau_d: [f64; 2],
+}
+
+impl Ode<5> for Driven {
+    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
+        plant::rate(&self.vehicle, &State::from_array(*y), self.tau, self.tau_d)
+    }
+}
+
+impl EmbeddedSim {
+    /// Starts the simulation thread.
+    pub fn start(settings: SimSettings) -> (Self, SimHandle) {
+        let (state_in, state_out) = triple_buffer(&None);
+        let (cmd_in, cmd_out) = triple_buffer(&WheelTorques { right: 0.0, left: 0.0 });
+        let switches = Arc::new(Switches::default());
+        switches.publishing.store(true, Ordering::Release);
+        let thread = {
+            let switches = switches.clone();
+            std::thread::Builder::new()
+                .name("embedded-sim".into())
+                .spawn(move || simulate(settings, state_in, cmd_out, &switches))
+                .expect("spawning the simulator thread")
+        };
+        let handle = SimHandle { switches: switches.clone() };
+        (EmbeddedSim { state: state_out, commands: cmd_in, switches, thread: Some(thread) }, handle)
+    }
+}
+
+fn simulate(
+    settings: SimSettings,
+    mut state_in: Input<Option<StateSample>>,
+    mut cmd_out: Output<WheelTorques>,
+    switches: &Switches,
+) {
+    let dt = 1.0 / settings.rate_hz;
+    let period = Duration::from_secs_f64(dt);
+    let start = Instant::now();
+    let mut next = start;
+    let mut y = settings.initial.to_array();
+    let mut t = 0.0;
+    while !switches.stop.load(Ordering::Acquire) {
+        y = if switches.armed.load(Ordering::Acquire) {
+            let tau = Vehicle::generalised_inputs(*cmd_out.read());
+            let tau_d = settings.disturbance.at(t);
+            rk4_step(&Driven { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
+        } else {
+            rk4_step(&Braking { tau: settings.brake_time_constant_s }, t, &y, dt)
+        };
+        t += dt;
+        if switches.publishing.load(Ordering::Acquire) {
+            state_in.write(Some(StateSample { stamp: Instant::now(), state: State::from_array(y) }));
+        }
+        next += period;
+        let now = Instant::now();
+        if next > now {
+            std::thread::sleep(next - now);
+        } else if now - next > 10 * period {
+            next = now; // fell far behind (a debugger, a loaded machine): do not race to catch up
+        }
+    }
+}
+
+impl Backend for EmbeddedSim {
+    fn name(&self) -> &'static str {
+        "sim"
+    }
+
+    fn latest_state(&mut self) -> Option<StateSample> {
+        *self.state.read()
+    }
+
+    fn command(&mut self, torques: WheelTorques) {
+        self.commands.write(torques);
+    }
+
+    fn arm(&mut self) -> Result<(), Fault> {
+        self.switches.armed.store(true, Ordering::Release);
+        Ok(())
+    }
+
+    fn disarm(&mut self) {
+        self.commands.write(WheelTorques { right: 0.0, left: 0.0 });
+        self.switches.armed.store(false, Ordering::Release);
+    }
+
+    fn fault(&self) -> Option<Fault> {
+        None
+    }
+}
+
+impl Drop for EmbeddedSim {
+    fn drop(&mut self) {
+        self.switches.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

@@ -1,0 +1,196 @@
+//! The gateway's configuration: one strict TOML file (unknown fields are errors) with an
+//! explicit [`Config::validate`] that names the field, the value and the allowed range.
+//! Secrets may come from the environment: `UGV_API_TOKEN` overrides `http.token`.
+
+use std::net::SocketAddr;
+use std::path::Path;
+
+use anyhow::Context;
+use serde::Deserialize;
+use ugv_control::{Gains, Law, Vehicle};
+use ugv_planner::TeleopLimits;
+
+/// The environment variable that overrides `http.token`.
+pub const TOKEN_ENV: &str = "UGV_API_TOKEN";
+
+/// A configuration value out of its range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{field} = {value} is out of range: must be {allowed}")]
+pub struct ConfigError {
+    /// Dotted path of the field, e.g. `control.rate_hz`.
+    pub field: String,
+    /// The rejected value, as text.
+    pub value: String,
+    /// The allowed range, in words.
+    pub allowed: String,
+}
+
+fn check(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value >= lo && value <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError { field: field.into(), value: value.to_string(), allowed: format!("in [{lo}, {hi}]") })
+    }
+}
+
+/// The whole file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// This rover's name on the network (`ugv/<robot_id>/…`).
+    pub robot_id: String,
+    /// HTTP API.
+    pub http: HttpConfig,
+    /// Control loop.
+    pub control: ControlConfig,
+    /// Nominal vehicle parameters the controller is designed with.
+    pub vehicle: Vehicle,
+    /// Supervisor limits and watchdogs.
+    pub limits: LimitsConfig,
+    /// The vehicle back end.
+    pub backend: BackendConfig,
+}
+
+/// HTTP API settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HttpConfig {
+    /// Listen address; loopback by default.
+    pub bind: SocketAddr,
+    /// Bearer token required on every mutating endpoint, when set.
+    #[serde(default)]
+    pub token: Option<String>,
+    /// Largest request body, bytes.
+    pub body_limit_bytes: usize,
+    /// Allow cross-origin requests from any origin (off by default).
+    #[serde(default)]
+    pub cors_any_origin: bool,
+}
+
+/// Control-loop settings.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControlConfig {
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// Dynamic loop.
+    pub law: Law,
+    /// Gains (Table 2 names).
+    pub gains: Gains,
+    /// Initial adaptive states (τ̂d or τ̂n), N·m.
+    pub initial_estimate_nm: [f64; 2],
+}
+
+/// Supervisor limits.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LimitsConfig {
+    /// Largest |torque| on each wheel, N·m.
+    pub max_wheel_torque_nm: f64,
+    /// Largest rate of change of each wheel torque, N·m/s.
+    pub max_torque_slew_nm_per_s: f64,
+    /// State older than this is stale: zero torque and a latched fault, s.
+    pub state_timeout_s: f64,
+    /// A trajectory starting farther than this from the rover is rejected, m.
+    pub max_start_offset_m: f64,
+    /// Teleoperation limits and deadline; also the deceleration of a controlled stop.
+    pub teleop: TeleopLimits,
+}
+
+/// Which back end drives the vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum BackendConfig {
+    /// The embedded simulator.
+    Sim(SimConfig),
+}
+
+/// The embedded simulator's vehicle.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimConfig {
+    /// Integration rate, Hz.
+    pub rate_hz: f64,
+    /// True (τd1, τd2), N·m.
+    pub tau_d_nm: [f64; 2],
+    /// Optional step of the true uncertainty: time after start, s.
+    #[serde(default)]
+    pub step_time_s: Option<f64>,
+    /// (τd1, τd2) after the step, N·m.
+    #[serde(default)]
+    pub step_tau_d_nm: Option<[f64; 2]>,
+    /// Start pose: x, m.
+    pub x_m: f64,
+    /// Start pose: y, m.
+    pub y_m: f64,
+    /// Start pose: heading, rad.
+    pub theta_rad: f64,
+    /// Brake time constant of the disarmed vehicle, s.
+    pub brake_time_constant_s: f64,
+}
+
+impl Config {
+    /// Reads and validates a file; `UGV_API_TOKEN` overrides the token.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut config: Config = toml::from_str(&text).with_context(|| format!("in {}", path.display()))?;
+        if let Ok(token) = std::env::var(TOKEN_ENV) {
+            config.http.token = Some(token);
+        }
+        config.validate().with_context(|| format!("in {}", path.display()))?;
+        Ok(config)
+    }
+
+    /// Checks every value; the error names the field, the value and the range.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |field: &str, value: String, allowed: &str| ConfigError {
+            field: field.into(),
+            value,
+            allowed: allowed.into(),
+        };
+        if self.robot_id.is_empty()
+            || !self.robot_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+        {
+            return Err(bad("robot_id", format!("{:?}", self.robot_id), "non-empty ASCII letters, digits, - or _"));
+        }
+        if self.http.token.as_deref().is_some_and(|t| t.len() < 16) {
+            return Err(bad("http.token", "(hidden)".into(), "at least 16 characters"));
+        }
+        check("http.body_limit_bytes", self.http.body_limit_bytes as f64, 1024.0, 64.0 * 1024.0 * 1024.0)?;
+        check("control.rate_hz", self.control.rate_hz, 10.0, 5000.0)?;
+        self.control.gains.validate().map_err(|e| bad(&format!("control.gains.{}", e.name), e.value.to_string(), e.allowed))?;
+        for (i, v) in self.control.initial_estimate_nm.iter().enumerate() {
+            check(&format!("control.initial_estimate_nm[{i}]"), *v, -1e4, 1e4)?;
+        }
+        self.vehicle.validate().map_err(|e| bad(&format!("vehicle.{}", e.name), e.value.to_string(), e.allowed))?;
+        let l = &self.limits;
+        check("limits.max_wheel_torque_nm", l.max_wheel_torque_nm, 1e-3, 1e5)?;
+        check("limits.max_torque_slew_nm_per_s", l.max_torque_slew_nm_per_s, 1e-3, 1e7)?;
+        check("limits.state_timeout_s", l.state_timeout_s, 1e-3, 10.0)?;
+        check("limits.max_start_offset_m", l.max_start_offset_m, 0.0, 1e4)?;
+        l.teleop.validate().map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
+        match &self.backend {
+            BackendConfig::Sim(s) => {
+                check("backend.rate_hz", s.rate_hz, 50.0, 20_000.0)?;
+                for (i, v) in s.tau_d_nm.iter().enumerate() {
+                    check(&format!("backend.tau_d_nm[{i}]"), *v, -1e4, 1e4)?;
+                }
+                check("backend.x_m", s.x_m, -1e6, 1e6)?;
+                check("backend.y_m", s.y_m, -1e6, 1e6)?;
+                check("backend.theta_rad", s.theta_rad, -1e3, 1e3)?;
+                check("backend.brake_time_constant_s", s.brake_time_constant_s, 1e-3, 10.0)?;
+                match (s.step_time_s, s.step_tau_d_nm) {
+                    (None, None) => {}
+                    (Some(t), Some(after)) => {
+                        check("backend.step_time_s", t, 0.0, 1e6)?;
+                        for (i, v) in after.iter().enumerate() {
+                            check(&format!("backend.step_tau_d_nm[{i}]"), *v, -1e4, 1e4)?;
+                        }
+                    }
+                    _ => return Err(bad("backend.step_time_s", "(one of two)".into(), "given together with backend.step_tau_d_nm")),
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,12 @@
+//! `ugv-gateway`: the rover gateway. Trajectories arrive over HTTP; a dedicated control
+//! thread runs the dual-loop adaptive law of `ugv-control` on the newest state of a vehicle
+//! back end; a supervisor limits, watches and latches; telemetry fans out to subscribers.
+//! This crate is the only place that wires the parts together.
+
+pub mod api_error;
+pub mod config;
+pub mod handoff;
+pub mod http;
+pub mod runtime;
+pub mod supervisor;
+pub mod telemetry;

@@ -1,0 +1,107 @@
+//! `ugv-gateway [--config FILE] [--check-config FILE]`: starts the gateway (by default on
+//! `configs/sim.toml`, the embedded simulator) or only validates a configuration file.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+
+use anyhow::Context;
+use clap::Parser;
+use ugv_control::{ControlLaw, Disturbance, State};
+use ugv_embedded_sim::{EmbeddedSim, SimSettings};
+use ugv_gateway::config::{BackendConfig, Config};
+use ugv_gateway::handoff::Shared;
+use ugv_gateway::{http, runtime, telemetry};
+use ugv_planner::Bounds;
+
+#[derive(Parser)]
+#[command(version, about = "The rover gateway: trajectories in, dual-loop adaptive control, torques out")]
+struct Cli {
+    /// Configuration file.
+    #[arg(long, default_value = "configs/sim.toml")]
+    config: PathBuf,
+    /// Validate this configuration file and exit (0 when valid).
+    #[arg(long, value_name = "FILE", conflicts_with = "config")]
+    check_config: Option<PathBuf>,
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    if let Some(path) = cli.check_config {
+        Config::load(&path)?;
+        println!("{}: ok", path.display());
+        return Ok(());
+    }
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
+        )
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
+        .init();
+    let config = Config::load(&cli.config)?;
+    tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(serve(config))
+}
+
+async fn serve(config: Config) -> anyhow::Result<()> {
+    let BackendConfig::Sim(sim) = config.backend;
+    let disturbance = Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
+    let (backend, _handle) = EmbeddedSim::start(SimSettings {
+        vehicle: config.vehicle,
+        disturbance,
+        initial: State { x: sim.x_m, y: sim.y_m, theta: sim.theta_rad, v: 0.0, omega: 0.0 },
+        rate_hz: sim.rate_hz,
+        brake_time_constant_s: sim.brake_time_constant_s,
+    });
+    let shared = Shared::new();
+    let l = &config.limits;
+    let settings = runtime::Settings {
+        rate_hz: config.control.rate_hz,
+        law: ControlLaw::new(config.vehicle, config.control.gains, config.control.law)?,
+        initial_estimate: config.control.initial_estimate_nm,
+        max_wheel_torque_nm: l.max_wheel_torque_nm,
+        max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
+        state_timeout_s: l.state_timeout_s,
+        teleop: l.teleop,
+    };
+    let control = runtime::spawn(Box::new(backend), settings, shared.clone()).context("starting the control thread")?;
+    let hub = telemetry::spawn(shared.clone());
+    let app = http::App::new(shared.clone(), hub, config.http.token.clone(), Bounds::default(), l.max_start_offset_m);
+    let listener = tokio::net::TcpListener::bind(config.http.bind)
+        .await
+        .with_context(|| format!("binding {}", config.http.bind))?;
+    let addr = listener.local_addr()?;
+    tracing::info!(
+        robot_id = %config.robot_id,
+        backend = "sim",
+        law = config.control.law.name(),
+        rate_hz = config.control.rate_hz,
+        "gateway up: HTTP on http://{addr}, Zenoh key prefix ugv/{}/ (Zenoh not built yet)",
+        config.robot_id
+    );
+    let router = http::router(app, config.http.body_limit_bytes, config.http.cors_any_origin);
+    axum::serve(listener, router).with_graceful_shutdown(shutdown_signal()).await?;
+    tracing::info!("shutting down: zero torque, disarm");
+    shared.running.store(false, Ordering::Release);
+    let _ = tokio::task::spawn_blocking(move || control.join()).await;
+    drop(Arc::clone(&shared));
+    tracing::info!("stopped");
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending::<()>().await,
+        }
+    };
+    tokio::select! {
+        () = ctrl_c => {},
+        () = term => {},
+    }
+}

@@ -1,0 +1,405 @@
+//! The control thread: one tick of CONTROL.md per period (default 500 Hz) on a dedicated OS
+//! thread. Each tick takes the newest state from the back end (dt from its timestamps), the
+//! reference from the active source (held pose, planned trajectory, teleop stream or a
+//! controlled stop), runs the dual-loop law, passes the torque through the supervisor and
+//! hands it to the back end. No allocation, lock or await in the steady-state tick: inputs
+//! arrive through lock-free queues, telemetry leaves through drop-oldest ones, and replaced
+//! plans are handed back to be freed elsewhere.
+
+use std::collections::VecDeque;
+use std::sync::Arc;
+use std::sync::atomic::Ordering;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use ugv_backend::Backend;
+use ugv_control::reference::{Inputs, Pose, Sample};
+use ugv_control::{ControlLaw, Controller, Output, State, Vehicle};
+use ugv_planner::path::Ending;
+use ugv_planner::{Plan, Teleop, TeleopLimits};
+
+use crate::handoff::{JITTER_BUCKETS_S, Request, Shared, Telemetry, TickStats};
+use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
+
+/// Most trajectories waiting behind the active one.
+pub const QUEUE_CAPACITY: usize = 16;
+
+/// What the control thread needs to run.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    /// Tick rate, Hz.
+    pub rate_hz: f64,
+    /// The control law.
+    pub law: ControlLaw,
+    /// Initial adaptive states, N·m.
+    pub initial_estimate: [f64; 2],
+    /// Per-wheel torque limit, N·m.
+    pub max_wheel_torque_nm: f64,
+    /// Per-wheel slew limit, N·m/s.
+    pub max_torque_slew_nm_per_s: f64,
+    /// State staleness timeout, s.
+    pub state_timeout_s: f64,
+    /// Teleop limits, also the controlled stop's deceleration.
+    pub teleop: TeleopLimits,
+}
+
+/// Where the reference comes from.
+enum Source {
+    /// Hold a pose, at rest.
+    Hold(Pose),
+    /// A planned trajectory, started at `t0` (None until the drives are on).
+    Plan { id: u64, plan: Arc<Plan>, t0: Option<Instant> },
+    /// The live teleop stream.
+    Teleop(Teleop),
+    /// Braking to rest from where the reference was.
+    Stopping(Teleop),
+}
+
+/// The control loop: its state between ticks. [`spawn`] runs it on its own thread; tests
+/// may drive [`ControlLoop::tick`] themselves.
+pub struct ControlLoop {
+    backend: Box<dyn Backend>,
+    settings: Settings,
+    controller: Controller,
+    supervisor: Supervisor,
+    limiter: TorqueLimiter,
+    source: Source,
+    queue: VecDeque<(u64, Arc<Plan>)>,
+    shared: Arc<Shared>,
+    stats: TickStats,
+    start: Instant,
+    last_tick: Option<Instant>,
+    last_stamp: Option<Instant>,
+    state: State,
+    have_state: bool,
+    reference: Sample,
+    output: Output,
+}
+
+/// Starts the control thread.
+pub fn spawn(backend: Box<dyn Backend>, settings: Settings, shared: Arc<Shared>) -> std::io::Result<JoinHandle<()>> {
+    std::thread::Builder::new().name("control".into()).spawn(move || {
+        let mut l = ControlLoop::new(backend, settings, shared);
+        l.run();
+    })
+}
+
+fn seconds(a: Instant, b: Instant) -> f64 {
+    a.saturating_duration_since(b).as_secs_f64()
+}
+
+impl ControlLoop {
+    /// A loop over `backend`, taking requests from and publishing to `shared`.
+    pub fn new(backend: Box<dyn Backend>, settings: Settings, shared: Arc<Shared>) -> Self {
+        ControlLoop {
+            backend,
+            controller: Controller::new(settings.law, settings.initial_estimate),
+            supervisor: Supervisor::default(),
+            limiter: TorqueLimiter::new(settings.max_wheel_torque_nm, settings.max_torque_slew_nm_per_s),
+            source: Source::Hold(Pose::default()),
+            queue: VecDeque::with_capacity(QUEUE_CAPACITY),
+            shared,
+            stats: TickStats::default(),
+            start: Instant::now(),
+            last_tick: None,
+            last_stamp: None,
+            state: State::default(),
+            have_state: false,
+            reference: Sample::default(),
+            output: Output::default(),
+            settings,
+        }
+    }
+
+    fn run(&mut self) {
+        let period = Duration::from_secs_f64(1.0 / self.settings.rate_hz);
+        let mut next = Instant::now();
+        while self.shared.running.load(Ordering::Acquire) {
+            let now = Instant::now();
+            self.tick(now);
+            self.stats.compute_s = seconds(Instant::now(), now);
+            next += period;
+            let after = Instant::now();
+            if next > after {
+                std::thread::sleep(next - after);
+            } else {
+                // Missed a deadline: skip the lost ticks rather than bursting to catch up.
+                self.stats.overruns += 1;
+                next = after;
+            }
+        }
+        self.limiter.zero();
+        self.backend.command(self.limiter.zero());
+        self.backend.disarm();
+        if self.supervisor.mode().driving() {
+            let t = self.supervisor.disarm().ok().map(|t| Transition { reason: Reason::Shutdown, ..t });
+            self.publish(t);
+        }
+        self.push_telemetry(Instant::now());
+    }
+
+    fn publish(&self, t: Option<Transition>) {
+        if let Some(t) = t {
+            let _ = self.shared.transitions.force_push(t);
+        }
+    }
+
+    fn retire(&self, plan: Arc<Plan>) {
+        // If the queue is full the plan is freed here: rare, and only on a replacement.
+        let _ = self.shared.retired.push(plan);
+    }
+
+    fn current_pose(&self) -> Pose {
+        Pose { x: self.state.x, y: self.state.y, theta: self.state.theta }
+    }
+
+    fn zero_and_disarm(&mut self) {
+        self.backend.command(self.limiter.zero());
+        self.backend.disarm();
+        self.release_source();
+    }
+
+    /// Drops the active source and the queue (their plans go back to be freed).
+    fn release_source(&mut self) {
+        let hold = Source::Hold(self.current_pose());
+        if let Source::Plan { plan, .. } = std::mem::replace(&mut self.source, hold) {
+            self.retire(plan);
+        }
+        while let Some((_, plan)) = self.queue.pop_front() {
+            self.retire(plan);
+        }
+    }
+
+    fn fault(&mut self, reason: Reason, kind: Option<ugv_backend::FaultKind>) {
+        let t = self.supervisor.fault(reason, kind);
+        if t.is_some() {
+            self.zero_and_disarm();
+        }
+        self.publish(t);
+    }
+
+    fn handle(&mut self, request: Request, now: Instant) {
+        match request {
+            Request::Arm(reply) => {
+                let result = self.supervisor.arm();
+                if let Ok(t) = result {
+                    self.publish(Some(t));
+                    if let Err(f) = self.backend.arm() {
+                        self.fault(Reason::Backend, Some(f.kind));
+                    } else if let Source::Plan { t0, .. } = &mut self.source {
+                        *t0 = Some(now);
+                        let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
+                        self.publish(t);
+                    } else {
+                        self.source = Source::Hold(self.current_pose());
+                    }
+                }
+                let _ = reply.send(result.map(|_| self.supervisor.mode()));
+            }
+            Request::Disarm(reply) => {
+                let result = self.supervisor.disarm();
+                if result.is_ok() {
+                    self.zero_and_disarm();
+                }
+                self.publish(result.ok());
+                let _ = reply.send(result.map(|t| t.to));
+            }
+            Request::EStop(reply) => {
+                let t = self.supervisor.estop();
+                self.zero_and_disarm();
+                self.publish(Some(t));
+                let _ = reply.send(Ok(t.to));
+            }
+            Request::Reset(reply) => {
+                let result = self.supervisor.reset();
+                if result.is_ok() {
+                    self.controller = Controller::new(self.settings.law, self.settings.initial_estimate);
+                    self.source = Source::Hold(self.current_pose());
+                }
+                self.publish(result.ok());
+                let _ = reply.send(result.map(|t| t.to));
+            }
+            Request::Submit { id, plan, queue } => {
+                let busy = matches!(self.source, Source::Plan { .. } | Source::Teleop(_));
+                if queue && busy && self.queue.len() < QUEUE_CAPACITY {
+                    self.queue.push_back((id, plan));
+                } else {
+                    self.release_source();
+                    let driving = self.supervisor.mode().driving();
+                    self.source = Source::Plan { id, plan, t0: driving.then_some(now) };
+                    let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
+                    self.publish(t);
+                }
+            }
+            Request::Stop => self.begin_stop(),
+        }
+    }
+
+    fn begin_stop(&mut self) {
+        let r = self.reference;
+        let t = seconds(Instant::now(), self.start);
+        self.release_source();
+        if self.supervisor.mode().driving() {
+            self.source =
+                Source::Stopping(Teleop::stopping(r.pose, r.inputs.v, r.inputs.omega, t, self.settings.teleop));
+        }
+    }
+
+    /// The reference for this tick, advancing the active source; `tick_dt` is the tick's
+    /// own period (teleop integrates in real time).
+    fn reference(&mut self, now: Instant, tick_dt: f64) -> Sample {
+        loop {
+            match &mut self.source {
+                Source::Hold(p) => return Sample { pose: *p, inputs: Inputs::default() },
+                Source::Plan { plan, t0, .. } => {
+                    let Some(t0) = *t0 else { return plan.sample(0.0) };
+                    let t = seconds(now, t0);
+                    let looped = matches!(plan.as_ref(), Plan::Path(p) if matches!(p.ending(), Ending::Loop { .. }));
+                    if looped || t <= plan.duration() {
+                        return plan.sample(t);
+                    }
+                    let end = plan.sample(t);
+                    let continues = matches!(plan.as_ref(), Plan::Path(p) if p.ending() == Ending::Continue);
+                    if let Some((id, next)) = self.queue.pop_front() {
+                        self.replace_source(Source::Plan { id, plan: next, t0: Some(now) });
+                    } else if continues {
+                        let tt = seconds(now, self.start);
+                        let stop = Teleop::stopping(end.pose, end.inputs.v, end.inputs.omega, tt, self.settings.teleop);
+                        self.replace_source(Source::Stopping(stop));
+                    } else {
+                        self.replace_source(Source::Hold(end.pose));
+                        let t = self.supervisor.follow(Mode::Finished, Reason::TrajectoryFinished);
+                        self.publish(t);
+                    }
+                }
+                Source::Teleop(tp) | Source::Stopping(tp) => {
+                    tp.advance(tick_dt);
+                    let s = tp.sample();
+                    if tp.stopped() {
+                        self.replace_source(Source::Hold(s.pose));
+                        let t = self.supervisor.follow(Mode::Armed, Reason::Stopped);
+                        self.publish(t);
+                    }
+                    return s;
+                }
+            }
+        }
+    }
+
+    fn replace_source(&mut self, next: Source) {
+        if let Source::Plan { plan, .. } = std::mem::replace(&mut self.source, next) {
+            self.retire(plan);
+        }
+    }
+
+    fn take_teleop(&mut self, now: Instant) {
+        while let Some(msg) = self.shared.teleop.pop() {
+            if !self.supervisor.mode().driving() {
+                continue;
+            }
+            let at = seconds(msg.at, self.start);
+            if !matches!(self.source, Source::Teleop(_)) {
+                let t = seconds(now, self.start);
+                self.release_source();
+                self.source = Source::Teleop(Teleop::new(self.current_pose(), t, self.settings.teleop));
+                let tr = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
+                self.publish(tr);
+            }
+            if let Source::Teleop(tp) = &mut self.source {
+                // Non-finite setpoints were rejected by the API; a refusal here changes nothing.
+                let _ = tp.setpoint(at, msg.setpoint);
+            }
+        }
+    }
+
+    /// One control tick at time `now`.
+    pub fn tick(&mut self, now: Instant) {
+        let tick_dt = self.last_tick.map_or(0.0, |last| seconds(now, last));
+        self.last_tick = Some(now);
+        self.stats.ticks += 1;
+        if self.stats.ticks > 1 {
+            let jitter = (tick_dt - 1.0 / self.settings.rate_hz).abs();
+            self.stats.period_s = tick_dt;
+            self.stats.max_jitter_s = self.stats.max_jitter_s.max(jitter);
+            let bucket = JITTER_BUCKETS_S.iter().position(|&b| jitter <= b).unwrap_or(JITTER_BUCKETS_S.len() - 1);
+            self.stats.jitter_histogram[bucket] += 1;
+        }
+
+        while let Some(r) = self.shared.inbox.pop() {
+            self.handle(r, now);
+        }
+        self.take_teleop(now);
+
+        // State: fresh, finite, from a healthy back end.
+        let mut dt = 0.0;
+        match self.backend.latest_state() {
+            Some(sample) => {
+                if !sample.state.is_finite() {
+                    self.fault(Reason::NotFinite, None);
+                } else {
+                    if let Some(last) = self.last_stamp {
+                        dt = seconds(sample.stamp, last);
+                    }
+                    self.last_stamp = Some(sample.stamp);
+                    self.state = sample.state;
+                    self.have_state = true;
+                }
+                if seconds(now, sample.stamp) > self.settings.state_timeout_s {
+                    self.fault(Reason::StaleState, None);
+                }
+            }
+            None if seconds(now, self.start) > self.settings.state_timeout_s => {
+                self.fault(Reason::StaleState, None);
+            }
+            None => {}
+        }
+        if let Some(f) = self.backend.fault().filter(|f| f.fatal) {
+            self.fault(Reason::Backend, Some(f.kind));
+        }
+
+        self.reference = self.reference(now, tick_dt);
+        let torque = if self.supervisor.mode().driving() && self.have_state {
+            let out = self.controller.tick(&self.state, &self.reference, dt);
+            if out.is_finite() {
+                self.output = out;
+                self.limiter.apply(Vehicle::wheel_torques(out.tau), tick_dt)
+            } else {
+                self.fault(Reason::NotFinite, None);
+                self.limiter.zero()
+            }
+        } else {
+            self.output = Output::default();
+            self.limiter.zero()
+        };
+        self.backend.command(torque);
+        self.push_telemetry(now);
+    }
+
+    fn push_telemetry(&self, now: Instant) {
+        let (id, elapsed, index) = match &self.source {
+            Source::Plan { id, plan, t0 } => {
+                let e = t0.map_or(0.0, |t0| seconds(now, t0));
+                (*id, e, plan.waypoint_index(e))
+            }
+            _ => (0, 0.0, 0),
+        };
+        let _ = self.shared.telemetry.force_push(Telemetry {
+            seq: self.stats.ticks,
+            t_s: seconds(now, self.start),
+            mode: self.supervisor.mode(),
+            state: self.state,
+            reference: self.reference,
+            output: self.output,
+            torque: self.limiter_last(),
+            trajectory_id: id,
+            queued: self.queue.len(),
+            trajectory_elapsed_s: elapsed,
+            waypoint_index: index,
+            stats: self.stats,
+        });
+    }
+
+    fn limiter_last(&self) -> ugv_control::WheelTorques {
+        self.limiter.last()
+    }
+}

@@ -1,0 +1,229 @@
+//! The async side of telemetry: a task drains the control thread's drop-oldest queues,
+//! keeps the newest tick for `GET /v1/state`, fans ticks and mode transitions out to
+//! subscribers (a slow subscriber only loses its own oldest messages), logs every
+//! transition, counts faults for `/metrics`, and frees the plans the tick let go of.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+use serde::Serialize;
+use tokio::sync::{broadcast, watch};
+
+use crate::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
+use crate::supervisor::{Mode, Reason, Transition};
+
+/// The state of the rover as the API reports it (`GET /v1/state`, the SSE stream).
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+pub struct StateReport {
+    /// Tick number.
+    pub seq: u64,
+    /// Seconds since the gateway started.
+    pub t_s: f64,
+    /// Supervisor mode.
+    pub mode: Mode,
+    /// Position east, m.
+    pub x_m: f64,
+    /// Position north, m.
+    pub y_m: f64,
+    /// Heading, rad (continuous).
+    pub theta_rad: f64,
+    /// Speed, m/s.
+    pub v_mps: f64,
+    /// Yaw rate, rad/s.
+    pub omega_radps: f64,
+    /// Reference pose and inputs.
+    pub xr_m: f64,
+    /// Reference north, m.
+    pub yr_m: f64,
+    /// Reference heading, rad.
+    pub thetar_rad: f64,
+    /// Reference speed, m/s.
+    pub vr_mps: f64,
+    /// Reference yaw rate, rad/s.
+    pub omegar_radps: f64,
+    /// Along-track error xe, m.
+    pub xe_m: f64,
+    /// Cross-track error ye, m.
+    pub ye_m: f64,
+    /// Heading error θe, rad.
+    pub thetae_rad: f64,
+    /// Speed error ve, m/s.
+    pub ve_mps: f64,
+    /// Yaw-rate error ωe, rad/s.
+    pub omegae_radps: f64,
+    /// Estimates of (τd1, τd2), N·m.
+    pub estimate_nm: [f64; 2],
+    /// Right and left wheel torque sent, N·m.
+    pub torque_nm: [f64; 2],
+    /// Active trajectory id (0: none).
+    pub trajectory_id: u64,
+    /// Seconds into it.
+    pub trajectory_elapsed_s: f64,
+    /// Waypoint being approached.
+    pub waypoint_index: usize,
+    /// Trajectories queued behind it.
+    pub queued: usize,
+    /// Control ticks so far.
+    pub ticks: u64,
+    /// Ticks that overran their period.
+    pub overruns: u64,
+    /// Last tick period, s.
+    pub period_s: f64,
+    /// Largest period jitter so far, s.
+    pub max_jitter_s: f64,
+    /// Last tick's compute time, s.
+    pub compute_s: f64,
+}
+
+impl From<&Telemetry> for StateReport {
+    fn from(t: &Telemetry) -> Self {
+        let (s, r, o) = (&t.state, &t.reference, &t.output);
+        StateReport {
+            seq: t.seq,
+            t_s: t.t_s,
+            mode: t.mode,
+            x_m: s.x,
+            y_m: s.y,
+            theta_rad: s.theta,
+            v_mps: s.v,
+            omega_radps: s.omega,
+            xr_m: r.pose.x,
+            yr_m: r.pose.y,
+            thetar_rad: r.pose.theta,
+            vr_mps: r.inputs.v,
+            omegar_radps: r.inputs.omega,
+            xe_m: o.kinematic.xe,
+            ye_m: o.kinematic.ye,
+            thetae_rad: o.kinematic.theta_e,
+            ve_mps: o.ve,
+            omegae_radps: o.omega_e,
+            estimate_nm: o.estimate,
+            torque_nm: [t.torque.right, t.torque.left],
+            trajectory_id: t.trajectory_id,
+            trajectory_elapsed_s: t.trajectory_elapsed_s,
+            waypoint_index: t.waypoint_index,
+            queued: t.queued,
+            ticks: t.stats.ticks,
+            overruns: t.stats.overruns,
+            period_s: t.stats.period_s,
+            max_jitter_s: t.stats.max_jitter_s,
+            compute_s: t.stats.compute_s,
+        }
+    }
+}
+
+/// Fault counters by reason, for `/metrics`.
+#[derive(Debug, Default)]
+pub struct FaultCounts {
+    stale_state: AtomicU64,
+    not_finite: AtomicU64,
+    backend: AtomicU64,
+    estop: AtomicU64,
+}
+
+/// What the drain task offers the rest of the gateway.
+#[derive(Clone)]
+pub struct Hub {
+    /// The newest tick.
+    pub latest: watch::Receiver<Option<Telemetry>>,
+    /// Every tick.
+    pub ticks: broadcast::Sender<Telemetry>,
+    /// Every mode transition.
+    pub transitions: broadcast::Sender<Transition>,
+    /// Fault counters.
+    pub faults: Arc<FaultCounts>,
+}
+
+/// Starts the drain task.
+pub fn spawn(shared: Arc<Shared>) -> Hub {
+    let (latest_tx, latest) = watch::channel(None);
+    let (ticks, _) = broadcast::channel(1024);
+    let (transitions, _) = broadcast::channel(256);
+    let faults = Arc::new(FaultCounts::default());
+    let hub = Hub { latest, ticks: ticks.clone(), transitions: transitions.clone(), faults: faults.clone() };
+    tokio::spawn(async move {
+        let mut interval = tokio::time::interval(Duration::from_millis(2));
+        interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+        loop {
+            interval.tick().await;
+            while let Some(t) = shared.transitions.pop() {
+                let counter = match t.reason {
+                    Reason::StaleState => Some(&faults.stale_state),
+                    Reason::NotFinite => Some(&faults.not_finite),
+                    Reason::Backend => Some(&faults.backend),
+                    Reason::EStop => Some(&faults.estop),
+                    _ => None,
+                };
+                if let Some(c) = counter {
+                    c.fetch_add(1, Ordering::Relaxed);
+                    tracing::warn!(from = ?t.from, to = ?t.to, reason = ?t.reason, fault = ?t.fault, "mode change");
+                } else {
+                    tracing::info!(from = ?t.from, to = ?t.to, reason = ?t.reason, "mode change");
+                }
+                let _ = transitions.send(t);
+            }
+            let mut newest = None;
+            while let Some(t) = shared.telemetry.pop() {
+                let _ = ticks.send(t);
+                newest = Some(t);
+            }
+            if newest.is_some() {
+                latest_tx.send_replace(newest);
+            }
+            while shared.retired.pop().is_some() {}
+            if latest_tx.is_closed() && ticks.receiver_count() == 0 && !shared.running.load(Ordering::Acquire) {
+                break;
+            }
+        }
+    });
+    hub
+}
+
+/// The Prometheus text exposition of the newest tick and the counters.
+pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let mut gauge = |name: &str, help: &str, v: f64| {
+        let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} gauge\n{name} {v}");
+    };
+    if let Some(t) = t {
+        gauge("ugv_mode", "Supervisor mode (0 disarmed, 1 armed, 2 tracking, 3 finished, 4 fault, 5 estopped)", t.mode.code() as f64);
+        gauge("ugv_tick_period_seconds", "Last control tick period", t.stats.period_s);
+        gauge("ugv_tick_compute_seconds", "Compute time of the last tick", t.stats.compute_s);
+        gauge("ugv_tick_jitter_max_seconds", "Largest period jitter so far", t.stats.max_jitter_s);
+        let k = &t.output.kinematic;
+        gauge("ugv_tracking_error_xe_meters", "Along-track error", k.xe);
+        gauge("ugv_tracking_error_ye_meters", "Cross-track error", k.ye);
+        gauge("ugv_tracking_error_thetae_radians", "Heading error", k.theta_e);
+        gauge("ugv_estimate_tau_d1_newton_meters", "Estimate of tau_d1", t.output.estimate[0]);
+        gauge("ugv_estimate_tau_d2_newton_meters", "Estimate of tau_d2", t.output.estimate[1]);
+    }
+    let mut counter = |name: &str, help: &str, labels: &str, v: u64| {
+        let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} counter\n{name}{labels} {v}");
+    };
+    if let Some(t) = t {
+        counter("ugv_ticks_total", "Control ticks run", "", t.stats.ticks);
+        counter("ugv_tick_overruns_total", "Ticks that overran their period", "", t.stats.overruns);
+    }
+    let _ = writeln!(s, "# HELP ugv_faults_total Faults and e-stops latched, by reason\n# TYPE ugv_faults_total counter");
+    for (reason, c) in [
+        ("stale_state", &faults.stale_state),
+        ("not_finite", &faults.not_finite),
+        ("backend", &faults.backend),
+        ("estop", &faults.estop),
+    ] {
+        let _ = writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));
+    }
+    if let Some(t) = t {
+        let _ = writeln!(s, "# HELP ugv_tick_jitter_seconds Period jitter of the control tick\n# TYPE ugv_tick_jitter_seconds histogram");
+        let mut cumulative = 0;
+        for (bound, n) in JITTER_BUCKETS_S.iter().zip(t.stats.jitter_histogram) {
+            cumulative += n;
+            let le = if bound.is_infinite() { "+Inf".to_string() } else { bound.to_string() };
+            let _ = writeln!(s, "ugv_tick_jitter_seconds_bucket{{le=\"{le}\"}} {cumulative}");
+        }
+        let _ = writeln!(s, "ugv_tick_jitter_seconds_count {cumulative}");
+    }
+    s
+}
