@@ -29,7 +29,11 @@ fn check(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value >= lo && value <= hi {
         Ok(())
     } else {
-        Err(ConfigError { field: field.into(), value: value.to_string(), allowed: format!("in [{lo}, {hi}]") })
+        Err(ConfigError {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: format!("in [{lo}, {hi}]"),
+        })
     }
 }
 
@@ -132,8 +136,10 @@ pub struct SimConfig {
 impl Config {
     /// Reads and validates a file; `UGV_API_TOKEN` overrides the token.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let mut config: Config = toml::from_str(&text).with_context(|| format!("in {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let mut config: Config =
+            toml::from_str(&text).with_context(|| format!("in {}", path.display()))?;
         if let Ok(token) = std::env::var(TOKEN_ENV) {
             config.http.token = Some(token);
         }
@@ -151,24 +157,39 @@ impl Config {
         if self.robot_id.is_empty()
             || !self.robot_id.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
         {
-            return Err(bad("robot_id", format!("{:?}", self.robot_id), "non-empty ASCII letters, digits, - or _"));
+            return Err(bad(
+                "robot_id",
+                format!("{:?}", self.robot_id),
+                "non-empty ASCII letters, digits, - or _",
+            ));
         }
         if self.http.token.as_deref().is_some_and(|t| t.len() < 16) {
             return Err(bad("http.token", "(hidden)".into(), "at least 16 characters"));
         }
-        check("http.body_limit_bytes", self.http.body_limit_bytes as f64, 1024.0, 64.0 * 1024.0 * 1024.0)?;
+        check(
+            "http.body_limit_bytes",
+            self.http.body_limit_bytes as f64,
+            1024.0,
+            64.0 * 1024.0 * 1024.0,
+        )?;
         check("control.rate_hz", self.control.rate_hz, 10.0, 5000.0)?;
-        self.control.gains.validate().map_err(|e| bad(&format!("control.gains.{}", e.name), e.value.to_string(), e.allowed))?;
+        self.control.gains.validate().map_err(|e| {
+            bad(&format!("control.gains.{}", e.name), e.value.to_string(), e.allowed)
+        })?;
         for (i, v) in self.control.initial_estimate_nm.iter().enumerate() {
             check(&format!("control.initial_estimate_nm[{i}]"), *v, -1e4, 1e4)?;
         }
-        self.vehicle.validate().map_err(|e| bad(&format!("vehicle.{}", e.name), e.value.to_string(), e.allowed))?;
+        self.vehicle
+            .validate()
+            .map_err(|e| bad(&format!("vehicle.{}", e.name), e.value.to_string(), e.allowed))?;
         let l = &self.limits;
         check("limits.max_wheel_torque_nm", l.max_wheel_torque_nm, 1e-3, 1e5)?;
         check("limits.max_torque_slew_nm_per_s", l.max_torque_slew_nm_per_s, 1e-3, 1e7)?;
         check("limits.state_timeout_s", l.state_timeout_s, 1e-3, 10.0)?;
         check("limits.max_start_offset_m", l.max_start_offset_m, 0.0, 1e4)?;
-        l.teleop.validate().map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
+        l.teleop
+            .validate()
+            .map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
         match &self.backend {
             BackendConfig::Sim(s) => {
                 check("backend.rate_hz", s.rate_hz, 50.0, 20_000.0)?;
@@ -187,7 +208,13 @@ impl Config {
                             check(&format!("backend.step_tau_d_nm[{i}]"), *v, -1e4, 1e4)?;
                         }
                     }
-                    _ => return Err(bad("backend.step_time_s", "(one of two)".into(), "given together with backend.step_tau_d_nm")),
+                    _ => {
+                        return Err(bad(
+                            "backend.step_time_s",
+                            "(one of two)".into(),
+                            "given together with backend.step_tau_d_nm",
+                        ));
+                    }
                 }
             }
         }

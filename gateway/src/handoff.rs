@@ -67,7 +67,8 @@ pub struct TickStats {
 }
 
 /// Upper bounds of the jitter histogram buckets, s (the last one is +∞).
-pub const JITTER_BUCKETS_S: [f64; 9] = [1e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, f64::INFINITY];
+pub const JITTER_BUCKETS_S: [f64; 9] =
+    [1e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, f64::INFINITY];
 
 /// A copy of one tick, for every consumer of telemetry.
 #[derive(Debug, Clone, Copy)]

@@ -45,7 +45,13 @@ pub struct App {
 
 impl App {
     /// The handlers' shared state.
-    pub fn new(shared: Arc<Shared>, hub: Hub, token: Option<String>, bounds: Bounds, max_start_offset_m: f64) -> Arc<Self> {
+    pub fn new(
+        shared: Arc<Shared>,
+        hub: Hub,
+        token: Option<String>,
+        bounds: Bounds,
+        max_start_offset_m: f64,
+    ) -> Arc<Self> {
         Arc::new(App {
             shared,
             hub,
@@ -159,8 +165,14 @@ fn authorize(app: &App, headers: &HeaderMap, query_token: Option<&str>) -> Resul
         .or(query_token);
     match given {
         Some(g) if constant_time_eq(g.as_bytes(), token.as_bytes()) => Ok(()),
-        Some(_) => Err(ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "wrong bearer token")),
-        None => Err(ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "this endpoint needs `Authorization: Bearer <token>`")),
+        Some(_) => {
+            Err(ApiError::new(StatusCode::UNAUTHORIZED, "unauthorized", "wrong bearer token"))
+        }
+        None => Err(ApiError::new(
+            StatusCode::UNAUTHORIZED,
+            "unauthorized",
+            "this endpoint needs `Authorization: Bearer <token>`",
+        )),
     }
 }
 
@@ -168,31 +180,88 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
-/// A JSON body: 413 when too large, 415 when not JSON, 400 when malformed, 422 (naming the
-/// field) when it does not fit the schema.
-fn json_body<T: serde::de::DeserializeOwned>(headers: &HeaderMap, body: Result<Bytes, BytesRejection>) -> Result<T, ApiError> {
+/// A JSON body: 413 when too large, 415 when not JSON, 400 when malformed.
+fn json_body(
+    headers: &HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<serde_json::Value, ApiError> {
     let bytes = body.map_err(|e| {
         let status = e.status();
-        let code = if status == StatusCode::PAYLOAD_TOO_LARGE { "body_too_large" } else { "bad_body" };
+        let code =
+            if status == StatusCode::PAYLOAD_TOO_LARGE { "body_too_large" } else { "bad_body" };
         ApiError::new(status, code, e.body_text())
     })?;
-    let json = headers
-        .get(header::CONTENT_TYPE)
-        .and_then(|v| v.to_str().ok())
-        .is_some_and(|v| v.split(';').next().is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json")));
+    let json = headers.get(header::CONTENT_TYPE).and_then(|v| v.to_str().ok()).is_some_and(|v| {
+        v.split(';').next().is_some_and(|m| m.trim().eq_ignore_ascii_case("application/json"))
+    });
     if !json {
-        return Err(ApiError::new(StatusCode::UNSUPPORTED_MEDIA_TYPE, "unsupported_media_type", "send `Content-Type: application/json`"));
+        return Err(ApiError::new(
+            StatusCode::UNSUPPORTED_MEDIA_TYPE,
+            "unsupported_media_type",
+            "send `Content-Type: application/json`",
+        ));
     }
-    let de = &mut serde_json::Deserializer::from_slice(&bytes);
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let field = e.path().to_string();
-        let inner = e.into_inner();
-        let (status, code) = match inner.classify() {
-            serde_json::error::Category::Data => (StatusCode::UNPROCESSABLE_ENTITY, "invalid_request"),
-            _ => (StatusCode::BAD_REQUEST, "malformed_json"),
+    serde_json::from_slice(&bytes)
+        .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", e.to_string()))
+}
+
+/// `value` as a `T`, or 422 naming the field that does not fit.
+fn from_value<T: serde::de::DeserializeOwned>(
+    value: serde_json::Value,
+    prefix: &str,
+) -> Result<T, ApiError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let field = match (prefix, path.as_str()) {
+            (p, ".") => p.to_string(),
+            ("", rest) => rest.to_string(),
+            (p, rest) => format!("{p}.{rest}"),
         };
-        let field = if field == "." { String::new() } else { field };
-        ApiError::new(status, code, inner.to_string()).with_field(field)
+        ApiError::new(
+            StatusCode::UNPROCESSABLE_ENTITY,
+            "invalid_request",
+            e.into_inner().to_string(),
+        )
+        .with_field(field)
+    })
+}
+
+/// A trajectory request: the variant is chosen by `kind` first, so that a schema error can
+/// name its field (serde loses the path inside internally tagged enums).
+fn trajectory_request(mut value: serde_json::Value) -> Result<TrajectoryRequest, ApiError> {
+    let kind = value
+        .as_object_mut()
+        .ok_or_else(|| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_request",
+                "expected a JSON object",
+            )
+        })?
+        .remove("kind")
+        .ok_or_else(|| {
+            ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_request",
+                "missing field `kind`",
+            )
+            .with_field("kind")
+        })?;
+    Ok(match kind.as_str() {
+        Some("waypoints") => TrajectoryRequest::Waypoints(from_value(value, "")?),
+        Some("timed_poses") => TrajectoryRequest::TimedPoses(from_value(value, "")?),
+        Some("primitive") => TrajectoryRequest::Primitive(from_value(value, "")?),
+        Some("unicycle") => TrajectoryRequest::Unicycle(from_value(value, "")?),
+        _ => {
+            return Err(ApiError::new(
+                StatusCode::UNPROCESSABLE_ENTITY,
+                "invalid_request",
+                format!(
+                    "kind = {kind}: expected one of waypoints, timed_poses, primitive, unicycle"
+                ),
+            )
+            .with_field("kind"));
+        }
     })
 }
 
@@ -206,10 +275,13 @@ fn kind_name(r: &TrajectoryRequest) -> &'static str {
 }
 
 fn enqueue(app: &App, r: Request) -> Result<(), ApiError> {
-    app.shared
-        .inbox
-        .push(r)
-        .map_err(|_| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "busy", "the control loop's inbox is full; retry"))
+    app.shared.inbox.push(r).map_err(|_| {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "busy",
+            "the control loop's inbox is full; retry",
+        )
+    })
 }
 
 /// Accept a trajectory: plan it and hand it to the control loop.
@@ -224,16 +296,16 @@ async fn submit(
     body: Result<Bytes, BytesRejection>,
 ) -> Result<(StatusCode, Json<TrajectoryInfo>), ApiError> {
     authorize(&app, &headers, None)?;
-    let Query(q) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
-    let request: TrajectoryRequest = json_body(&headers, body)?;
+    let Query(q) =
+        query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let request = trajectory_request(json_body(&headers, body)?)?;
     let latest = *app.hub.latest.borrow();
-    let rover = latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| ugv_control::reference::Pose {
-        x: t.state.x,
-        y: t.state.y,
-        theta: t.state.theta,
-    });
+    let rover = latest
+        .filter(|t| t.stats.ticks > 0 && t.state.is_finite())
+        .map(|t| ugv_control::reference::Pose { x: t.state.x, y: t.state.y, theta: t.state.theta });
     let plan: Plan = ugv_planner::plan(&request, rover, &app.bounds).map_err(|e| {
-        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unplannable", e.detail.clone()).with_field(e.field.clone())
+        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unplannable", e.detail.clone())
+            .with_field(e.field.clone())
     })?;
     let start = plan.start_pose();
     if let Some(r) = rover
@@ -260,9 +332,18 @@ async fn submit(
         length_m: plan.length_m(),
         queued: q.mode == SubmitMode::Queue,
     };
-    enqueue(&app, Request::Submit { id, plan: Arc::new(plan), queue: q.mode == SubmitMode::Queue })?;
+    enqueue(
+        &app,
+        Request::Submit { id, plan: Arc::new(plan), queue: q.mode == SubmitMode::Queue },
+    )?;
     app.plans.lock().await.insert(id, info.clone());
-    tracing::info!(id, kind = info.kind, duration_s = info.duration_s, length_m = info.length_m, "trajectory accepted");
+    tracing::info!(
+        id,
+        kind = info.kind,
+        duration_s = info.duration_s,
+        length_m = info.length_m,
+        "trajectory accepted"
+    );
     Ok((StatusCode::CREATED, Json(info)))
 }
 
@@ -274,7 +355,8 @@ fn no_trajectory() -> ApiError {
 #[utoipa::path(get, path = "/v1/trajectories/current",
     responses((status = 200, body = CurrentTrajectory), (status = 404, body = ErrorBody)))]
 async fn current(State(app): State<Arc<App>>) -> Result<Json<CurrentTrajectory>, ApiError> {
-    let t = (*app.hub.latest.borrow()).filter(|t| t.trajectory_id != 0).ok_or_else(no_trajectory)?;
+    let t =
+        (*app.hub.latest.borrow()).filter(|t| t.trajectory_id != 0).ok_or_else(no_trajectory)?;
     let info = app.plans.lock().await.get(&t.trajectory_id).cloned().ok_or_else(no_trajectory)?;
     Ok(Json(CurrentTrajectory {
         info,
@@ -287,7 +369,10 @@ async fn current(State(app): State<Arc<App>>) -> Result<Json<CurrentTrajectory>,
 /// Controlled stop: brake to rest within the teleop limits and hold.
 #[utoipa::path(delete, path = "/v1/trajectories/current",
     responses((status = 202, body = ModeReply), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)))]
-async fn stop(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<(StatusCode, Json<ModeReply>), ApiError> {
+async fn stop(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<(StatusCode, Json<ModeReply>), ApiError> {
     authorize(&app, &headers, None)?;
     let t = (*app.hub.latest.borrow()).ok_or_else(no_trajectory)?;
     if t.trajectory_id == 0 && t.mode != Mode::Tracking {
@@ -297,14 +382,24 @@ async fn stop(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<(Status
     Ok((StatusCode::ACCEPTED, Json(ModeReply { mode: t.mode })))
 }
 
-async fn mode_request(app: &App, headers: &HeaderMap, make: fn(Reply) -> Request) -> Result<Json<ModeReply>, ApiError> {
+async fn mode_request(
+    app: &App,
+    headers: &HeaderMap,
+    make: fn(Reply) -> Request,
+) -> Result<Json<ModeReply>, ApiError> {
     authorize(app, headers, None)?;
     let (tx, rx) = oneshot::channel();
     enqueue(app, make(tx))?;
     match tokio::time::timeout(Duration::from_secs(2), rx).await {
         Ok(Ok(Ok(mode))) => Ok(Json(ModeReply { mode })),
-        Ok(Ok(Err(refusal))) => Err(ApiError::new(StatusCode::CONFLICT, "refused", refusal.to_string())),
-        _ => Err(ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "control_loop_unresponsive", "the control loop did not answer within 2 s")),
+        Ok(Ok(Err(refusal))) => {
+            Err(ApiError::new(StatusCode::CONFLICT, "refused", refusal.to_string()))
+        }
+        _ => Err(ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "control_loop_unresponsive",
+            "the control loop did not answer within 2 s",
+        )),
     }
 }
 
@@ -316,27 +411,37 @@ async fn arm(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<Json<Mod
 
 /// Disable the drives.
 #[utoipa::path(post, path = "/v1/disarm", responses((status = 200, body = ModeReply), (status = 409, body = ErrorBody)))]
-async fn disarm(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<Json<ModeReply>, ApiError> {
+async fn disarm(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<Json<ModeReply>, ApiError> {
     mode_request(&app, &headers, Request::Disarm).await
 }
 
 /// Latched emergency stop: zero torque at the next tick.
 #[utoipa::path(post, path = "/v1/estop", responses((status = 200, body = ModeReply)))]
-async fn estop(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<Json<ModeReply>, ApiError> {
+async fn estop(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<Json<ModeReply>, ApiError> {
     mode_request(&app, &headers, Request::EStop).await
 }
 
 /// Clear a latched fault or e-stop (to Disarmed).
 #[utoipa::path(post, path = "/v1/reset", responses((status = 200, body = ModeReply), (status = 409, body = ErrorBody)))]
-async fn reset(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<Json<ModeReply>, ApiError> {
+async fn reset(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<Json<ModeReply>, ApiError> {
     mode_request(&app, &headers, Request::Reset).await
 }
 
 /// Pose, velocities, errors, estimates, mode and tick statistics of the newest tick.
 #[utoipa::path(get, path = "/v1/state", responses((status = 200, body = StateReport), (status = 503, body = ErrorBody)))]
 async fn state(State(app): State<Arc<App>>) -> Result<Json<StateReport>, ApiError> {
-    let t = (*app.hub.latest.borrow())
-        .ok_or_else(|| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "no control tick yet"))?;
+    let t = (*app.hub.latest.borrow()).ok_or_else(|| {
+        ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "no control tick yet")
+    })?;
     Ok(Json(StateReport::from(&t)))
 }
 
@@ -346,27 +451,38 @@ async fn telemetry(
     State(app): State<Arc<App>>,
     query: Result<Query<TelemetryQuery>, axum::extract::rejection::QueryRejection>,
 ) -> Result<Sse<impl Stream<Item = Result<Event, std::convert::Infallible>>>, ApiError> {
-    let Query(q) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let Query(q) =
+        query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     let rate = q.rate_hz.unwrap_or(50.0);
     if !(rate.is_finite() && rate > 0.0 && rate <= 5000.0) {
-        return Err(ApiError::new(StatusCode::BAD_REQUEST, "bad_query", format!("rate_hz = {rate}: must be in (0, 5000]"))
-            .with_field("rate_hz"));
+        return Err(ApiError::new(
+            StatusCode::BAD_REQUEST,
+            "bad_query",
+            format!("rate_hz = {rate}: must be in (0, 5000]"),
+        )
+        .with_field("rate_hz"));
     }
     let spacing = Duration::from_secs_f64(1.0 / rate);
     let mut last: Option<Instant> = None;
-    let ticks = BroadcastStream::new(app.hub.ticks.subscribe()).filter_map(move |t| {
-        let keep = t.ok().filter(|_| {
-            let now = Instant::now();
-            let due = last.is_none_or(|l| now.duration_since(l) >= spacing);
-            if due {
-                last = Some(now);
-            }
-            due
+    let ticks =
+        BroadcastStream::new(app.hub.ticks.subscribe()).filter_map(move |t| {
+            let keep = t.ok().filter(|_| {
+                let now = Instant::now();
+                let due = last.is_none_or(|l| now.duration_since(l) >= spacing);
+                if due {
+                    last = Some(now);
+                }
+                due
+            });
+            futures::future::ready(keep.and_then(|t| {
+                Event::default().event("state").json_data(StateReport::from(&t)).ok()
+            }))
         });
-        futures::future::ready(keep.and_then(|t| Event::default().event("state").json_data(StateReport::from(&t)).ok()))
+    let transitions = BroadcastStream::new(app.hub.transitions.subscribe()).filter_map(|t| {
+        futures::future::ready(
+            t.ok().and_then(|t| Event::default().event("transition").json_data(t).ok()),
+        )
     });
-    let transitions = BroadcastStream::new(app.hub.transitions.subscribe())
-        .filter_map(|t| futures::future::ready(t.ok().and_then(|t| Event::default().event("transition").json_data(t).ok())));
     let events = futures::stream::select(ticks, transitions).map(Ok);
     Ok(Sse::new(events).keep_alive(KeepAlive::default()))
 }
@@ -379,7 +495,8 @@ async fn teleop(
     query: Result<Query<TeleopQuery>, axum::extract::rejection::QueryRejection>,
     ws: WebSocketUpgrade,
 ) -> Result<Response, ApiError> {
-    let Query(q) = query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
+    let Query(q) =
+        query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     authorize(&app, &headers, q.token.as_deref())?;
     Ok(ws.on_upgrade(move |socket| teleop_session(app, socket)))
 }
@@ -393,11 +510,20 @@ async fn teleop_session(app: Arc<App>, mut socket: WebSocket) {
         };
         let reply = match serde_json::from_str::<TeleopSetpoint>(&text) {
             Ok(sp) if sp.v_mps.is_finite() && sp.omega_radps.is_finite() => {
-                let _ = app.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
+                let _ = app
+                    .shared
+                    .teleop
+                    .force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
                 None
             }
-            Ok(_) => Some(ErrorBody { error: "invalid_setpoint", detail: "v_mps and omega_radps must be finite".into(), field: None }),
-            Err(e) => Some(ErrorBody { error: "invalid_setpoint", detail: e.to_string(), field: None }),
+            Ok(_) => Some(ErrorBody {
+                error: "invalid_setpoint",
+                detail: "v_mps and omega_radps must be finite".into(),
+                field: None,
+            }),
+            Err(e) => {
+                Some(ErrorBody { error: "invalid_setpoint", detail: e.to_string(), field: None })
+            }
         };
         if let Some(body) = reply {
             let text = serde_json::to_string(&body).unwrap_or_default();
@@ -412,14 +538,23 @@ async fn teleop_session(app: Arc<App>, mut socket: WebSocket) {
 #[utoipa::path(get, path = "/metrics", responses((status = 200, description = "text/plain; version=0.0.4")))]
 async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     let latest = *app.hub.latest.borrow();
-    ([(header::CONTENT_TYPE, "text/plain; version=0.0.4")], metrics_text(latest.as_ref(), &app.hub.faults))
+    (
+        [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
+        metrics_text(latest.as_ref(), &app.hub.faults),
+    )
 }
 
 /// Liveness: 200 while the control loop ticks, 503 otherwise.
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = ModeReply), (status = 503, body = ErrorBody)))]
 async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiError> {
     let latest = *app.hub.latest.borrow();
-    let dead = || ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ticking", "the control loop is not running");
+    let dead = || {
+        ApiError::new(
+            StatusCode::SERVICE_UNAVAILABLE,
+            "not_ticking",
+            "the control loop is not running",
+        )
+    };
     let t = latest.ok_or_else(dead)?;
     if !app.shared.running.load(Ordering::Acquire) {
         return Err(dead());
@@ -429,9 +564,24 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
 
 #[derive(utoipa::OpenApi)]
 #[openapi(
-    info(title = "ugv-gateway", description = "Trajectories in, dual-loop adaptive control, torques out."),
-    paths(submit, current, stop, arm, disarm, estop, reset, state, telemetry, teleop, metrics, healthz),
-    components(schemas(TrajectoryRequest, TeleopSetpoint, ErrorBody, TrajectoryInfo, CurrentTrajectory, ModeReply, StateReport, Mode))
+    info(
+        title = "ugv-gateway",
+        description = "Trajectories in, dual-loop adaptive control, torques out."
+    ),
+    paths(
+        submit, current, stop, arm, disarm, estop, reset, state, telemetry, teleop, metrics,
+        healthz
+    ),
+    components(schemas(
+        TrajectoryRequest,
+        TeleopSetpoint,
+        ErrorBody,
+        TrajectoryInfo,
+        CurrentTrajectory,
+        ModeReply,
+        StateReport,
+        Mode
+    ))
 )]
 struct ApiDoc;
 

@@ -2,7 +2,6 @@
 //! `configs/sim.toml`, the embedded simulator) or only validates a configuration file.
 
 use std::path::PathBuf;
-use std::sync::Arc;
 use std::sync::atomic::Ordering;
 
 use anyhow::Context;
@@ -15,7 +14,10 @@ use ugv_gateway::{http, runtime, telemetry};
 use ugv_planner::Bounds;
 
 #[derive(Parser)]
-#[command(version, about = "The rover gateway: trajectories in, dual-loop adaptive control, torques out")]
+#[command(
+    version,
+    about = "The rover gateway: trajectories in, dual-loop adaptive control, torques out"
+)]
 struct Cli {
     /// Configuration file.
     #[arg(long, default_value = "configs/sim.toml")]
@@ -44,7 +46,8 @@ fn main() -> anyhow::Result<()> {
 
 async fn serve(config: Config) -> anyhow::Result<()> {
     let BackendConfig::Sim(sim) = config.backend;
-    let disturbance = Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
+    let disturbance =
+        Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
     let (backend, _handle) = EmbeddedSim::start(SimSettings {
         vehicle: config.vehicle,
         disturbance,
@@ -63,9 +66,16 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         state_timeout_s: l.state_timeout_s,
         teleop: l.teleop,
     };
-    let control = runtime::spawn(Box::new(backend), settings, shared.clone()).context("starting the control thread")?;
+    let control = runtime::spawn(Box::new(backend), settings, shared.clone())
+        .context("starting the control thread")?;
     let hub = telemetry::spawn(shared.clone());
-    let app = http::App::new(shared.clone(), hub, config.http.token.clone(), Bounds::default(), l.max_start_offset_m);
+    let app = http::App::new(
+        shared.clone(),
+        hub,
+        config.http.token.clone(),
+        Bounds::default(),
+        l.max_start_offset_m,
+    );
     let listener = tokio::net::TcpListener::bind(config.http.bind)
         .await
         .with_context(|| format!("binding {}", config.http.bind))?;
@@ -83,7 +93,9 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     tracing::info!("shutting down: zero torque, disarm");
     shared.running.store(false, Ordering::Release);
     let _ = tokio::task::spawn_blocking(move || control.join()).await;
-    drop(Arc::clone(&shared));
+    while let Some(t) = shared.transitions.pop() {
+        tracing::info!(from = ?t.from, to = ?t.to, reason = ?t.reason, "mode change");
+    }
     tracing::info!("stopped");
     Ok(())
 }

@@ -77,7 +77,11 @@ pub struct ControlLoop {
 }
 
 /// Starts the control thread.
-pub fn spawn(backend: Box<dyn Backend>, settings: Settings, shared: Arc<Shared>) -> std::io::Result<JoinHandle<()>> {
+pub fn spawn(
+    backend: Box<dyn Backend>,
+    settings: Settings,
+    shared: Arc<Shared>,
+) -> std::io::Result<JoinHandle<()>> {
     std::thread::Builder::new().name("control".into()).spawn(move || {
         let mut l = ControlLoop::new(backend, settings, shared);
         l.run();
@@ -95,7 +99,10 @@ impl ControlLoop {
             backend,
             controller: Controller::new(settings.law, settings.initial_estimate),
             supervisor: Supervisor::default(),
-            limiter: TorqueLimiter::new(settings.max_wheel_torque_nm, settings.max_torque_slew_nm_per_s),
+            limiter: TorqueLimiter::new(
+                settings.max_wheel_torque_nm,
+                settings.max_torque_slew_nm_per_s,
+            ),
             source: Source::Hold(Pose::default()),
             queue: VecDeque::with_capacity(QUEUE_CAPACITY),
             shared,
@@ -132,7 +139,8 @@ impl ControlLoop {
         self.backend.command(self.limiter.zero());
         self.backend.disarm();
         if self.supervisor.mode().driving() {
-            let t = self.supervisor.disarm().ok().map(|t| Transition { reason: Reason::Shutdown, ..t });
+            let t =
+                self.supervisor.disarm().ok().map(|t| Transition { reason: Reason::Shutdown, ..t });
             self.publish(t);
         }
         self.push_telemetry(Instant::now());
@@ -213,7 +221,8 @@ impl ControlLoop {
             Request::Reset(reply) => {
                 let result = self.supervisor.reset();
                 if result.is_ok() {
-                    self.controller = Controller::new(self.settings.law, self.settings.initial_estimate);
+                    self.controller =
+                        Controller::new(self.settings.law, self.settings.initial_estimate);
                     self.source = Source::Hold(self.current_pose());
                 }
                 self.publish(result.ok());
@@ -240,8 +249,13 @@ impl ControlLoop {
         let t = seconds(Instant::now(), self.start);
         self.release_source();
         if self.supervisor.mode().driving() {
-            self.source =
-                Source::Stopping(Teleop::stopping(r.pose, r.inputs.v, r.inputs.omega, t, self.settings.teleop));
+            self.source = Source::Stopping(Teleop::stopping(
+                r.pose,
+                r.inputs.v,
+                r.inputs.omega,
+                t,
+                self.settings.teleop,
+            ));
         }
     }
 
@@ -259,12 +273,19 @@ impl ControlLoop {
                         return plan.sample(t);
                     }
                     let end = plan.sample(t);
-                    let continues = matches!(plan.as_ref(), Plan::Path(p) if p.ending() == Ending::Continue);
+                    let continues =
+                        matches!(plan.as_ref(), Plan::Path(p) if p.ending() == Ending::Continue);
                     if let Some((id, next)) = self.queue.pop_front() {
                         self.replace_source(Source::Plan { id, plan: next, t0: Some(now) });
                     } else if continues {
                         let tt = seconds(now, self.start);
-                        let stop = Teleop::stopping(end.pose, end.inputs.v, end.inputs.omega, tt, self.settings.teleop);
+                        let stop = Teleop::stopping(
+                            end.pose,
+                            end.inputs.v,
+                            end.inputs.omega,
+                            tt,
+                            self.settings.teleop,
+                        );
                         self.replace_source(Source::Stopping(stop));
                     } else {
                         self.replace_source(Source::Hold(end.pose));
@@ -301,7 +322,8 @@ impl ControlLoop {
             if !matches!(self.source, Source::Teleop(_)) {
                 let t = seconds(now, self.start);
                 self.release_source();
-                self.source = Source::Teleop(Teleop::new(self.current_pose(), t, self.settings.teleop));
+                self.source =
+                    Source::Teleop(Teleop::new(self.current_pose(), t, self.settings.teleop));
                 let tr = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
                 self.publish(tr);
             }
@@ -321,7 +343,10 @@ impl ControlLoop {
             let jitter = (tick_dt - 1.0 / self.settings.rate_hz).abs();
             self.stats.period_s = tick_dt;
             self.stats.max_jitter_s = self.stats.max_jitter_s.max(jitter);
-            let bucket = JITTER_BUCKETS_S.iter().position(|&b| jitter <= b).unwrap_or(JITTER_BUCKETS_S.len() - 1);
+            let bucket = JITTER_BUCKETS_S
+                .iter()
+                .position(|&b| jitter <= b)
+                .unwrap_or(JITTER_BUCKETS_S.len() - 1);
             self.stats.jitter_histogram[bucket] += 1;
         }
 

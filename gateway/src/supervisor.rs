@@ -131,7 +131,9 @@ impl Supervisor {
     pub fn disarm(&mut self) -> Result<Transition, Refusal> {
         match self.mode {
             m if m.driving() => Ok(self.go(Mode::Disarmed, Reason::DisarmRequested)),
-            Mode::Disarmed => Err(Refusal { action: "disarm", mode: Mode::Disarmed, hint: ": already disarmed" }),
+            Mode::Disarmed => {
+                Err(Refusal { action: "disarm", mode: Mode::Disarmed, hint: ": already disarmed" })
+            }
             mode => Err(Refusal { action: "disarm", mode, hint: ": latched, POST /v1/reset" }),
         }
     }
@@ -182,8 +184,12 @@ impl TorqueLimiter {
     /// The limited torque for `desired` after `dt` seconds.
     pub fn apply(&mut self, desired: WheelTorques, dt: f64) -> WheelTorques {
         let step = self.slew * dt.max(0.0);
-        let limit = |want: f64, last: f64| want.clamp(-self.max, self.max).clamp(last - step, last + step);
-        self.last = WheelTorques { right: limit(desired.right, self.last.right), left: limit(desired.left, self.last.left) };
+        let limit =
+            |want: f64, last: f64| want.clamp(-self.max, self.max).clamp(last - step, last + step);
+        self.last = WheelTorques {
+            right: limit(desired.right, self.last.right),
+            left: limit(desired.left, self.last.left),
+        };
         self.last
     }
 
@@ -214,7 +220,10 @@ mod tests {
         assert!(s.fault(Reason::NotFinite, None).is_none(), "latched: the first fault stays");
         let refusal = s.arm().unwrap_err();
         assert!(refusal.to_string().contains("reset"), "{refusal}");
-        assert!(s.follow(Mode::Tracking, Reason::TrajectoryStarted).is_none(), "no tracking while faulted");
+        assert!(
+            s.follow(Mode::Tracking, Reason::TrajectoryStarted).is_none(),
+            "no tracking while faulted"
+        );
         assert_eq!(s.reset().unwrap().to, Mode::Disarmed);
         s.arm().unwrap();
         assert_eq!(s.estop().to, Mode::EStopped);

@@ -141,7 +141,12 @@ pub fn spawn(shared: Arc<Shared>) -> Hub {
     let (ticks, _) = broadcast::channel(1024);
     let (transitions, _) = broadcast::channel(256);
     let faults = Arc::new(FaultCounts::default());
-    let hub = Hub { latest, ticks: ticks.clone(), transitions: transitions.clone(), faults: faults.clone() };
+    let hub = Hub {
+        latest,
+        ticks: ticks.clone(),
+        transitions: transitions.clone(),
+        faults: faults.clone(),
+    };
     tokio::spawn(async move {
         let mut interval = tokio::time::interval(Duration::from_millis(2));
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
@@ -172,7 +177,10 @@ pub fn spawn(shared: Arc<Shared>) -> Hub {
                 latest_tx.send_replace(newest);
             }
             while shared.retired.pop().is_some() {}
-            if latest_tx.is_closed() && ticks.receiver_count() == 0 && !shared.running.load(Ordering::Acquire) {
+            if latest_tx.is_closed()
+                && ticks.receiver_count() == 0
+                && !shared.running.load(Ordering::Acquire)
+            {
                 break;
             }
         }
@@ -188,7 +196,11 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
         let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} gauge\n{name} {v}");
     };
     if let Some(t) = t {
-        gauge("ugv_mode", "Supervisor mode (0 disarmed, 1 armed, 2 tracking, 3 finished, 4 fault, 5 estopped)", t.mode.code() as f64);
+        gauge(
+            "ugv_mode",
+            "Supervisor mode (0 disarmed, 1 armed, 2 tracking, 3 finished, 4 fault, 5 estopped)",
+            t.mode.code() as f64,
+        );
         gauge("ugv_tick_period_seconds", "Last control tick period", t.stats.period_s);
         gauge("ugv_tick_compute_seconds", "Compute time of the last tick", t.stats.compute_s);
         gauge("ugv_tick_jitter_max_seconds", "Largest period jitter so far", t.stats.max_jitter_s);
@@ -206,17 +218,24 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
         counter("ugv_ticks_total", "Control ticks run", "", t.stats.ticks);
         counter("ugv_tick_overruns_total", "Ticks that overran their period", "", t.stats.overruns);
     }
-    let _ = writeln!(s, "# HELP ugv_faults_total Faults and e-stops latched, by reason\n# TYPE ugv_faults_total counter");
+    let _ = writeln!(
+        s,
+        "# HELP ugv_faults_total Faults and e-stops latched, by reason\n# TYPE ugv_faults_total counter"
+    );
     for (reason, c) in [
         ("stale_state", &faults.stale_state),
         ("not_finite", &faults.not_finite),
         ("backend", &faults.backend),
         ("estop", &faults.estop),
     ] {
-        let _ = writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));
+        let _ =
+            writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));
     }
     if let Some(t) = t {
-        let _ = writeln!(s, "# HELP ugv_tick_jitter_seconds Period jitter of the control tick\n# TYPE ugv_tick_jitter_seconds histogram");
+        let _ = writeln!(
+            s,
+            "# HELP ugv_tick_jitter_seconds Period jitter of the control tick\n# TYPE ugv_tick_jitter_seconds histogram"
+        );
         let mut cumulative = 0;
         for (bound, n) in JITTER_BUCKETS_S.iter().zip(t.stats.jitter_histogram) {
             cumulative += n;

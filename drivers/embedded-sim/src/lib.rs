@@ -132,7 +132,8 @@ fn simulate(
         };
         t += dt;
         if switches.publishing.load(Ordering::Acquire) {
-            state_in.write(Some(StateSample { stamp: Instant::now(), state: State::from_array(y) }));
+            state_in
+                .write(Some(StateSample { stamp: Instant::now(), state: State::from_array(y) }));
         }
         next += period;
         let now = Instant::now();

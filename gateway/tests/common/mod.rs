@@ -1,0 +1,143 @@
+//! A gateway process for black-box tests: started on a temporary copy of `configs/sim.toml`
+//! bound to port 0, its address read from its log, killed when dropped.
+#![allow(dead_code)] // each test file uses a subset
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+
+pub struct Gateway {
+    pub base: String,
+    child: Child,
+    _dir: PathBuf,
+}
+
+pub fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The shipped sim config with `edits` applied (pairs of exact text and its replacement).
+pub fn config_text(edits: &[(&str, &str)]) -> String {
+    let mut text =
+        std::fs::read_to_string(workspace().join("configs/sim.toml")).expect("configs/sim.toml");
+    text = text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"");
+    for (from, to) in edits {
+        assert!(text.contains(from), "config has no {from:?}");
+        text = text.replace(from, to);
+    }
+    text
+}
+
+pub fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!(
+        "ugv-gw-{}-{name}-{:?}",
+        std::process::id(),
+        Instant::now()
+    ));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    dir
+}
+
+impl Gateway {
+    pub fn start(name: &str, edits: &[(&str, &str)]) -> Gateway {
+        let dir = temp_dir(name);
+        let config = dir.join("gateway.toml");
+        std::fs::write(&config, config_text(edits)).expect("write config");
+        let mut child = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+            .arg("--config")
+            .arg(&config)
+            .env_remove("UGV_API_TOKEN")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("gateway starts");
+        let stdout = child.stdout.take().expect("stdout");
+        let (tx, rx) = std::sync::mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(rest) = line.split("HTTP on http://").nth(1) {
+                    let addr: String =
+                        rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect();
+                    let _ = tx.send(addr);
+                }
+            }
+        });
+        let addr = rx.recv_timeout(Duration::from_secs(20)).expect("the gateway logs its address");
+        Gateway { base: format!("http://{addr}"), child, _dir: dir }
+    }
+
+    pub fn url(&self, path: &str) -> String {
+        format!("{}{path}", self.base)
+    }
+
+    /// SIGTERM, and the exit status.
+    pub fn terminate(mut self) -> std::process::ExitStatus {
+        let _ = Command::new("kill").arg("-TERM").arg(self.child.id().to_string()).status();
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "the gateway did not stop on SIGTERM");
+            std::thread::sleep(Duration::from_millis(50));
+        }
+    }
+}
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+pub fn client() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(10)).build().expect("client")
+}
+
+pub async fn state(gw: &Gateway) -> Value {
+    client().get(gw.url("/v1/state")).send().await.expect("GET state").json().await.expect("JSON")
+}
+
+pub async fn post_json(gw: &Gateway, path: &str, body: &str) -> (u16, Value) {
+    let r = client()
+        .post(gw.url(path))
+        .header("content-type", "application/json")
+        .body(body.to_string())
+        .send()
+        .await
+        .expect("POST");
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+pub async fn post(gw: &Gateway, path: &str) -> (u16, Value) {
+    let r = client().post(gw.url(path)).send().await.expect("POST");
+    let status = r.status().as_u16();
+    (status, r.json().await.unwrap_or(Value::Null))
+}
+
+/// Polls the state every 50 ms until `done` holds, or panics after `timeout`.
+pub async fn wait_for(
+    gw: &Gateway,
+    timeout: Duration,
+    what: &str,
+    done: impl Fn(&Value) -> bool,
+) -> Value {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let s = state(gw).await;
+        if done(&s) {
+            return s;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}; last state {s}");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+pub fn f(v: &Value, key: &str) -> f64 {
+    v[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {v}"))
+}

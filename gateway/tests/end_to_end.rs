@@ -1,0 +1,130 @@
+//! The gateway as a newcomer uses it: start it on the embedded simulator, POST a trajectory,
+//! arm, and watch it track; e-stop mid-run; shut down on SIGTERM.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_spiral_posted_over_http_is_tracked_to_under_a_millimetre() {
+    let gw = Gateway::start("spiral", &[]);
+    let (status, body) = post_json(
+        &gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 60}"#,
+    )
+    .await;
+    assert_eq!(status, 201, "{body}");
+    assert_eq!(body["kind"], "primitive");
+    let (status, body) = post(&gw, "/v1/arm").await;
+    assert_eq!((status, body["mode"].as_str()), (200, Some("tracking")));
+    let s = wait_for(&gw, Duration::from_secs(40), "errors under 1 mm", |s| {
+        f(s, "xe_m").abs() < 1e-3
+            && f(s, "ye_m").abs() < 1e-3
+            && f(s, "thetae_rad").abs() < 1e-3
+            && f(s, "trajectory_elapsed_s") > 3.0
+    })
+    .await;
+    assert_eq!(s["mode"], "tracking");
+    let current: serde_json::Value = client()
+        .get(gw.url("/v1/trajectories/current"))
+        .send()
+        .await
+        .unwrap()
+        .json()
+        .await
+        .unwrap();
+    assert_eq!(current["id"], body_id(&s));
+    assert!(current["elapsed_s"].as_f64().unwrap() > 3.0);
+}
+
+fn body_id(s: &serde_json::Value) -> serde_json::Value {
+    s["trajectory_id"].clone()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_waypoint_path_ends_within_a_centimetre_of_its_last_point() {
+    let gw = Gateway::start("waypoints", &[]);
+    let path = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0.5}, {"x_m": 3, "y_m": 0}],
+                   "limits": {"max_speed_mps": 1.0, "max_accel_mps2": 1.0}}"#;
+    let (status, body) = post_json(&gw, "/v1/trajectories", path).await;
+    assert_eq!(status, 201, "{body}");
+    post(&gw, "/v1/arm").await;
+    let s =
+        wait_for(&gw, Duration::from_secs(30), "the path to finish", |s| s["mode"] == "finished")
+            .await;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let s2 = state(&gw).await;
+    let miss = (f(&s2, "x_m") - 3.0).hypot(f(&s2, "y_m"));
+    assert!(miss < 0.01, "{miss} m from the last waypoint; {s} then {s2}");
+    assert_eq!(s2["mode"], "finished", "holds the last pose");
+    assert!(f(&s2, "v_mps").abs() < 0.01);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn estop_zeroes_torque_at_once_and_latches() {
+    let gw = Gateway::start("estop", &[]);
+    post_json(
+        &gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "circle", "radius_m": 1, "duration_s": 60}"#,
+    )
+    .await;
+    post(&gw, "/v1/arm").await;
+    wait_for(&gw, Duration::from_secs(10), "motion", |s| f(s, "v_mps") > 0.5).await;
+    let (status, body) = post(&gw, "/v1/estop").await;
+    assert_eq!((status, body["mode"].as_str()), (200, Some("e_stopped")), "{body}");
+    // The reply comes after the tick that took the e-stop: the next state has no torque.
+    let s = state(&gw).await;
+    assert_eq!(s["mode"], "e_stopped");
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    let (status, body) = post(&gw, "/v1/arm").await;
+    assert_eq!(status, 409, "latched: {body}");
+    assert!(body["detail"].as_str().unwrap().contains("reset"));
+    wait_for(&gw, Duration::from_secs(5), "the rover to brake to rest", |s| {
+        f(s, "v_mps").abs() < 1e-3
+    })
+    .await;
+    assert_eq!(post(&gw, "/v1/reset").await.1["mode"], "disarmed");
+    assert_eq!(post(&gw, "/v1/arm").await.1["mode"], "armed");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn sigterm_stops_the_rover_and_exits_cleanly() {
+    let gw = Gateway::start("sigterm", &[]);
+    post_json(
+        &gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "line", "duration_s": 60}"#,
+    )
+    .await;
+    post(&gw, "/v1/arm").await;
+    wait_for(&gw, Duration::from_secs(10), "motion", |s| f(s, "v_mps") > 0.5).await;
+    assert!(gw.terminate().success());
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn curl_can_drive_it() {
+    let gw = Gateway::start("curl", &[]);
+    let file = workspace().join("configs/paths/slalom.json");
+    let out = std::process::Command::new("curl")
+        .args(["-sS", "-X", "POST", "-H", "Content-Type: application/json", "--data-binary"])
+        .arg(format!("@{}", file.display()))
+        .arg(gw.url("/v1/trajectories"))
+        .output()
+        .unwrap();
+    let body: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(body["kind"], "waypoints", "{body}");
+    let out = std::process::Command::new("curl")
+        .args(["-sS", "-f"])
+        .arg(gw.url("/v1/state"))
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(s["trajectory_id"], body["id"]);
+}
