@@ -21,7 +21,9 @@ async fn bad_trajectories_are_rejected_with_status_code_and_field() {
     let gw = Gateway::start("bad", &[("body_limit_bytes = 1048576", "body_limit_bytes = 4096")]);
     let before = state(&gw).await;
     let json = Some("application/json");
-    let cases: &[(&str, Option<&str>, u16, &str, Option<&str>)] = &[
+    // (body, content type, status, error code, field)
+    type Case<'a> = (&'a str, Option<&'a str>, u16, &'a str, Option<&'a str>);
+    let cases: &[Case] = &[
         (
             r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0},"#,
             json,
