@@ -1,0 +1,97 @@
+//! An in-process control loop over the embedded simulator, ticked by the test.
+#![allow(dead_code)] // each test file uses a subset
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use tokio::sync::oneshot;
+use ugv_control::{ControlLaw, Disturbance, Gains, Law, State, Vehicle};
+use ugv_embedded_sim::{EmbeddedSim, SimHandle, SimSettings};
+use ugv_gateway::handoff::{Request, Shared, Telemetry};
+use ugv_gateway::runtime::{ControlLoop, Settings};
+use ugv_gateway::supervisor::Mode;
+use ugv_planner::request::{Primitive, Shape};
+use ugv_planner::{Bounds, TeleopLimits, TrajectoryRequest};
+
+pub const TIMEOUT_S: f64 = 0.1;
+
+pub fn settings() -> Settings {
+    Settings {
+        rate_hz: 500.0,
+        law: ControlLaw::new(Vehicle::PAPER, Gains::FITTED, Law::ImprovedIi).unwrap(),
+        initial_estimate: [10.0, 10.0],
+        max_wheel_torque_nm: 100.0,
+        max_torque_slew_nm_per_s: 5000.0,
+        state_timeout_s: TIMEOUT_S,
+        teleop: TeleopLimits::default(),
+    }
+}
+
+pub struct Rig {
+    pub control: ControlLoop,
+    pub shared: Arc<Shared>,
+    pub sim: SimHandle,
+    pub last: Option<Telemetry>,
+}
+
+impl Rig {
+    pub fn new() -> Rig {
+        let (backend, sim) = EmbeddedSim::start(SimSettings {
+            vehicle: Vehicle::PAPER,
+            disturbance: Disturbance::constant([5.0, 5.0]),
+            initial: State::default(),
+            rate_hz: 1000.0,
+            brake_time_constant_s: 0.2,
+        });
+        let shared = Shared::new();
+        let control = ControlLoop::new(Box::new(backend), settings(), shared.clone());
+        // Let the simulator publish its first state.
+        std::thread::sleep(Duration::from_millis(20));
+        Rig { control, shared, sim, last: None }
+    }
+
+    /// One tick now, then a pause of one period; returns the tick's telemetry.
+    pub fn tick(&mut self) -> Telemetry {
+        self.control.tick(Instant::now());
+        while let Some(t) = self.shared.telemetry.pop() {
+            self.last = Some(t);
+        }
+        std::thread::sleep(Duration::from_millis(2));
+        self.last.expect("a tick publishes telemetry")
+    }
+
+    pub fn request(
+        &mut self,
+        make: fn(oneshot::Sender<Result<Mode, ugv_gateway::supervisor::Refusal>>) -> Request,
+    ) -> Mode {
+        let (tx, mut rx) = oneshot::channel();
+        assert!(self.shared.inbox.push(make(tx)).is_ok());
+        self.tick();
+        rx.try_recv().expect("answered within the tick").expect("accepted")
+    }
+
+    pub fn submit_line(&mut self) {
+        let req = TrajectoryRequest::Primitive(Primitive {
+            shape: Shape::Line,
+            speed_mps: Some(0.5),
+            amplitude_radps: None,
+            frequency_radps: None,
+            radius_m: None,
+            reading: None,
+            duration_s: 60.0,
+            start: None,
+        });
+        let plan = ugv_planner::plan(
+            &req,
+            Some(ugv_control::reference::Pose::default()),
+            &Bounds::default(),
+        )
+        .unwrap();
+        assert!(
+            self.shared
+                .inbox
+                .push(Request::Submit { id: 1, plan: Arc::new(plan), queue: false })
+                .is_ok()
+        );
+    }
+}
