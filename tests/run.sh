@@ -18,6 +18,21 @@ if [ -z "${UGV_FONT:-}" ] && [ ! -f "$font" ]; then
   fi
 fi
 
+# Third-party protocol peers (eclipse-zenoh, …) in a venv the tests find at target/pyenv.
+venv=target/pyenv
+if ! cmp -s tests/requirements.txt "$venv/.requirements" 2>/dev/null; then
+  echo "== installing the Python peers (tests/requirements.txt) into $venv"
+  if ! python3 -m venv "$venv" 2>/dev/null; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+      apt-get install -y -q python3-venv >/dev/null 2>&1 ||
+        { apt-get update -q >/dev/null && apt-get install -y -q python3-venv >/dev/null; }
+    fi
+    python3 -m venv "$venv"
+  fi
+  "$venv/bin/pip" install -q --disable-pip-version-check -r tests/requirements.txt
+  cp tests/requirements.txt "$venv/.requirements"
+fi
+
 echo "== format"
 cargo fmt --all -- --check
 echo "== the control core builds as no_std"

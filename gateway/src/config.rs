@@ -53,6 +53,29 @@ pub struct Config {
     pub limits: LimitsConfig,
     /// The vehicle back end.
     pub backend: BackendConfig,
+    /// Zenoh.
+    pub zenoh: ZenohConfig,
+}
+
+/// Zenoh settings.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ZenohConfig {
+    /// Join a Zenoh network at all.
+    pub enabled: bool,
+    /// `peer` (default), `client` or `router`.
+    pub mode: String,
+    /// Endpoints to connect to (routers or peers), e.g. `tcp/10.0.0.2:7447`.
+    #[serde(default)]
+    pub connect: Vec<String>,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    #[serde(default)]
+    pub listen: Vec<String>,
+    /// Find peers by multicast (off by default: explicit endpoints only).
+    #[serde(default)]
+    pub multicast_scouting: bool,
+    /// Rate of `ugv/<id>/telemetry`, Hz.
+    pub telemetry_rate_hz: f64,
 }
 
 /// HTTP API settings.
@@ -72,7 +95,7 @@ pub struct HttpConfig {
 }
 
 /// Control-loop settings.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct ControlConfig {
     /// Tick rate, Hz.
@@ -86,7 +109,7 @@ pub struct ControlConfig {
 }
 
 /// Supervisor limits.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
 #[serde(deny_unknown_fields)]
 pub struct LimitsConfig {
     /// Largest |torque| on each wheel, N·m.
@@ -190,6 +213,20 @@ impl Config {
         l.teleop
             .validate()
             .map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
+        let z = &self.zenoh;
+        if !["peer", "client", "router"].contains(&z.mode.as_str()) {
+            return Err(bad("zenoh.mode", format!("{:?}", z.mode), "one of peer, client, router"));
+        }
+        check("zenoh.telemetry_rate_hz", z.telemetry_rate_hz, 0.1, 1000.0)?;
+        for (i, e) in z.connect.iter().chain(&z.listen).enumerate() {
+            if !e.contains('/') {
+                return Err(bad(
+                    &format!("zenoh endpoint {i}"),
+                    format!("{e:?}"),
+                    "a Zenoh locator such as tcp/127.0.0.1:7447",
+                ));
+            }
+        }
         match &self.backend {
             BackendConfig::Sim(s) => {
                 check("backend.rate_hz", s.rate_hz, 50.0, 20_000.0)?;

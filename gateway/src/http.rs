@@ -228,7 +228,7 @@ fn from_value<T: serde::de::DeserializeOwned>(
 
 /// A trajectory request: the variant is chosen by `kind` first, so that a schema error can
 /// name its field (serde loses the path inside internally tagged enums).
-fn trajectory_request(mut value: serde_json::Value) -> Result<TrajectoryRequest, ApiError> {
+pub fn trajectory_request(mut value: serde_json::Value) -> Result<TrajectoryRequest, ApiError> {
     let kind = value
         .as_object_mut()
         .ok_or_else(|| {
@@ -299,52 +299,97 @@ async fn submit(
     let Query(q) =
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     let request = trajectory_request(json_body(&headers, body)?)?;
-    let latest = *app.hub.latest.borrow();
-    let rover = latest
-        .filter(|t| t.stats.ticks > 0 && t.state.is_finite())
-        .map(|t| ugv_control::reference::Pose { x: t.state.x, y: t.state.y, theta: t.state.theta });
-    let plan: Plan = ugv_planner::plan(&request, rover, &app.bounds).map_err(|e| {
-        ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unplannable", e.detail.clone())
-            .with_field(e.field.clone())
-    })?;
-    let start = plan.start_pose();
-    if let Some(r) = rover
-        && q.mode == SubmitMode::Replace
-    {
-        let offset = (start.x - r.x).hypot(start.y - r.y);
-        if offset > app.max_start_offset_m {
-            return Err(ApiError::new(
-                StatusCode::CONFLICT,
-                "start_too_far",
-                format!(
-                    "the trajectory starts {offset:.3} m from the rover, more than limits.max_start_offset_m = {} m: \
-                     start it at the rover or use \"start_from_current_pose\": true",
-                    app.max_start_offset_m
-                ),
-            ));
+    let info = app.submit_request(&request, q.mode).await?;
+    Ok((StatusCode::CREATED, Json(info)))
+}
+
+impl App {
+    /// Plans `request` from the rover's pose and hands it to the control loop: the one path
+    /// of every trajectory, whether it came over HTTP, Zenoh or MAVLink.
+    pub async fn submit_request(
+        &self,
+        request: &TrajectoryRequest,
+        mode: SubmitMode,
+    ) -> Result<TrajectoryInfo, ApiError> {
+        let latest = *self.hub.latest.borrow();
+        let rover = latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| {
+            ugv_control::reference::Pose { x: t.state.x, y: t.state.y, theta: t.state.theta }
+        });
+        let plan: Plan = ugv_planner::plan(request, rover, &self.bounds).map_err(|e| {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unplannable", e.detail.clone())
+                .with_field(e.field.clone())
+        })?;
+        let start = plan.start_pose();
+        if let Some(r) = rover
+            && mode == SubmitMode::Replace
+        {
+            let offset = (start.x - r.x).hypot(start.y - r.y);
+            if offset > self.max_start_offset_m {
+                return Err(ApiError::new(
+                    StatusCode::CONFLICT,
+                    "start_too_far",
+                    format!(
+                        "the trajectory starts {offset:.3} m from the rover, more than limits.max_start_offset_m = {} m: \
+                         start it at the rover or use \"start_from_current_pose\": true",
+                        self.max_start_offset_m
+                    ),
+                ));
+            }
+        }
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let info = TrajectoryInfo {
+            id,
+            kind: kind_name(request),
+            duration_s: plan.duration(),
+            length_m: plan.length_m(),
+            queued: mode == SubmitMode::Queue,
+        };
+        enqueue(
+            self,
+            Request::Submit { id, plan: Arc::new(plan), queue: mode == SubmitMode::Queue },
+        )?;
+        self.plans.lock().await.insert(id, info.clone());
+        tracing::info!(
+            id,
+            kind = info.kind,
+            duration_s = info.duration_s,
+            length_m = info.length_m,
+            "trajectory accepted"
+        );
+        Ok(info)
+    }
+
+    /// A mode request (arm, disarm, e-stop, reset) and the control loop's answer.
+    pub async fn command(&self, make: fn(Reply) -> Request) -> Result<Mode, ApiError> {
+        let (tx, rx) = oneshot::channel();
+        enqueue(self, make(tx))?;
+        match tokio::time::timeout(Duration::from_secs(2), rx).await {
+            Ok(Ok(Ok(mode))) => Ok(mode),
+            Ok(Ok(Err(refusal))) => {
+                Err(ApiError::new(StatusCode::CONFLICT, "refused", refusal.to_string()))
+            }
+            _ => Err(ApiError::new(
+                StatusCode::SERVICE_UNAVAILABLE,
+                "control_loop_unresponsive",
+                "the control loop did not answer within 2 s",
+            )),
         }
     }
-    let id = app.next_id.fetch_add(1, Ordering::Relaxed);
-    let info = TrajectoryInfo {
-        id,
-        kind: kind_name(&request),
-        duration_s: plan.duration(),
-        length_m: plan.length_m(),
-        queued: q.mode == SubmitMode::Queue,
-    };
-    enqueue(
-        &app,
-        Request::Submit { id, plan: Arc::new(plan), queue: q.mode == SubmitMode::Queue },
-    )?;
-    app.plans.lock().await.insert(id, info.clone());
-    tracing::info!(
-        id,
-        kind = info.kind,
-        duration_s = info.duration_s,
-        length_m = info.length_m,
-        "trajectory accepted"
-    );
-    Ok((StatusCode::CREATED, Json(info)))
+
+    /// Hands a teleop setpoint to the control loop; non-finite values are refused.
+    pub fn teleop(&self, sp: TeleopSetpoint) -> Result<(), ErrorBody> {
+        if sp.v_mps.is_finite() && sp.omega_radps.is_finite() {
+            let _ =
+                self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
+            Ok(())
+        } else {
+            Err(ErrorBody {
+                error: "invalid_setpoint",
+                detail: "v_mps and omega_radps must be finite".into(),
+                field: None,
+            })
+        }
+    }
 }
 
 fn no_trajectory() -> ApiError {
@@ -388,19 +433,7 @@ async fn mode_request(
     make: fn(Reply) -> Request,
 ) -> Result<Json<ModeReply>, ApiError> {
     authorize(app, headers, None)?;
-    let (tx, rx) = oneshot::channel();
-    enqueue(app, make(tx))?;
-    match tokio::time::timeout(Duration::from_secs(2), rx).await {
-        Ok(Ok(Ok(mode))) => Ok(Json(ModeReply { mode })),
-        Ok(Ok(Err(refusal))) => {
-            Err(ApiError::new(StatusCode::CONFLICT, "refused", refusal.to_string()))
-        }
-        _ => Err(ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "control_loop_unresponsive",
-            "the control loop did not answer within 2 s",
-        )),
-    }
+    Ok(Json(ModeReply { mode: app.command(make).await? }))
 }
 
 /// Enable the drives (from Disarmed).

@@ -10,3 +10,4 @@ pub mod http;
 pub mod runtime;
 pub mod supervisor;
 pub mod telemetry;
+pub mod zenoh_link;

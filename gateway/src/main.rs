@@ -76,6 +76,25 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         Bounds::default(),
         l.max_start_offset_m,
     );
+    let zenoh = if config.zenoh.enabled {
+        let public = ugv_gateway::zenoh_link::PublicConfig {
+            robot_id: &config.robot_id,
+            control: &config.control,
+            vehicle: &config.vehicle,
+            limits: &config.limits,
+        };
+        let link = ugv_gateway::zenoh_link::start(
+            &config.zenoh,
+            &config.robot_id,
+            app.clone(),
+            serde_json::to_string(&public)?,
+        )
+        .await?;
+        tracing::info!(listen = ?config.zenoh.listen, connect = ?config.zenoh.connect, "Zenoh {} session open", config.zenoh.mode);
+        Some(link)
+    } else {
+        None
+    };
     let listener = tokio::net::TcpListener::bind(config.http.bind)
         .await
         .with_context(|| format!("binding {}", config.http.bind))?;
@@ -85,12 +104,16 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         backend = "sim",
         law = config.control.law.name(),
         rate_hz = config.control.rate_hz,
-        "gateway up: HTTP on http://{addr}, Zenoh key prefix ugv/{}/ (Zenoh not built yet)",
-        config.robot_id
+        "gateway up: HTTP on http://{addr}, Zenoh key prefix ugv/{}/{}",
+        config.robot_id,
+        if zenoh.is_some() { "" } else { " (Zenoh disabled)" }
     );
     let router = http::router(app, config.http.body_limit_bytes, config.http.cors_any_origin);
     axum::serve(listener, router).with_graceful_shutdown(shutdown_signal()).await?;
     tracing::info!("shutting down: zero torque, disarm");
+    if let Some(link) = zenoh {
+        link.close().await;
+    }
     shared.running.store(false, Ordering::Release);
     let _ = tokio::task::spawn_blocking(move || control.join()).await;
     while let Some(t) = shared.transitions.pop() {

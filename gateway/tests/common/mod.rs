@@ -23,12 +23,23 @@ pub fn workspace() -> PathBuf {
 pub fn config_text(edits: &[(&str, &str)]) -> String {
     let mut text =
         std::fs::read_to_string(workspace().join("configs/sim.toml")).expect("configs/sim.toml");
-    text = text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"");
     for (from, to) in edits {
         assert!(text.contains(from), "config has no {from:?}");
         text = text.replace(from, to);
     }
+    // Port 0 for HTTP, and a free port for Zenoh unless an edit chose one.
+    text = text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"");
+    let zenoh = format!("listen = [\"tcp/127.0.0.1:{}\"]", free_port());
+    text = text.replace("listen = [\"tcp/127.0.0.1:7447\"]", &zenoh);
     text
+}
+
+/// A loopback TCP port nobody listens on right now.
+pub fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|l| l.local_addr())
+        .map(|a| a.port())
+        .expect("a free port")
 }
 
 pub fn temp_dir(name: &str) -> PathBuf {

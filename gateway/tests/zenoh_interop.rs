@@ -1,0 +1,78 @@
+//! Zenoh with the eclipse-zenoh Python client as a real peer: two gateways with different
+//! robot ids, one subscriber on `ugv/*/telemetry` seeing both at the configured rate, a
+//! reference and commands published from Python, teleop over Zenoh stopping at its
+//! deadline, bad input answered on `errors`, queryables and liveliness.
+//!
+//! Needs the Python peer: `tests/run.sh` installs it in `target/pyenv`; elsewhere set
+//! `UGV_PYTHON` to an interpreter with `eclipse-zenoh` installed.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::process::Command;
+
+use common::*;
+
+fn python() -> std::path::PathBuf {
+    std::env::var_os("UGV_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"))
+}
+
+#[test]
+fn the_python_client_sees_two_gateways_and_drives_them() {
+    let (pa, pb) = (free_port(), free_port());
+    let listen = "listen = [\"tcp/127.0.0.1:7447\"]";
+    let a = Gateway::start("zenoh-a", &[(listen, &format!("listen = [\"tcp/127.0.0.1:{pa}\"]"))]);
+    let b = Gateway::start(
+        "zenoh-b",
+        &[
+            ("robot_id = \"rover1\"", "robot_id = \"rover2\""),
+            (listen, &format!("listen = [\"tcp/127.0.0.1:{pb}\"]")),
+        ],
+    );
+    let py = python();
+    assert!(py.exists(), "no Python peer at {}: run tests/run.sh or set UGV_PYTHON", py.display());
+    let out = Command::new(&py)
+        .arg(workspace().join("tests/zenoh/peer.py"))
+        .arg(format!("tcp/127.0.0.1:{pa}"))
+        .arg(format!("tcp/127.0.0.1:{pb}"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "peer.py failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+
+    // Both robots at the configured 50 Hz, seen by one subscriber on ugv/*/telemetry.
+    for robot in ["rover1", "rover2"] {
+        let n = r["counts"][robot].as_u64().unwrap_or(0);
+        assert!((80..=110).contains(&n), "{robot}: {n} telemetry messages in 2 s at 50 Hz: {r}");
+    }
+    // The malformed and the empty references were answered on errors, and changed nothing
+    // before the good one arrived.
+    let errors = r["errors"].as_array().unwrap();
+    assert!(errors.iter().any(|e| e["error"] == "malformed_json"), "{errors:?}");
+    assert!(
+        errors.iter().any(|e| e["error"] == "unplannable" && e["field"] == "points"),
+        "{errors:?}"
+    );
+    assert_eq!(r["rover1"]["mode"], "tracking");
+    assert_eq!(r["rover1"]["trajectory_id"], 1, "only the good reference was accepted");
+    let status = r["status"].as_array().unwrap();
+    assert!(
+        status.iter().any(|t| t["to"] == "armed" && t["reason"] == "arm_requested"),
+        "{status:?}"
+    );
+    assert!(status.iter().any(|t| t["to"] == "tracking"), "{status:?}");
+    // Teleop over Zenoh, then the deadline's controlled stop.
+    assert_eq!(r["teleop"]["mode"], "tracking");
+    assert!((r["teleop"]["vr_mps"].as_f64().unwrap() - 0.5).abs() < 1e-9);
+    assert_eq!(r["stopped"]["mode"], "armed", "{}", r["stopped"]);
+    assert_eq!(r["stopped"]["vr_mps"], 0.0);
+    // Queryables and liveliness.
+    assert_eq!(r["state"][0]["mode"], "tracking");
+    assert_eq!(r["config"][0]["robot_id"], "rover2");
+    assert!(r["config"][0].get("http").is_none() && !out.stdout.windows(5).any(|w| w == b"token"));
+    assert_eq!(r["alive"], serde_json::json!(["ugv/rover1/alive", "ugv/rover2/alive"]));
+    drop((a, b));
+}
