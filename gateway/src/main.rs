@@ -88,6 +88,7 @@ async fn serve(config: Config) -> anyhow::Result<()> {
             &config.robot_id,
             app.clone(),
             serde_json::to_string(&public)?,
+            config.http.body_limit_bytes,
         )
         .await?;
         tracing::info!(listen = ?config.zenoh.listen, connect = ?config.zenoh.connect, "Zenoh {} session open", config.zenoh.mode);

@@ -53,6 +53,7 @@ pub async fn start(
     robot_id: &str,
     app: Arc<App>,
     config_json: String,
+    body_limit: usize,
 ) -> anyhow::Result<ZenohLink> {
     let mut zc = zenoh::Config::default();
     let set = |zc: &mut zenoh::Config, key: &str, value: String| {
@@ -92,6 +93,14 @@ pub async fn start(
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
                 let bytes = sample.payload().to_bytes();
+                if bytes.len() > body_limit {
+                    let detail = format!(
+                        "{} bytes: at most http.body_limit_bytes = {body_limit}",
+                        bytes.len()
+                    );
+                    report(ErrorBody { error: "body_too_large", detail, field: None }).await;
+                    continue;
+                }
                 let parsed = serde_json::from_slice(&bytes)
                     .map_err(|e| ErrorBody {
                         error: "malformed_json",

@@ -128,3 +128,25 @@ async fn curl_can_drive_it() {
     let s: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!(s["trajectory_id"], body["id"]);
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_queued_trajectory_follows_the_current_one() {
+    let gw = Gateway::start("queue", &[]);
+    let first =
+        r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0}]}"#;
+    let second =
+        r#"{"kind": "waypoints", "points": [{"x_m": 1.5, "y_m": 0}, {"x_m": 2.5, "y_m": 1}]}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", first).await.0, 201);
+    let (status, body) = post_json(&gw, "/v1/trajectories?mode=queue", second).await;
+    assert_eq!((status, body["queued"].as_bool()), (201, Some(true)), "{body}");
+    post(&gw, "/v1/arm").await;
+    let s = state(&gw).await;
+    assert_eq!((s["trajectory_id"].as_u64(), s["queued"].as_u64()), (Some(1), Some(1)), "{s}");
+    wait_for(&gw, Duration::from_secs(20), "the second trajectory", |s| s["trajectory_id"] == 2)
+        .await;
+    let s =
+        wait_for(&gw, Duration::from_secs(20), "the end of the queue", |s| s["mode"] == "finished")
+            .await;
+    let miss = (f(&s, "x_m") - 2.5).hypot(f(&s, "y_m") - 1.0);
+    assert!(miss < 0.02, "{miss} m from the end of the queued path: {s}");
+}

@@ -39,6 +39,10 @@ def main():
 
     session.put("ugv/rover1/reference", '{"kind": "waypoints", "points": [')
     session.put("ugv/rover1/reference", '{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}]}')
+    session.put("ugv/rover1/reference", '{"kind": "waypoints", "points": [{"x_m": "NaN", "y_m": 0}]}')
+    session.put("ugv/rover1/reference", '{"kind": "waypoints", "points": [], "speed": 3}')
+    session.put("ugv/rover1/reference", '{"kind": "waypoints", "points": [' + '{"x_m": 1, "y_m": 1},' * 70000 + ']}')
+    session.put("ugv/rover1/cmd", "launch")
     session.put("ugv/rover1/cmd", "arm")
     time.sleep(0.3)
     session.put("ugv/rover1/reference", json.dumps(
