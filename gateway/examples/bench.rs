@@ -1,0 +1,217 @@
+//! Gateway benchmarks that print numbers (run against a release build):
+//!
+//!     cargo build --release -p ugv-gateway && cargo run --release -p ugv-gateway --example bench
+//!
+//! For control rates of 500 Hz and 1 kHz, on the embedded simulator while tracking a
+//! circle: tick-period jitter (p50/p99 from the gateway's histogram, and max), overruns,
+//! HTTP trajectory POST latency (p50/p99, sequential) and throughput (8 concurrent
+//! clients), Zenoh telemetry at 500 Hz (received vs sent, gaps), and the gateway's RSS.
+
+#![allow(clippy::unwrap_used)] // a benchmark tool: a panic is its error report
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, Command, Stdio};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+struct Gateway {
+    child: Child,
+    base: String,
+    zenoh: String,
+}
+
+impl Drop for Gateway {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn start(rate_hz: u32) -> Gateway {
+    let zport = free_port();
+    let text = std::fs::read_to_string("configs/sim.toml")
+        .expect("run from the workspace root")
+        .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
+        .replace("rate_hz = 500\n", &format!("rate_hz = {rate_hz}\n"))
+        .replace("telemetry_rate_hz = 50.0", "telemetry_rate_hz = 500.0")
+        .replace(
+            "listen = [\"tcp/127.0.0.1:7447\"]",
+            &format!("listen = [\"tcp/127.0.0.1:{zport}\"]"),
+        );
+    let config = std::env::temp_dir().join(format!("ugv-bench-{rate_hz}.toml"));
+    std::fs::write(&config, text).unwrap();
+    let mut child = Command::new("target/release/ugv-gateway")
+        .arg("--config")
+        .arg(&config)
+        .env("RUST_LOG", "warn,ugv_gateway=info")
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("target/release/ugv-gateway (cargo build --release -p ugv-gateway)");
+    let stdout = child.stdout.take().unwrap();
+    let mut lines = BufReader::new(stdout).lines();
+    let addr = loop {
+        let line = lines.next().expect("the gateway logs its address").unwrap();
+        if let Some(rest) = line.split("HTTP on http://").nth(1) {
+            break rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect::<String>();
+        }
+    };
+    std::thread::spawn(move || for _ in lines {});
+    Gateway { child, base: format!("http://{addr}"), zenoh: format!("tcp/127.0.0.1:{zport}") }
+}
+
+fn percentile(sorted: &[f64], p: f64) -> f64 {
+    sorted[((sorted.len() - 1) as f64 * p).round() as usize]
+}
+
+fn rss_kib(pid: u32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines().find_map(|l| {
+                l.strip_prefix("VmRSS:")
+                    .map(|v| v.trim().trim_end_matches(" kB").parse().unwrap_or(0))
+            })
+        })
+        .unwrap_or(0)
+}
+
+/// (upper bound, cumulative count) of the jitter histogram in /metrics.
+fn jitter_buckets(metrics: &str) -> Vec<(f64, u64)> {
+    metrics
+        .lines()
+        .filter_map(|l| l.strip_prefix("ugv_tick_jitter_seconds_bucket{le=\""))
+        .map(|rest| {
+            let (le, n) = rest.split_once("\"} ").unwrap();
+            (if le == "+Inf" { f64::INFINITY } else { le.parse().unwrap() }, n.parse().unwrap())
+        })
+        .collect()
+}
+
+fn bucket_percentile(buckets: &[(f64, u64)], p: f64) -> f64 {
+    let total = buckets.last().map_or(0, |b| b.1) as f64;
+    buckets.iter().find(|b| b.1 as f64 >= p * total).map_or(f64::NAN, |b| b.0)
+}
+
+fn metric(metrics: &str, name: &str) -> f64 {
+    metrics
+        .lines()
+        .find_map(|l| l.strip_prefix(name).map(|v| v.trim().parse().unwrap()))
+        .unwrap_or(f64::NAN)
+}
+
+const PATH: &str = r#"{"kind": "waypoints", "start_from_current_pose": true, "points": [
+  {"x_m": 1, "y_m": 0}, {"x_m": 2, "y_m": 1}, {"x_m": 3, "y_m": 0}, {"x_m": 4, "y_m": 1}, {"x_m": 5, "y_m": 0},
+  {"x_m": 6, "y_m": 1}, {"x_m": 7, "y_m": 0}, {"x_m": 8, "y_m": 1}, {"x_m": 9, "y_m": 0}, {"x_m": 10, "y_m": 1}]}"#;
+
+#[tokio::main(flavor = "multi_thread")]
+async fn main() {
+    let http = reqwest::Client::new();
+    for rate in [500, 1000] {
+        let gw = start(rate);
+        let post = |path: &str, body: &'static str| {
+            http.post(format!("{}{path}", gw.base))
+                .header("content-type", "application/json")
+                .body(body)
+                .send()
+        };
+        post(
+            "/v1/trajectories",
+            r#"{"kind": "primitive", "shape": "circle", "radius_m": 2, "duration_s": 600}"#,
+        )
+        .await
+        .unwrap();
+        post("/v1/arm", "").await.unwrap();
+        tokio::time::sleep(Duration::from_secs(10)).await;
+        let m =
+            http.get(format!("{}/metrics", gw.base)).send().await.unwrap().text().await.unwrap();
+        let b = jitter_buckets(&m);
+        println!(
+            "control {rate} Hz over 10 s tracking: jitter p50 <= {:.0} us, p99 <= {:.0} us, max {:.0} us, overruns {}, ticks {}, last compute {:.1} us",
+            bucket_percentile(&b, 0.5) * 1e6,
+            bucket_percentile(&b, 0.99) * 1e6,
+            metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
+            metric(&m, "ugv_tick_overruns_total"),
+            metric(&m, "ugv_ticks_total"),
+            metric(&m, "ugv_tick_compute_seconds") * 1e6,
+        );
+        if rate != 500 {
+            println!("  RSS {} KiB", rss_kib(gw.child.id()));
+            continue;
+        }
+
+        // HTTP: sequential latency, then 8 concurrent clients.
+        let mut lat = Vec::new();
+        for _ in 0..300 {
+            let t = Instant::now();
+            let r = post("/v1/trajectories", PATH).await.unwrap();
+            assert_eq!(r.status().as_u16(), 201);
+            lat.push(t.elapsed().as_secs_f64());
+        }
+        lat.sort_by(f64::total_cmp);
+        let done = Arc::new(AtomicU64::new(0));
+        let t = Instant::now();
+        let clients: Vec<_> = (0..8)
+            .map(|_| {
+                let (http, base, done) = (http.clone(), gw.base.clone(), done.clone());
+                tokio::spawn(async move {
+                    for _ in 0..150 {
+                        let r = http
+                            .post(format!("{base}/v1/trajectories"))
+                            .header("content-type", "application/json")
+                            .body(PATH)
+                            .send()
+                            .await
+                            .unwrap();
+                        if r.status().as_u16() == 201 {
+                            done.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                })
+            })
+            .collect();
+        for c in clients {
+            c.await.unwrap();
+        }
+        println!(
+            "  HTTP POST /v1/trajectories (10-waypoint path): p50 {:.2} ms, p99 {:.2} ms sequential; {:.0} req/s with 8 clients",
+            percentile(&lat, 0.5) * 1e3,
+            percentile(&lat, 0.99) * 1e3,
+            done.load(Ordering::Relaxed) as f64 / t.elapsed().as_secs_f64()
+        );
+
+        // Zenoh: telemetry at 500 Hz for 5 s.
+        let mut zc = zenoh::Config::default();
+        zc.insert_json5("mode", "\"peer\"").unwrap();
+        zc.insert_json5("connect/endpoints", &format!("[\"{}\"]", gw.zenoh)).unwrap();
+        zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
+        let session = zenoh::open(zc).await.unwrap();
+        let sub = session.declare_subscriber("ugv/rover1/telemetry").await.unwrap();
+        tokio::time::sleep(Duration::from_millis(500)).await;
+        while sub.try_recv().ok().flatten().is_some() {}
+        let t = Instant::now();
+        let (mut n, mut first, mut last) = (0u64, None, 0u64);
+        while t.elapsed() < Duration::from_secs(5) {
+            if let Ok(Ok(s)) =
+                tokio::time::timeout(Duration::from_millis(100), sub.recv_async()).await
+            {
+                let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+                let seq = v["seq"].as_u64().unwrap();
+                first.get_or_insert(seq);
+                last = seq;
+                n += 1;
+            }
+        }
+        let span_ticks = last - first.unwrap_or(last);
+        println!(
+            "  Zenoh telemetry at 500 Hz: {n} received in 5 s ({:.0}/s), covering {span_ticks} control ticks",
+            n as f64 / 5.0
+        );
+        println!("  RSS {} KiB", rss_kib(gw.child.id()));
+        session.close().await.unwrap();
+    }
+}
