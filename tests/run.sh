@@ -41,3 +41,5 @@ echo "== clippy"
 cargo clippy -q --workspace --all-targets -- -D warnings
 echo "== tests"
 cargo test -q --workspace
+echo "== kernel CAN (vcan: native, or a Debian kernel under QEMU)"
+tests/vcan/run.sh

@@ -1,0 +1,107 @@
+#!/usr/bin/env bash
+# The virtual-CAN harness: runs the CAN tests against real kernel SocketCAN.
+#
+#   tests/vcan/run.sh
+#
+# On a kernel with vcan it creates vcan0 and runs them natively. On a kernel without AF_CAN
+# (these CI machines) it boots Debian's kernel under QEMU (TCG) with an initramfs holding the
+# test binaries, busybox and can-utils, loads can, can-raw, can-dev and vcan, brings vcan0
+# up, runs the tests there and reports their output and exit status back. It installs what
+# it needs (qemu-system-x86, busybox-static, can-utils, cpio, the kernel package) itself and
+# says which mode it used.
+set -euo pipefail
+cd "$(dirname "$0")/../.."
+root=$(pwd)
+work=target/vcan
+mkdir -p "$work"
+
+# The test binaries: every `tests/vcan*.rs` of the CAN crates, built once (debug).
+mapfile -t bins < <(cargo test -q -p ugv-odrive-can --test vcan --no-run --message-format=json 2>/dev/null |
+  python3 -c 'import json,sys
+for l in sys.stdin:
+    m = json.loads(l)
+    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
+        print(m["executable"])')
+[ ${#bins[@]} -gt 0 ] || { echo "vcan: no test binaries were built" >&2; exit 1; }
+
+native() {
+  ip link add dev vcan0 type vcan 2>/dev/null || ip link show vcan0 >/dev/null 2>&1 || return 1
+  ip link set up vcan0
+  echo "== vcan: native mode (host kernel $(uname -r))"
+  local rc=0
+  for b in "${bins[@]}"; do UGV_VCAN=vcan0 "$b" --ignored --test-threads=1 || rc=$?; done
+  return $rc
+}
+
+if [ "$(id -u)" = 0 ] && modprobe vcan 2>/dev/null; then
+  native
+  exit $?
+fi
+
+echo "== vcan: VM mode (host kernel $(uname -r) has no vcan): Debian kernel under QEMU/TCG"
+need=()
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+[ -x /bin/busybox ] && /bin/busybox --list | grep -x insmod >/dev/null || need+=(busybox-static)
+command -v candump >/dev/null || need+=(can-utils)
+command -v cpio >/dev/null || need+=(cpio)
+if [ ${#need[@]} -gt 0 ]; then
+  echo "== vcan: installing ${need[*]}"
+  export DEBIAN_FRONTEND=noninteractive
+  apt-get install -y -q --no-install-recommends "${need[@]}" >/dev/null 2>&1 ||
+    { apt-get update -q >/dev/null && apt-get install -y -q --no-install-recommends "${need[@]}" >/dev/null; }
+fi
+
+# The kernel: the newest Debian 6.1 amd64 image, downloaded once into target/vcan.
+if ! ls "$work"/kernel/boot/vmlinuz-* >/dev/null 2>&1; then
+  pkg=$(apt-cache depends linux-image-amd64 2>/dev/null | awk '/Depends: linux-image-/{print $2; exit}')
+  [ -n "$pkg" ] || { apt-get update -q >/dev/null; pkg=$(apt-cache depends linux-image-amd64 | awk '/Depends: linux-image-/{print $2; exit}'); }
+  echo "== vcan: downloading $pkg"
+  (cd "$work" && rm -f linux-image-*.deb && apt-get download "$pkg" >/dev/null 2>&1)
+  rm -rf "$work/kernel" && dpkg-deb -x "$work"/linux-image-*.deb "$work/kernel"
+fi
+vmlinuz=$(ls "$work"/kernel/boot/vmlinuz-* | head -1)
+kver=${vmlinuz##*/vmlinuz-}
+mods="$work/kernel/lib/modules/$kver/kernel"
+
+# The initramfs: busybox, can-utils with their libraries, the test binaries, the modules.
+rd="$work/initramfs"
+rm -rf "$rd" && mkdir -p "$rd"/{bin,sbin,lib,lib64,proc,sys,dev,tmp,tests,modules}
+cp /bin/busybox "$rd/bin/"
+for app in sh mount insmod ip sleep cat echo poweroff mkdir ls; do ln -s busybox "$rd/bin/$app"; done
+copy_with_libs() {
+  cp "$1" "$2"
+  ldd "$1" 2>/dev/null | awk '/=> \//{print $3} /^\t\/lib/{print $1}' | while read -r lib; do
+    mkdir -p "$rd$(dirname "$lib")" && cp -n "$lib" "$rd$lib"
+  done
+}
+for tool in candump cansend cangen; do copy_with_libs "$(command -v $tool)" "$rd/bin/"; done
+i=0
+for b in "${bins[@]}"; do copy_with_libs "$b" "$rd/tests/t$i"; i=$((i + 1)); done
+for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
+  cp "$mods/$m" "$rd/modules/"
+done
+cat > "$rd/init" <<'INIT'
+#!/bin/sh
+mount -t proc proc /proc
+mount -t sysfs sys /sys
+mount -t devtmpfs dev /dev
+mount -t tmpfs tmp /tmp
+for m in can can-raw can-dev vcan; do insmod /modules/$m.ko || echo "UGV-VCAN insmod $m failed"; done
+ip link add dev vcan0 type vcan && ip link set up vcan0
+export PATH=/bin UGV_VCAN=vcan0 HOME=/tmp
+rc=0
+for t in /tests/*; do "$t" --ignored --test-threads=1 --nocapture || rc=$?; done
+echo "UGV-VCAN-EXIT $rc"
+poweroff -f
+INIT
+chmod +x "$rd/init"
+(cd "$rd" && find . | cpio -o -H newc 2>/dev/null | gzip -1) > "$work/initramfs.cpio.gz"
+
+log="$work/console.log"
+timeout 600 qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 -nographic -no-reboot \
+  -kernel "$vmlinuz" -initrd "$work/initramfs.cpio.gz" \
+  -append "console=ttyS0 quiet panic=-1 rdinit=/init" > "$log" 2>&1 || true
+sed -n '/^running\|^test \|UGV-VCAN\|panicked\|assert\|^flood:/p' "$log" | tr -d '\r'
+rc=$(tr -d '\r' < "$log" | sed -n 's/^UGV-VCAN-EXIT \([0-9]*\)$/\1/p' | tail -1)
+[ -n "$rc" ] || { echo "vcan: the VM did not report an exit status; console log: $log" >&2; tail -20 "$log" >&2; exit 1; }
+exit "$rc"
