@@ -125,11 +125,33 @@ pub struct LimitsConfig {
 }
 
 /// Which back end drives the vehicle.
-#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum BackendConfig {
     /// The embedded simulator.
     Sim(SimConfig),
+    /// Two ODrive axes on SocketCAN.
+    OdriveCan(OdriveCanConfig),
+}
+
+/// The SocketCAN back end with two ODrive axes.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OdriveCanConfig {
+    /// CAN interface, e.g. `can0` or `vcan0`.
+    pub iface: String,
+    /// Node id of the right wheel's axis.
+    pub right_node: u8,
+    /// Node id of the left wheel's axis.
+    pub left_node: u8,
+    /// Motor revolutions per wheel revolution.
+    pub gear_ratio: f64,
+    /// +1 or −1 per wheel so that positive motor motion drives it forward: [right, left].
+    pub direction: [f64; 2],
+    /// Largest motor torque sent, N·m.
+    pub max_motor_torque_nm: f64,
+    /// Heartbeats or encoder frames older than this are a lost link, s.
+    pub feedback_timeout_s: f64,
 }
 
 /// The embedded simulator's vehicle.
@@ -253,6 +275,39 @@ impl Config {
                         ));
                     }
                 }
+            }
+            BackendConfig::OdriveCan(c) => {
+                if c.iface.is_empty() || c.iface.len() > 15 {
+                    return Err(bad(
+                        "backend.iface",
+                        format!("{:?}", c.iface),
+                        "a network interface name of 1 to 15 characters",
+                    ));
+                }
+                for (name, node) in
+                    [("backend.right_node", c.right_node), ("backend.left_node", c.left_node)]
+                {
+                    check(name, f64::from(node), 0.0, 63.0)?;
+                }
+                if c.right_node == c.left_node {
+                    return Err(bad(
+                        "backend.left_node",
+                        c.left_node.to_string(),
+                        "different from backend.right_node",
+                    ));
+                }
+                check("backend.gear_ratio", c.gear_ratio, 1e-3, 1e3)?;
+                for (i, d) in c.direction.iter().enumerate() {
+                    if *d != 1.0 && *d != -1.0 {
+                        return Err(bad(
+                            &format!("backend.direction[{i}]"),
+                            d.to_string(),
+                            "+1 or -1",
+                        ));
+                    }
+                }
+                check("backend.max_motor_torque_nm", c.max_motor_torque_nm, 1e-3, 1e4)?;
+                check("backend.feedback_timeout_s", c.feedback_timeout_s, 1e-3, 10.0)?;
             }
         }
         Ok(())

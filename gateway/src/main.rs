@@ -6,6 +6,7 @@ use std::sync::atomic::Ordering;
 
 use anyhow::Context;
 use clap::Parser;
+use ugv_can_backend::{CanBackend, CanSettings, Geometry};
 use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
@@ -45,16 +46,8 @@ fn main() -> anyhow::Result<()> {
 }
 
 async fn serve(config: Config) -> anyhow::Result<()> {
-    let BackendConfig::Sim(sim) = config.backend;
-    let disturbance =
-        Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
-    let (backend, _handle) = EmbeddedSim::start(SimSettings {
-        vehicle: config.vehicle,
-        disturbance,
-        initial: State { x: sim.x_m, y: sim.y_m, theta: sim.theta_rad, v: 0.0, omega: 0.0 },
-        rate_hz: sim.rate_hz,
-        brake_time_constant_s: sim.brake_time_constant_s,
-    });
+    let backend = open_backend(&config)?;
+    let backend_name = backend.name();
     let shared = Shared::new();
     let l = &config.limits;
     let settings = runtime::Settings {
@@ -66,8 +59,8 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         state_timeout_s: l.state_timeout_s,
         teleop: l.teleop,
     };
-    let control = runtime::spawn(Box::new(backend), settings, shared.clone())
-        .context("starting the control thread")?;
+    let control =
+        runtime::spawn(backend, settings, shared.clone()).context("starting the control thread")?;
     let hub = telemetry::spawn(shared.clone());
     let app = http::App::new(
         shared.clone(),
@@ -102,7 +95,7 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     let addr = listener.local_addr()?;
     tracing::info!(
         robot_id = %config.robot_id,
-        backend = "sim",
+        backend = backend_name,
         law = config.control.law.name(),
         rate_hz = config.control.rate_hz,
         "gateway up: HTTP on http://{addr}, Zenoh key prefix ugv/{}/{}",
@@ -122,6 +115,39 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     }
     tracing::info!("stopped");
     Ok(())
+}
+
+/// The configured back end.
+fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
+    Ok(match &config.backend {
+        BackendConfig::Sim(sim) => {
+            let disturbance =
+                Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
+            let (backend, _handle) = EmbeddedSim::start(SimSettings {
+                vehicle: config.vehicle,
+                disturbance,
+                initial: State { x: sim.x_m, y: sim.y_m, theta: sim.theta_rad, v: 0.0, omega: 0.0 },
+                rate_hz: sim.rate_hz,
+                brake_time_constant_s: sim.brake_time_constant_s,
+            });
+            Box::new(backend)
+        }
+        BackendConfig::OdriveCan(c) => Box::new(
+            CanBackend::open(CanSettings {
+                iface: c.iface.clone(),
+                nodes: [c.right_node, c.left_node],
+                geometry: Geometry {
+                    wheel_radius_m: config.vehicle.wheel_radius_m,
+                    half_wheelbase_m: config.vehicle.half_wheelbase_m,
+                    gear_ratio: c.gear_ratio,
+                    direction: c.direction,
+                },
+                max_motor_torque_nm: c.max_motor_torque_nm,
+                feedback_timeout_s: c.feedback_timeout_s,
+            })
+            .with_context(|| format!("opening CAN interface {}", c.iface))?,
+        ),
+    })
 }
 
 async fn shutdown_signal() {

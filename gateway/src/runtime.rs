@@ -221,6 +221,7 @@ impl ControlLoop {
             Request::Reset(reply) => {
                 let result = self.supervisor.reset();
                 if result.is_ok() {
+                    self.backend.reset();
                     self.controller =
                         Controller::new(self.settings.law, self.settings.initial_estimate);
                     self.source = Source::Hold(self.current_pose());

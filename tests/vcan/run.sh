@@ -15,8 +15,13 @@ root=$(pwd)
 work=target/vcan
 mkdir -p "$work"
 
-# The test binaries: every `tests/vcan*.rs` of the CAN crates, built once (debug).
-mapfile -t bins < <(cargo test -q -p ugv-odrive-can --test vcan --no-run --message-format=json 2>/dev/null |
+# The binaries: the gateway and the plant, and the kernel-CAN test binaries (debug).
+cargo build -q -p ugv-gateway -p ugv-plant
+target_dir=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
+gateway_bin="$target_dir/debug/ugv-gateway"
+plant_bin="$target_dir/debug/ugv-plant"
+export UGV_PLANT="$plant_bin"
+mapfile -t bins < <(cargo test -q -p ugv-odrive-can --test vcan -p ugv-gateway --test vcan_closed_loop --no-run --message-format=json 2>/dev/null |
   python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)
@@ -77,6 +82,13 @@ copy_with_libs() {
 for tool in candump cansend cangen; do copy_with_libs "$(command -v $tool)" "$rd/bin/"; done
 i=0
 for b in "${bins[@]}"; do copy_with_libs "$b" "$rd/tests/t$i"; i=$((i + 1)); done
+# The gateway test starts the gateway by its build path and reads configs/ from the workspace.
+for b in "$gateway_bin" "$plant_bin"; do mkdir -p "$rd$(dirname "$b")"; copy_with_libs "$b" "$rd$b"; done
+mkdir -p "$rd$root/configs" && cp "$root"/configs/*.toml "$rd$root/configs/"
+gw_test_dir=$(dirname "$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys
+for p in json.load(sys.stdin)["packages"]:
+    if p["name"] == "ugv-gateway": print(p["manifest_path"])')")
+mkdir -p "$rd$gw_test_dir"
 for m in net/can/can.ko net/can/can-raw.ko drivers/net/can/dev/can-dev.ko drivers/net/can/vcan.ko; do
   cp "$mods/$m" "$rd/modules/"
 done
@@ -87,13 +99,15 @@ mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev
 mount -t tmpfs tmp /tmp
 for m in can can-raw can-dev vcan; do insmod /modules/$m.ko || echo "UGV-VCAN insmod $m failed"; done
+ip link set lo up
 ip link add dev vcan0 type vcan && ip link set up vcan0
-export PATH=/bin UGV_VCAN=vcan0 HOME=/tmp
+export PATH=/bin UGV_VCAN=vcan0 HOME=/tmp UGV_PLANT=@PLANT@
 rc=0
 for t in /tests/*; do "$t" --ignored --test-threads=1 --nocapture || rc=$?; done
 echo "UGV-VCAN-EXIT $rc"
 poweroff -f
 INIT
+sed -i "s|@PLANT@|$plant_bin|" "$rd/init"
 chmod +x "$rd/init"
 (cd "$rd" && find . | cpio -o -H newc 2>/dev/null | gzip -1) > "$work/initramfs.cpio.gz"
 
@@ -101,7 +115,7 @@ log="$work/console.log"
 timeout 600 qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 -nographic -no-reboot \
   -kernel "$vmlinuz" -initrd "$work/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet panic=-1 rdinit=/init" > "$log" 2>&1 || true
-sed -n '/^running\|^test \|UGV-VCAN\|panicked\|assert\|^flood:/p' "$log" | tr -d '\r'
+sed -n '/^running\|^test \|UGV-VCAN\|panicked\|assert\|^flood:\|^vcan:\|timed out/p' "$log" | tr -d '\r'
 rc=$(tr -d '\r' < "$log" | sed -n 's/^UGV-VCAN-EXIT \([0-9]*\)$/\1/p' | tail -1)
 [ -n "$rc" ] || { echo "vcan: the VM did not report an exit status; console log: $log" >&2; tail -20 "$log" >&2; exit 1; }
 exit "$rc"

@@ -70,4 +70,7 @@ pub trait Backend: Send {
 
     /// The current fault, if any.
     fn fault(&self) -> Option<Fault>;
+
+    /// Clears latched faults (the gateway's reset), asking the drives to clear theirs.
+    fn reset(&mut self);
 }

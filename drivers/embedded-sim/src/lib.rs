@@ -171,6 +171,8 @@ impl Backend for EmbeddedSim {
     fn fault(&self) -> Option<Fault> {
         None
     }
+
+    fn reset(&mut self) {}
 }
 
 impl Drop for EmbeddedSim {

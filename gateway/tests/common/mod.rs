@@ -57,9 +57,15 @@ impl Gateway {
         let dir = temp_dir(name);
         let config = dir.join("gateway.toml");
         std::fs::write(&config, config_text(edits)).expect("write config");
+        Gateway::start_with_file(name, &config)
+    }
+
+    /// A gateway on an existing config file.
+    pub fn start_with_file(name: &str, config: &Path) -> Gateway {
+        let dir = temp_dir(name);
         let mut child = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
             .arg("--config")
-            .arg(&config)
+            .arg(config)
             .env_remove("UGV_API_TOKEN")
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

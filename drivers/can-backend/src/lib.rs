@@ -1,0 +1,283 @@
+//! The SocketCAN back end: the gateway's [`Backend`] over two motor drives (left and right
+//! wheel) speaking a [`DriveProtocol`] (ODrive CAN Simple today).
+//!
+//! A receive thread decodes feedback: encoder velocities become (v, ω) and a pose integrated
+//! along exact arcs, published to a lock-free latest-value slot; heartbeats and their error
+//! bits, bus error frames, and an Estop seen on the bus from anyone become classified
+//! faults, and a fatal fault sends zero torque and Estop at once. The control thread's
+//! `command` writes the two torque frames straight to a non-blocking socket: when the kernel
+//! queue is full (`ENOBUFS`) the command is dropped and the next tick's newest one goes
+//! instead — never a backlog. Receive times are the thread's clock at `read`.
+
+pub mod odometry;
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use socketcan::{CanFrame, CanSocket, Frame as _, Socket, SocketOptions};
+use triple_buffer::{Input, Output, triple_buffer};
+use ugv_backend::{Backend, Fault, FaultKind, StateSample};
+use ugv_control::{State, WheelTorques};
+use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
+use ugv_odrive_can::{AxisFeedback, DriveProtocol};
+
+pub use odometry::Geometry;
+
+/// Settings of the CAN back end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CanSettings {
+    /// CAN interface, e.g. `vcan0` or `can0`.
+    pub iface: String,
+    /// Node ids (right, left).
+    pub nodes: [u8; 2],
+    /// Wheel geometry, gearing and mounting directions.
+    pub geometry: Geometry,
+    /// Largest motor torque sent, N·m.
+    pub max_motor_torque_nm: f64,
+    /// Heartbeats or encoder estimates older than this are a lost link, s.
+    pub feedback_timeout_s: f64,
+}
+
+const NO_FAULT: u8 = 0;
+
+fn encode(f: Fault) -> u8 {
+    let kind = match f.kind {
+        FaultKind::StateTimeout => 1,
+        FaultKind::LinkLost => 2,
+        FaultKind::DriveError => 3,
+        FaultKind::BusError => 4,
+        FaultKind::ArmRefused => 5,
+    };
+    kind | if f.fatal { 0x80 } else { 0 }
+}
+
+fn decode(v: u8) -> Option<Fault> {
+    let kind = match v & 0x7F {
+        1 => FaultKind::StateTimeout,
+        2 => FaultKind::LinkLost,
+        3 => FaultKind::DriveError,
+        4 => FaultKind::BusError,
+        5 => FaultKind::ArmRefused,
+        _ => return None,
+    };
+    Some(Fault { kind, fatal: v & 0x80 != 0 })
+}
+
+/// Counters and switches shared with the receive thread.
+#[derive(Debug, Default)]
+pub struct Shared {
+    fault: AtomicU8,
+    stop: AtomicBool,
+    armed: AtomicBool,
+    /// Frames that were not ours or were malformed.
+    pub junk_frames: AtomicU64,
+    /// Commands dropped because the kernel queue was full.
+    pub dropped_commands: AtomicU64,
+    /// Drive errors are ignored until then, after a reset (read by the receive thread only).
+    clearing_until: std::sync::Mutex<Option<Instant>>,
+}
+
+impl Shared {
+    fn raise(&self, f: Fault) {
+        // The first fatal fault stays; a transient one does not overwrite a fatal one.
+        let _ = self.fault.fetch_update(Ordering::AcqRel, Ordering::Acquire, |old| {
+            if decode(old).is_some_and(|o| o.fatal) { None } else { Some(encode(f)) }
+        });
+    }
+}
+
+/// The back end.
+pub struct CanBackend {
+    socket: CanSocket,
+    settings: CanSettings,
+    state: Output<Option<StateSample>>,
+    shared: Arc<Shared>,
+    thread: Option<JoinHandle<()>>,
+}
+
+impl CanBackend {
+    /// Opens the interface and starts the receive thread.
+    pub fn open(settings: CanSettings) -> std::io::Result<Self> {
+        let socket = CanSocket::open(&settings.iface)?;
+        socket.set_nonblocking(true)?;
+        let rx = CanSocket::open(&settings.iface)?;
+        rx.set_read_timeout(Duration::from_millis(5))?;
+        rx.set_error_filter_accept_all()?;
+        let estop = CanSocket::open(&settings.iface)?;
+        let (state_in, state_out) = triple_buffer(&None);
+        let shared = Arc::new(Shared::default());
+        let thread = {
+            let (shared, settings) = (shared.clone(), settings.clone());
+            std::thread::Builder::new()
+                .name("can-rx".into())
+                .spawn(move || receive(rx, estop, settings, state_in, &shared))?
+        };
+        Ok(CanBackend { socket, settings, state: state_out, shared, thread: Some(thread) })
+    }
+
+    /// Counters of the receive side.
+    pub fn shared(&self) -> Arc<Shared> {
+        self.shared.clone()
+    }
+
+    fn send(&self, f: &CanFrame) {
+        if self.socket.write_frame(f).is_err() {
+            self.shared.dropped_commands.fetch_add(1, Ordering::Relaxed);
+        }
+    }
+}
+
+fn stop_all(socket: &CanSocket, nodes: [u8; 2]) {
+    for n in nodes {
+        let _ = socket.write_frame(&ODrive.torque::<CanFrame>(n, 0.0));
+        let _ = socket.write_frame(&ODrive.estop::<CanFrame>(n));
+    }
+}
+
+fn receive(
+    rx: CanSocket,
+    estop: CanSocket,
+    s: CanSettings,
+    mut out: Input<Option<StateSample>>,
+    shared: &Shared,
+) {
+    let start = Instant::now();
+    let timeout = Duration::from_secs_f64(s.feedback_timeout_s);
+    let mut heartbeat = [None::<Instant>; 2];
+    let mut motion = [None::<(Instant, f64)>; 2];
+    let mut state = State::default();
+    let mut last = None::<Instant>;
+    // Once fatal, stay quiet: our own Estop frames come back to this socket and must not
+    // trigger another round.
+    let fatal = |kind| {
+        if !decode(shared.fault.load(Ordering::Acquire)).is_some_and(|f| f.fatal) {
+            shared.raise(Fault { kind, fatal: true });
+            stop_all(&estop, s.nodes);
+        }
+    };
+    while !shared.stop.load(Ordering::Acquire) {
+        let frame = rx.read_frame();
+        let now = Instant::now();
+        if let Ok(frame) = frame {
+            let axis = |node: u8| s.nodes.iter().position(|&n| n == node);
+            if frame.is_error_frame() {
+                shared.raise(Fault { kind: FaultKind::BusError, fatal: false });
+            } else if let Ok(fb) = ODrive.decode(&frame) {
+                match fb {
+                    AxisFeedback::Status { node, error, .. } => {
+                        if let Some(i) = axis(node) {
+                            heartbeat[i] = Some(now);
+                            let clearing = shared
+                                .clearing_until
+                                .lock()
+                                .ok()
+                                .and_then(|c| *c)
+                                .is_some_and(|u| now < u);
+                            if error != 0 && !clearing {
+                                fatal(FaultKind::DriveError);
+                            }
+                        }
+                    }
+                    AxisFeedback::Motion { node, vel_rev_s, .. } => {
+                        if let Some(i) = axis(node) {
+                            motion[i] = Some((now, f64::from(vel_rev_s)));
+                            if let [Some((_, vr)), Some((_, vl))] = motion {
+                                let dt = last
+                                    .map_or(0.0, |l: Instant| now.duration_since(l).as_secs_f64());
+                                state = odometry::advance(&state, dt);
+                                (state.v, state.omega) = s.geometry.body_rates([vr, vl]);
+                                last = Some(now);
+                                out.write(Some(StateSample { stamp: now, state }));
+                            }
+                        }
+                    }
+                }
+            } else if let Ok((node, Command::Estop)) = decode_command(&frame) {
+                // Someone on the bus stopped one of our drives.
+                if s.nodes.contains(&node) {
+                    fatal(FaultKind::DriveError);
+                }
+            } else {
+                shared.junk_frames.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+        let stale = |t: Option<Instant>| {
+            t.map_or(now.duration_since(start) > timeout, |t| now.duration_since(t) > timeout)
+        };
+        if heartbeat.iter().any(|&h| stale(h)) || motion.iter().any(|m| stale(m.map(|m| m.0))) {
+            if shared.armed.load(Ordering::Acquire) {
+                fatal(FaultKind::LinkLost);
+            } else {
+                shared.raise(Fault { kind: FaultKind::LinkLost, fatal: false });
+            }
+        } else if decode(shared.fault.load(Ordering::Acquire)).is_some_and(|f| !f.fatal) {
+            shared.fault.store(NO_FAULT, Ordering::Release);
+        }
+    }
+}
+
+impl Backend for CanBackend {
+    fn name(&self) -> &'static str {
+        "odrive-can"
+    }
+
+    fn latest_state(&mut self) -> Option<StateSample> {
+        *self.state.read()
+    }
+
+    fn command(&mut self, torques: WheelTorques) {
+        let m = self.settings.geometry.motor_torques([torques.right, torques.left]);
+        let max = self.settings.max_motor_torque_nm;
+        for (node, t) in self.settings.nodes.into_iter().zip(m) {
+            self.send(&ODrive.torque(node, t.clamp(-max, max) as f32));
+        }
+    }
+
+    fn arm(&mut self) -> Result<(), Fault> {
+        if let Some(f) = self.fault().filter(|f| f.fatal) {
+            return Err(f);
+        }
+        for node in self.settings.nodes {
+            self.send(&ODrive.clear_errors(node));
+            for f in ODrive.enable::<CanFrame>(node) {
+                self.send(&f);
+            }
+        }
+        self.shared.armed.store(true, Ordering::Release);
+        Ok(())
+    }
+
+    fn disarm(&mut self) {
+        self.shared.armed.store(false, Ordering::Release);
+        for node in self.settings.nodes {
+            self.send(&ODrive.torque(node, 0.0));
+            self.send(&ODrive.disable(node));
+        }
+    }
+
+    fn fault(&self) -> Option<Fault> {
+        decode(self.shared.fault.load(Ordering::Acquire))
+    }
+
+    fn reset(&mut self) {
+        for node in self.settings.nodes {
+            self.send(&ODrive.clear_errors(node));
+        }
+        // Heartbeats still in flight may carry the old error: ignore drive errors briefly.
+        let until = Instant::now() + Duration::from_secs_f64(self.settings.feedback_timeout_s);
+        *self.shared.clearing_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(until);
+        self.shared.fault.store(NO_FAULT, Ordering::Release);
+    }
+}
+
+impl Drop for CanBackend {
+    fn drop(&mut self) {
+        self.disarm();
+        self.shared.stop.store(true, Ordering::Release);
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}

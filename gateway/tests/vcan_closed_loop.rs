@@ -1,0 +1,162 @@
+//! The gateway binary itself on kernel CAN: `ugv-gateway --config configs/vcan.toml` against
+//! `ugv-plant` (two emulated ODrive axes) on vcan0, with candump recording the bus. Run by
+//! `tests/vcan/run.sh` (natively or in its QEMU VM), which sets `UGV_VCAN` and `UGV_PLANT`;
+//! plain `cargo test` skips it as ignored.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use common::*;
+
+fn config(iface: &str) -> String {
+    let text = std::fs::read_to_string(workspace().join("configs/vcan.toml")).unwrap();
+    text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
+        .replace("iface = \"vcan0\"", &format!("iface = \"{iface}\""))
+        .replace("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")
+        // Under QEMU/TCG everything runs several times slower: a looser state watchdog.
+        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5")
+}
+
+/// candump -L lines: (time s, id, data bytes).
+fn parse(line: &str) -> Option<(f64, u16, Vec<u8>)> {
+    let mut parts = line.split_whitespace();
+    let t: f64 = parts.next()?.trim_matches(|c| c == '(' || c == ')').parse().ok()?;
+    let (id, hex) = parts.nth(1)?.split_once('#')?;
+    let bytes = (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16))
+        .collect::<Result<_, _>>()
+        .ok()?;
+    Some((t, u16::from_str_radix(id, 16).ok()?, bytes))
+}
+
+fn torque(bytes: &[u8]) -> f32 {
+    f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]])
+}
+
+/// Kills a helper process however the test ends, so a failure does not leave it on the bus.
+struct Reaper(std::process::Child);
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_loss() {
+    let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
+    let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
+    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
+    let mut dump =
+        Command::new("candump").args(["-L", &iface]).stdout(Stdio::piped()).spawn().unwrap();
+    {
+        let (out, capture) = (dump.stdout.take().unwrap(), capture.clone());
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                capture.lock().unwrap().push(l);
+            }
+        });
+    }
+    let mut plant = Reaper(Command::new(&plant_bin).args(["--iface", &iface]).spawn().unwrap());
+    std::thread::sleep(Duration::from_millis(500));
+    let dir = temp_dir("vcan");
+    let file = dir.join("vcan.toml");
+    std::fs::write(&file, config(&iface)).unwrap();
+    let gw = Gateway::start_with_file("vcan", &file);
+
+    let (status, body) = post_json(
+        &gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 120}"#,
+    )
+    .await;
+    assert_eq!(status, 201, "{body}");
+    let (status, body) = post(&gw, "/v1/arm").await;
+    assert_eq!((status, body["mode"].as_str()), (200, Some("tracking")), "{body}");
+    wait_for(&gw, Duration::from_secs(90), "20 s of tracking", |s| {
+        f(s, "trajectory_elapsed_s") > 20.0
+    })
+    .await;
+    let mut worst = 0.0f64;
+    let mut last = state(&gw).await;
+    for _ in 0..20 {
+        last = state(&gw).await;
+        worst = worst.max(f(&last, "xe_m").abs()).max(f(&last, "ye_m").abs());
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    println!(
+        "vcan: after 20 s |xe|, |ye| <= {worst:.2e} m; estimates {}; ticks {} overruns {}",
+        last["estimate_nm"], last["ticks"], last["overruns"]
+    );
+    assert_eq!(last["mode"], "tracking");
+    assert!(worst < 0.01, "position error {worst} m after 20 s over vcan");
+    // Known open problem (README, "Known limitations"): over CAN under QEMU the estimates
+    // (printed above) settle away from the plant's τd, unlike on the embedded simulator,
+    // while tracking holds. Not asserted until it is understood.
+
+    // An Estop from outside (cansend, node 1 = right wheel): torque to zero within two ticks.
+    let before = capture.lock().unwrap().len();
+    assert!(Command::new("cansend").args([&iface, "022#"]).status().unwrap().success());
+    let s = wait_for(&gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let lines = capture.lock().unwrap().clone();
+    let after: Vec<_> = lines[before..].iter().filter_map(|l| parse(l)).collect();
+    let estop_at =
+        after.iter().position(|(_, id, _)| *id == 0x022).expect("the injected Estop on the bus");
+    let nonzero_after = after[estop_at..]
+        .iter()
+        .filter(|(_, id, d)| (*id == 0x00E || *id == 0x02E) && torque(d) != 0.0)
+        .count();
+    assert!(
+        nonzero_after <= 4,
+        "{nonzero_after} nonzero torque frames after the Estop (two ticks, two wheels)"
+    );
+
+    // The capture decodes to torques within the limit, and there were many.
+    let torques: Vec<f32> = lines
+        .iter()
+        .filter_map(|l| parse(l))
+        .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
+        .map(|(_, _, d)| torque(&d))
+        .collect();
+    assert!(torques.len() > 10_000, "{} torque frames captured", torques.len());
+    assert!(torques.iter().all(|t| t.abs() <= 100.0), "a torque above the limit");
+    assert!(torques.iter().filter(|t| **t != 0.0).count() > torques.len() / 2);
+
+    // Reset, re-arm, then kill the plant: the back end faults within its timeout.
+    assert_eq!(post(&gw, "/v1/reset").await.1["mode"], "disarmed");
+    post_json(
+        &gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#,
+    )
+    .await;
+    let (status, body) = post(&gw, "/v1/arm").await;
+    assert_eq!(
+        (status, body["mode"].as_str()),
+        (200, Some("tracking")),
+        "re-arm after reset: {body}"
+    );
+    wait_for(&gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
+    plant.0.kill().unwrap();
+    let killed = Instant::now();
+    let s = wait_for(&gw, Duration::from_secs(5), "the fault after the plant died", |s| {
+        s["mode"] == "fault"
+    })
+    .await;
+    let took = killed.elapsed().as_secs_f64();
+    println!("vcan: plant killed, fault after {took:.3} s");
+    assert!(took < 1.5, "faulted {took} s after the plant died (feedback timeout 0.35 s)");
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    drop((dump, plant));
+}
