@@ -92,6 +92,7 @@ fn norm(a: V2) -> f64 {
 }
 
 /// Inputs of eq. (3) from the geometry jet `g` at u and the time-law jet (u̇, ü).
+#[inline]
 fn inputs(g: &Jet<2>, du: f64, ddu: f64) -> Inputs {
     let sigma2 = dot(g.d1, g.d1);
     let sigma = sigma2.sqrt();
@@ -149,12 +150,16 @@ pub struct PathLimits {
 /// turns at most [`TURN_PER_SAMPLE_RAD`] between two of them.
 fn samples_for(geometry: &Spline<2>, seg: usize, u0: f64, h: f64) -> usize {
     const PROBES: usize = 32;
-    // The heading change between probes, however sharply it happens in between.
-    let heading = |k: usize| {
-        let d = geometry.jet(seg, u0 + h * k as f64 / PROBES as f64).d1;
-        d[1].atan2(d[0])
-    };
-    let turning: f64 = (0..PROBES).map(|k| wrap(heading(k + 1) - heading(k)).abs()).sum();
+    // The heading change between probes (the angle between their tangents), however
+    // sharply it happens in between.
+    let tangent = |k: usize| geometry.jet(seg, u0 + h * k as f64 / PROBES as f64).d1;
+    let mut previous = tangent(0);
+    let mut turning = 0.0;
+    for k in 1..=PROBES {
+        let t = tangent(k);
+        turning += cross(previous, t).atan2(dot(previous, t)).abs();
+        previous = t;
+    }
     ((turning / TURN_PER_SAMPLE_RAD).ceil() as usize).clamp(SAMPLES_PER_SEGMENT, 1024)
 }
 

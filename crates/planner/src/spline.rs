@@ -98,6 +98,7 @@ impl<const D: usize> Spline<D> {
     }
 
     /// Position and derivatives at `u`, evaluated on segment `i`.
+    #[inline]
     pub fn jet(&self, i: usize, u: f64) -> Jet<D> {
         let s = &self.segments[i];
         let inv = s.inv_h;
