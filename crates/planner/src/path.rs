@@ -233,7 +233,9 @@ fn interval_excess(
     limits: &PathLimits,
 ) -> f64 {
     let (t0, t1) = (tk.times[j], tk.times[j + 1]);
-    (0..=CHECKS_PER_INTERVAL)
+    // An interval's first point is its predecessor's last (the checked rates are continuous).
+    let first = usize::from(j > 0);
+    (first..=CHECKS_PER_INTERVAL)
         .map(|k| {
             let t = t0 + (t1 - t0) * k as f64 / CHECKS_PER_INTERVAL as f64;
             let l = tk.law.jet(j, t);
