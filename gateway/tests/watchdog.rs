@@ -53,3 +53,67 @@ fn stale_state_faults_with_zero_torque_within_the_timeout() {
     assert_eq!(rig.request(Request::Reset), Mode::Disarmed);
     assert_eq!(rig.request(Request::Arm), Mode::Armed);
 }
+
+/// A back end whose state turns to NaN after a while, to exercise the NaN guard.
+struct Poisoned {
+    calls: u32,
+    armed: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    last: std::sync::Arc<std::sync::Mutex<ugv_control::WheelTorques>>,
+}
+
+impl ugv_backend::Backend for Poisoned {
+    fn name(&self) -> &'static str {
+        "poisoned"
+    }
+    fn latest_state(&mut self) -> Option<ugv_backend::StateSample> {
+        self.calls += 1;
+        let v = if self.calls > 100 { f64::NAN } else { 0.1 };
+        Some(ugv_backend::StateSample {
+            stamp: Instant::now(),
+            state: ugv_control::State { v, ..Default::default() },
+        })
+    }
+    fn command(&mut self, torques: ugv_control::WheelTorques) {
+        *self.last.lock().unwrap() = torques;
+    }
+    fn arm(&mut self) -> Result<(), ugv_backend::Fault> {
+        self.armed.store(true, std::sync::atomic::Ordering::Release);
+        Ok(())
+    }
+    fn disarm(&mut self) {
+        self.armed.store(false, std::sync::atomic::Ordering::Release);
+    }
+    fn fault(&self) -> Option<ugv_backend::Fault> {
+        None
+    }
+    fn reset(&mut self) {}
+}
+
+#[test]
+fn a_nan_in_the_state_faults_with_zero_torque() {
+    let armed = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let last = std::sync::Arc::new(std::sync::Mutex::new(ugv_control::WheelTorques {
+        right: 1.0,
+        left: 1.0,
+    }));
+    let backend = Poisoned { calls: 0, armed: armed.clone(), last: last.clone() };
+    let shared = ugv_gateway::handoff::Shared::new();
+    let mut control =
+        ugv_gateway::runtime::ControlLoop::new(Box::new(backend), settings(), shared.clone());
+    let (tx, _rx) = tokio::sync::oneshot::channel();
+    assert!(shared.inbox.push(Request::Arm(tx)).is_ok());
+    let mut mode = Mode::Disarmed;
+    let mut nonzero_while_armed = false;
+    for _ in 0..200 {
+        control.tick(Instant::now());
+        while let Some(t) = shared.telemetry.pop() {
+            mode = t.mode;
+            nonzero_while_armed |= t.mode == Mode::Armed && t.torque.right != 0.0;
+        }
+        std::thread::sleep(std::time::Duration::from_millis(1));
+    }
+    assert!(nonzero_while_armed, "the loop drove before the NaN");
+    assert_eq!(mode, Mode::Fault);
+    assert_eq!(*last.lock().unwrap(), ugv_control::WheelTorques { right: 0.0, left: 0.0 });
+    assert!(!armed.load(std::sync::atomic::Ordering::Acquire), "disarmed on the NaN");
+}

@@ -19,6 +19,13 @@ fn workspace() -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
 }
 
+fn truth(id: u16, a: f32, b: f32) -> CanFrame {
+    let mut d = [0u8; 8];
+    d[..4].copy_from_slice(&a.to_le_bytes());
+    d[4..].copy_from_slice(&b.to_le_bytes());
+    CanFrame::new(embedded_can::StandardId::new(id).unwrap(), &d).unwrap()
+}
+
 #[test]
 fn cantools_decodes_our_frames_to_the_same_values() {
     let p = ODrive;
@@ -39,6 +46,9 @@ fn cantools_decodes_our_frames_to_the_same_values() {
             "Get_Encoder_Estimates_0",
             serde_json::json!({"Pos_Estimate": 3.75, "Vel_Estimate": -0.5}),
         ),
+        // The plant's debug ground truth, laid out as ugv-plant sends it (two f32).
+        (truth(0x7F0, 1.5, -2.25), "Truth_XY", serde_json::json!({"X": 1.5, "Y": -2.25})),
+        (truth(0x7F1, 0.5, 0.75), "Truth_Theta_V", serde_json::json!({"Theta": 0.5, "V": 0.75})),
     ];
     let python = std::env::var_os("UGV_PYTHON")
         .map(Into::into)
