@@ -5,6 +5,8 @@
 use crate::vehicle::{Dynamics, Vehicle};
 use libm::sincos as sin_cos;
 
+use crate::integrate::Ode;
+
 /// The plant state ζ = [x, y, θ, v, ω] in the world frame (ENU, θ counter-clockwise from +x).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct State {
@@ -83,4 +85,22 @@ pub(crate) fn rate_with_trig(
 /// ζ̇ of eq. (1) for generalised inputs `tau` = (τ1, τ2) and uncertainty `tau_d` = (τd1, τd2).
 pub fn rate(vehicle: &Vehicle, state: &State, tau: [f64; 2], tau_d: [f64; 2]) -> [f64; 5] {
     rate_with_trig(&vehicle.dynamics(), state, sin_cos(state.theta), tau, tau_d)
+}
+
+/// Eq. (1) under generalised inputs held over a step (zero-order hold), as an ODE for RK4:
+/// what a real vehicle does between two torque commands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HeldInputs {
+    /// The vehicle.
+    pub vehicle: Vehicle,
+    /// (τ1, τ2) held over the step, N·m.
+    pub tau: [f64; 2],
+    /// (τd1, τd2) over the step, N·m.
+    pub tau_d: [f64; 2],
+}
+
+impl Ode<5> for HeldInputs {
+    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
+        rate(&self.vehicle, &State::from_array(*y), self.tau, self.tau_d)
+    }
 }

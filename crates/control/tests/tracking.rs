@@ -8,7 +8,7 @@ mod common;
 
 use common::{paper_loop, pose_error, run_keep};
 use ugv_control::closed_loop::LoopState;
-use ugv_control::integrate::{Ode, rk4_step};
+use ugv_control::integrate::rk4_step;
 use ugv_control::metrics::{Accumulator, Settling};
 use ugv_control::reference::{Generator, PaperReference, SpiralReading};
 use ugv_control::simulate;
@@ -89,17 +89,6 @@ fn rk4_is_fourth_order_on_the_closed_loop() {
     assert!((13.0..19.0).contains(&ratio), "errors {coarse:e} → {fine:e}, ratio {ratio}");
 }
 
-/// The plant alone under a torque held over the tick (zero-order hold), for the tick test.
-struct HeldTorque {
-    tau: [f64; 2],
-}
-
-impl Ode<5> for HeldTorque {
-    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
-        plant::rate(&Vehicle::PAPER, &State::from_array(*y), self.tau, TAU_D)
-    }
-}
-
 #[test]
 fn real_time_ticks_track_the_spiral_at_500_hz() {
     let law = ControlLaw::new(Vehicle::PAPER, Gains::FITTED, Law::ImprovedIi).unwrap();
@@ -117,7 +106,8 @@ fn real_time_ticks_track_the_spiral_at_500_hz() {
             let k = &out.kinematic;
             worst_late = worst_late.max(k.xe.abs().max(k.ye.abs()));
         }
-        state = State::from_array(rk4_step(&HeldTorque { tau: out.tau }, t, &state.to_array(), dt));
+        let held = plant::HeldInputs { vehicle: Vehicle::PAPER, tau: out.tau, tau_d: TAU_D };
+        state = State::from_array(rk4_step(&held, t, &state.to_array(), dt));
         reference.advance(dt);
     }
     assert!(worst_late < 1e-2, "position error {worst_late:e} m after 20 s");

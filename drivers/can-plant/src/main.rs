@@ -15,8 +15,9 @@ use clap::Parser;
 use embedded_can::{Frame as _, StandardId};
 use socketcan::{CanFrame, CanSocket, Socket};
 use ugv_can_backend::Geometry;
-use ugv_control::integrate::{Ode, rk4_step};
-use ugv_control::{Disturbance, State, Vehicle, plant};
+use ugv_control::integrate::rk4_step;
+use ugv_control::plant::HeldInputs;
+use ugv_control::{Disturbance, State, Vehicle};
 use ugv_odrive_can::odrive::{Command, ODrive, axis_state, decode_command};
 
 /// Debug id of (x, y), f32 little-endian.
@@ -68,18 +69,6 @@ struct Axis {
     torque: f64,
     error: u32,
     pos_rev: f64,
-}
-
-struct Driven {
-    vehicle: Vehicle,
-    tau: [f64; 2],
-    tau_d: [f64; 2],
-}
-
-impl Ode<5> for Driven {
-    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
-        plant::rate(&self.vehicle, &State::from_array(*y), self.tau, self.tau_d)
-    }
 }
 
 fn f32_pair(id: u16, a: f64, b: f64) -> CanFrame {
@@ -167,7 +156,7 @@ fn main() -> anyhow::Result<()> {
                     right: wheel(0),
                     left: wheel(1),
                 });
-                y = rk4_step(&Driven { vehicle, tau, tau_d: disturbance.at(t) }, t, &y, h);
+                y = rk4_step(&HeldInputs { vehicle, tau, tau_d: disturbance.at(t) }, t, &y, h);
             } else {
                 // Brakes: v and ω decay with 0.2 s, the pose follows.
                 let s = State::from_array(y);

@@ -16,7 +16,8 @@ use std::time::{Duration, Instant};
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{Backend, Fault, StateSample};
 use ugv_control::integrate::{Ode, rk4_step};
-use ugv_control::{Disturbance, State, Vehicle, WheelTorques, plant};
+use ugv_control::plant::HeldInputs;
+use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
 
 /// Settings of the simulated vehicle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -79,18 +80,6 @@ impl Ode<5> for Braking {
     }
 }
 
-struct Driven {
-    vehicle: Vehicle,
-    tau: [f64; 2],
-    tau_d: [f64; 2],
-}
-
-impl Ode<5> for Driven {
-    fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
-        plant::rate(&self.vehicle, &State::from_array(*y), self.tau, self.tau_d)
-    }
-}
-
 impl EmbeddedSim {
     /// Starts the simulation thread.
     pub fn start(settings: SimSettings) -> (Self, SimHandle) {
@@ -126,7 +115,7 @@ fn simulate(
         y = if switches.armed.load(Ordering::Acquire) {
             let tau = Vehicle::generalised_inputs(*cmd_out.read());
             let tau_d = settings.disturbance.at(t);
-            rk4_step(&Driven { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
+            rk4_step(&HeldInputs { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
         } else {
             rk4_step(&Braking { tau: settings.brake_time_constant_s }, t, &y, dt)
         };

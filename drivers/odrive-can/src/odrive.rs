@@ -101,6 +101,25 @@ fn u32_at(d: &[u8], i: usize) -> u32 {
     u32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]])
 }
 
+/// (node, cmd, payload) of a standard data frame, and a length check for its command.
+fn parts<F: Frame>(f: &F) -> Result<(u8, u8, &[u8]), DecodeError> {
+    match f.id() {
+        Id::Standard(sid) if !f.is_remote_frame() => {
+            let (node, cmd) = split(sid);
+            Ok((node, cmd, f.data()))
+        }
+        _ => Err(DecodeError::NotStandardData),
+    }
+}
+
+fn need(node: u8, cmd: u8, d: &[u8], expected: usize) -> Result<(), DecodeError> {
+    if d.len() == expected {
+        Ok(())
+    } else {
+        Err(DecodeError::WrongLength { node, cmd, expected, got: d.len() })
+    }
+}
+
 /// A command frame decoded (what a drive receives): for the plant simulator and captures.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Command {
@@ -123,19 +142,8 @@ pub enum Command {
 
 /// Decodes a command frame sent to a drive: (node, command).
 pub fn decode_command<F: Frame>(f: &F) -> Result<(u8, Command), DecodeError> {
-    let Id::Standard(sid) = f.id() else { return Err(DecodeError::NotStandardData) };
-    if f.is_remote_frame() {
-        return Err(DecodeError::NotStandardData);
-    }
-    let (node, c) = split(sid);
-    let d = f.data();
-    let need = |expected: usize| {
-        if d.len() == expected {
-            Ok(())
-        } else {
-            Err(DecodeError::WrongLength { node, cmd: c, expected, got: d.len() })
-        }
-    };
+    let (node, c, d) = parts(f)?;
+    let need = |expected: usize| need(node, c, d, expected);
     let command = match c {
         cmd::ESTOP => Command::Estop,
         cmd::SET_AXIS_STATE => {
@@ -185,19 +193,8 @@ impl DriveProtocol for ODrive {
     }
 
     fn decode<F: Frame>(&self, f: &F) -> Result<AxisFeedback, DecodeError> {
-        let Id::Standard(sid) = f.id() else { return Err(DecodeError::NotStandardData) };
-        if f.is_remote_frame() {
-            return Err(DecodeError::NotStandardData);
-        }
-        let (node, c) = split(sid);
-        let d = f.data();
-        let need = |expected: usize| {
-            if d.len() == expected {
-                Ok(())
-            } else {
-                Err(DecodeError::WrongLength { node, cmd: c, expected, got: d.len() })
-            }
-        };
+        let (node, c, d) = parts(f)?;
+        let need = |expected: usize| need(node, c, d, expected);
         match c {
             cmd::HEARTBEAT => {
                 need(8)?;
