@@ -78,9 +78,12 @@ async fn estop_zeroes_torque_at_once_and_latches() {
     wait_for(&gw, Duration::from_secs(10), "motion", |s| f(s, "v_mps") > 0.5).await;
     let (status, body) = post(&gw, "/v1/estop").await;
     assert_eq!((status, body["mode"].as_str()), (200, Some("e_stopped")), "{body}");
-    // The reply comes after the tick that took the e-stop: the next state has no torque.
-    let s = state(&gw).await;
-    assert_eq!(s["mode"], "e_stopped");
+    // The tick that took the e-stop already sent zero torque: the first state that shows
+    // the e-stop (telemetry reaches the API within a few ms) has none.
+    let s = wait_for(&gw, Duration::from_millis(200), "the e-stop in the state", |s| {
+        s["mode"] == "e_stopped"
+    })
+    .await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
     let (status, body) = post(&gw, "/v1/arm").await;
     assert_eq!(status, 409, "latched: {body}");

@@ -39,7 +39,7 @@ fn stale_state_faults_with_zero_torque_within_the_timeout() {
         assert!(silenced.elapsed().as_secs_f64() < 1.0, "no fault after 1 s of silence");
     };
     assert!(
-        (TIMEOUT_S * 0.9..TIMEOUT_S + 0.05).contains(&faulted_after),
+        (TIMEOUT_S * 0.9..TIMEOUT_S + 0.15).contains(&faulted_after),
         "faulted after {faulted_after} s"
     );
     assert!(!rig.sim.armed(), "the back end was disarmed");

@@ -228,6 +228,10 @@ impl Backend for CanBackend {
     }
 
     fn command(&mut self, torques: WheelTorques) {
+        // A fatal fault seen by the receive thread zeroes torque here at once, before the
+        // control thread has even read it.
+        let fatal = self.fault().is_some_and(|f| f.fatal);
+        let torques = if fatal { WheelTorques { right: 0.0, left: 0.0 } } else { torques };
         let m = self.settings.geometry.motor_torques([torques.right, torques.left]);
         let max = self.settings.max_motor_torque_nm;
         for (node, t) in self.settings.nodes.into_iter().zip(m) {
