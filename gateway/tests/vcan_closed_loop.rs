@@ -40,6 +40,40 @@ fn torque(bytes: &[u8]) -> f32 {
     f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]])
 }
 
+/// Prints (never asserts) what the capture says of the bus: frames per second against a
+/// 1 Mbit/s bus's ~7 400 worst-case frames/s, and the age of the newest encoder frame when
+/// each torque frame left (state in → torque out, including the wait for the next tick).
+fn report_bus(lines: &[String]) {
+    let frames: Vec<_> = lines.iter().filter_map(|l| parse(l)).collect();
+    let (Some(first), Some(last)) = (frames.first(), frames.last()) else { return };
+    let span = last.0 - first.0;
+    let mut newest_encoder = None;
+    let mut ages = Vec::new();
+    for (t, id, _) in &frames {
+        match id & 0x1F {
+            0x09 => newest_encoder = Some(*t),
+            0x0E => {
+                if let Some(e) = newest_encoder {
+                    ages.push(t - e);
+                }
+            }
+            _ => {}
+        }
+    }
+    ages.sort_by(f64::total_cmp);
+    let pct = |p: f64| {
+        ages.get(((ages.len().max(1) - 1) as f64 * p) as usize).copied().unwrap_or(f64::NAN) * 1e3
+    };
+    println!(
+        "vcan: bus {:.0} frames/s ({:.0} % of a 1 Mbit/s bus); encoder frame → torque frame p50 {:.2} ms, p99 {:.2} ms ({} samples)",
+        frames.len() as f64 / span,
+        frames.len() as f64 / span / 7400.0 * 100.0,
+        pct(0.5),
+        pct(0.99),
+        ages.len()
+    );
+}
+
 /// Kills a helper process however the test ends, so a failure does not leave it on the bus.
 struct Reaper(std::process::Child);
 
@@ -66,7 +100,11 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
             }
         });
     }
-    let mut plant = Reaper(Command::new(&plant_bin).args(["--iface", &iface]).spawn().unwrap());
+    // Encoder estimates at the tick rate (500 Hz) rather than the plant's default 1 kHz: under
+    // QEMU/TCG the halved load keeps the loop's overruns down.
+    let mut plant = Reaper(
+        Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "500"]).spawn().unwrap(),
+    );
     std::thread::sleep(Duration::from_millis(500));
     let dir = temp_dir("vcan");
     let file = dir.join("vcan.toml");
@@ -102,6 +140,8 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     // Known open problem (README, "Known limitations"): over CAN under QEMU the estimates
     // (printed above) settle away from the plant's τd, unlike on the embedded simulator,
     // while tracking holds. Not asserted until it is understood.
+
+    report_bus(&capture.lock().unwrap());
 
     // An Estop from outside (cansend, node 1 = right wheel): torque to zero within two ticks.
     let before = capture.lock().unwrap().len();

@@ -183,7 +183,15 @@ fn receive(
                     AxisFeedback::Motion { node, vel_rev_s, .. } => {
                         if let Some(i) = axis(node) {
                             motion[i] = Some((now, f64::from(vel_rev_s)));
-                            if let [Some((_, vr)), Some((_, vl))] = motion {
+                            // Publish once per fresh pair: both wheels newer than the last
+                            // state, so (v, ω) never mixes a new wheel with an old one.
+                            let fresh = |m: Option<(Instant, f64)>| {
+                                m.is_some_and(|(t, _)| last.is_none_or(|l| t > l))
+                            };
+                            if let [Some((_, vr)), Some((_, vl))] = motion
+                                && fresh(motion[0])
+                                && fresh(motion[1])
+                            {
                                 let dt = last
                                     .map_or(0.0, |l: Instant| now.duration_since(l).as_secs_f64());
                                 state = odometry::advance(&state, dt);
