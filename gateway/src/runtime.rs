@@ -416,16 +416,12 @@ impl ControlLoop {
             state: self.state,
             reference: self.reference,
             output: self.output,
-            torque: self.limiter_last(),
+            torque: self.limiter.last(),
             trajectory_id: id,
             queued: self.queue.len(),
             trajectory_elapsed_s: elapsed,
             waypoint_index: index,
             stats: self.stats,
         });
-    }
-
-    fn limiter_last(&self) -> ugv_control::WheelTorques {
-        self.limiter.last()
     }
 }

@@ -15,18 +15,29 @@ root=$(pwd)
 work=target/vcan
 mkdir -p "$work"
 
-# The binaries: the gateway and the plant, and the kernel-CAN test binaries (debug).
-cargo build -q -p ugv-gateway -p ugv-plant
-target_dir=$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys; print(json.load(sys.stdin)["target_directory"])')
-gateway_bin="$target_dir/debug/ugv-gateway"
-plant_bin="$target_dir/debug/ugv-plant"
-export UGV_PLANT="$plant_bin"
-mapfile -t bins < <(cargo test -q -p ugv-odrive-can --test vcan -p ugv-gateway --test vcan_closed_loop --no-run --message-format=json 2>/dev/null |
+# The binaries, from the same build as `cargo test --workspace` (so nothing is rebuilt): the
+# kernel-CAN test binaries, the gateway and the plant.
+mapfile -t artifacts < <(cargo test -q --workspace --no-run --message-format=json 2>/dev/null |
   python3 -c 'import json,sys
 for l in sys.stdin:
     m = json.loads(l)
-    if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["kind"] == ["test"]:
-        print(m["executable"])')
+    if m.get("reason") != "compiler-artifact" or not m.get("executable"):
+        continue
+    name, kind = m["target"]["name"], m["target"]["kind"]
+    if kind == ["test"] and name in ("vcan", "vcan_closed_loop"):
+        print("test", m["executable"])
+    elif kind == ["bin"] and name in ("ugv-gateway", "ugv-plant") and not m["profile"]["test"]:
+        print(name, m["executable"])')
+bins=()
+for a in "${artifacts[@]}"; do
+  case "$a" in
+    "test "*) bins+=("${a#test }") ;;
+    "ugv-gateway "*) gateway_bin="${a#ugv-gateway }" ;;
+    "ugv-plant "*) plant_bin="${a#ugv-plant }" ;;
+  esac
+done
+[ -n "${gateway_bin:-}" ] && [ -n "${plant_bin:-}" ] || { echo "vcan: the gateway or plant binary was not built" >&2; exit 1; }
+export UGV_PLANT="$plant_bin"
 [ ${#bins[@]} -gt 0 ] || { echo "vcan: no test binaries were built" >&2; exit 1; }
 
 native() {

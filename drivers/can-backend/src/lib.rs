@@ -67,14 +67,14 @@ fn decode(v: u8) -> Option<Fault> {
 
 /// Counters and switches shared with the receive thread.
 #[derive(Debug, Default)]
-pub struct Shared {
+struct Shared {
     fault: AtomicU8,
     stop: AtomicBool,
     armed: AtomicBool,
     /// Frames that were not ours or were malformed.
-    pub junk_frames: AtomicU64,
+    junk_frames: AtomicU64,
     /// Commands dropped because the kernel queue was full.
-    pub dropped_commands: AtomicU64,
+    dropped_commands: AtomicU64,
     /// Drive errors are ignored until then, after a reset (read by the receive thread only).
     clearing_until: std::sync::Mutex<Option<Instant>>,
 }
@@ -115,11 +115,6 @@ impl CanBackend {
                 .spawn(move || receive(rx, estop, settings, state_in, &shared))?
         };
         Ok(CanBackend { socket, settings, state: state_out, shared, thread: Some(thread) })
-    }
-
-    /// Counters of the receive side.
-    pub fn shared(&self) -> Arc<Shared> {
-        self.shared.clone()
     }
 
     fn send(&self, f: &CanFrame) {
@@ -291,5 +286,11 @@ impl Drop for CanBackend {
         if let Some(t) = self.thread.take() {
             let _ = t.join();
         }
+        eprintln!(
+            "can backend on {}: {} frames not ours or malformed, {} commands dropped on a full queue",
+            self.settings.iface,
+            self.shared.junk_frames.load(Ordering::Relaxed),
+            self.shared.dropped_commands.load(Ordering::Relaxed)
+        );
     }
 }
