@@ -202,7 +202,15 @@ impl ControlLoop {
                         self.source = Source::Hold(self.current_pose());
                     }
                 }
-                let _ = reply.send(result.map(|_| self.supervisor.mode()));
+                let result = result.and_then(|_| match self.supervisor.mode() {
+                    Mode::Fault => Err(crate::supervisor::Refusal {
+                        action: "arm",
+                        mode: Mode::Fault,
+                        hint: ": the back end refused (see the fault in the log), POST /v1/reset",
+                    }),
+                    mode => Ok(mode),
+                });
+                let _ = reply.send(result);
             }
             Request::Disarm(reply) => {
                 let result = self.supervisor.disarm();
