@@ -108,7 +108,7 @@ cat > "$rd/init" <<'INIT'
 mount -t proc proc /proc
 mount -t sysfs sys /sys
 mount -t devtmpfs dev /dev
-mount -t tmpfs tmp /tmp
+# /tmp stays on the initramfs: the build may live under it (CARGO_TARGET_DIR=/tmp/...).
 for m in can can-raw can-dev vcan; do insmod /modules/$m.ko || echo "UGV-VCAN insmod $m failed"; done
 ip link set lo up
 ip link add dev vcan0 type vcan && ip link set up vcan0
