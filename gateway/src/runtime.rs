@@ -12,7 +12,8 @@ use std::sync::atomic::Ordering;
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use ugv_backend::Backend;
+use ugv_backend::{Actuation, Backend, Command};
+use ugv_control::kinematic::KinematicGains;
 use ugv_control::reference::{Inputs, Pose, Sample};
 use ugv_control::{ControlLaw, Controller, Output, State, Vehicle};
 use ugv_planner::path::Ending;
@@ -61,6 +62,7 @@ pub struct ControlLoop {
     backend: Box<dyn Backend>,
     settings: Settings,
     controller: Controller,
+    kinematic: KinematicGains,
     supervisor: Supervisor,
     limiter: TorqueLimiter,
     source: Source,
@@ -98,6 +100,7 @@ impl ControlLoop {
         ControlLoop {
             backend,
             controller: Controller::new(settings.law, settings.initial_estimate),
+            kinematic: settings.law.gains().kinematic(),
             supervisor: Supervisor::default(),
             limiter: TorqueLimiter::new(
                 settings.max_wheel_torque_nm,
@@ -136,7 +139,7 @@ impl ControlLoop {
             }
         }
         self.limiter.zero();
-        self.backend.command(self.limiter.zero());
+        self.backend.command(Command::STOP);
         self.backend.disarm();
         if self.supervisor.mode().driving() {
             let t =
@@ -162,7 +165,8 @@ impl ControlLoop {
     }
 
     fn zero_and_disarm(&mut self) {
-        self.backend.command(self.limiter.zero());
+        self.limiter.zero();
+        self.backend.command(Command::STOP);
         self.backend.disarm();
         self.release_source();
     }
@@ -392,21 +396,43 @@ impl ControlLoop {
         }
 
         self.reference = self.reference(now, tick_dt);
-        let torque = if self.supervisor.mode().driving() && self.have_state {
-            let out = self.controller.tick(&self.state, &self.reference, dt);
-            if out.is_finite() {
-                self.output = out;
-                self.limiter.apply(Vehicle::wheel_torques(out.tau), tick_dt)
-            } else {
-                self.fault(Reason::NotFinite, None);
-                self.limiter.zero()
-            }
+        let command = if self.supervisor.mode().driving() && self.have_state {
+            self.drive(dt, tick_dt)
         } else {
             self.output = Output::default();
-            self.limiter.zero()
+            self.limiter.zero();
+            Command::STOP
         };
-        self.backend.command(torque);
+        self.backend.command(command);
         self.push_telemetry(now);
+    }
+
+    /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
+    /// loop (eq. 6) alone for one that closes its own velocity loop.
+    fn drive(&mut self, dt: f64, tick_dt: f64) -> Command {
+        let command = match self.backend.actuation() {
+            Actuation::WheelTorque => {
+                let out = self.controller.tick(&self.state, &self.reference, dt);
+                self.output = out;
+                out.is_finite().then(|| {
+                    Command::torque(self.limiter.apply(Vehicle::wheel_torques(out.tau), tick_dt))
+                })
+            }
+            Actuation::BodyVelocity => {
+                let k = self.kinematic.evaluate(&self.state, &self.reference);
+                self.output = Output { kinematic: k, ..Output::default() };
+                (k.vd.is_finite() && k.omega_d.is_finite()).then_some(Command {
+                    v_mps: k.vd,
+                    omega_radps: k.omega_d,
+                    ..Command::STOP
+                })
+            }
+        };
+        command.unwrap_or_else(|| {
+            self.fault(Reason::NotFinite, None);
+            self.limiter.zero();
+            Command::STOP
+        })
     }
 
     fn push_telemetry(&self, now: Instant) {

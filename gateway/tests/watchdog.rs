@@ -73,8 +73,8 @@ impl ugv_backend::Backend for Poisoned {
             state: ugv_control::State { v, ..Default::default() },
         })
     }
-    fn command(&mut self, torques: ugv_control::WheelTorques) {
-        *self.last.lock().unwrap() = torques;
+    fn command(&mut self, command: ugv_backend::Command) {
+        *self.last.lock().unwrap() = command.torques;
     }
     fn arm(&mut self) -> Result<(), ugv_backend::Fault> {
         self.armed.store(true, std::sync::atomic::Ordering::Release);

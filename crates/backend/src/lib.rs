@@ -7,7 +7,11 @@
 //! its tick. Back ends with I/O of their own run it elsewhere (a thread or a Tokio task)
 //! and exchange values with these methods through latest-value slots.
 
+mod slot;
+
 use std::time::Instant;
+
+pub use slot::FaultSlot;
 
 use ugv_control::{State, WheelTorques};
 
@@ -38,6 +42,9 @@ pub enum FaultKind {
     /// The vehicle refused to arm.
     #[error("the vehicle refused to arm")]
     ArmRefused,
+    /// Messages on the link that did not decode.
+    #[error("malformed messages on the link")]
+    Malformed,
 }
 
 /// A classified fault: fatal ones stop the vehicle and latch; transient ones may clear.
@@ -50,6 +57,39 @@ pub struct Fault {
     pub fatal: bool,
 }
 
+/// What the vehicle behind a back end closes its own loop on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Actuation {
+    /// Wheel torques: the gateway runs both loops (eqs. 6 and 21).
+    #[default]
+    WheelTorque,
+    /// Body velocity (v, ω): the vehicle runs its own inner loop; the gateway runs only the
+    /// kinematic loop of eq. (6) and sends its (vd, ωd).
+    BodyVelocity,
+}
+
+/// One tick's command: a back end uses the part its [`Actuation`] names.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Command {
+    /// Wheel torques, N·m.
+    pub torques: WheelTorques,
+    /// Desired forward speed vd, m/s.
+    pub v_mps: f64,
+    /// Desired yaw rate ωd (counter-clockwise), rad/s.
+    pub omega_radps: f64,
+}
+
+impl Command {
+    /// Zero torque and zero velocity.
+    pub const STOP: Command =
+        Command { torques: WheelTorques { right: 0.0, left: 0.0 }, v_mps: 0.0, omega_radps: 0.0 };
+
+    /// A torque command (velocity zero).
+    pub fn torque(torques: WheelTorques) -> Command {
+        Command { torques, ..Command::STOP }
+    }
+}
+
 /// A vehicle back end, as the gateway's control thread sees it.
 pub trait Backend: Send {
     /// A short name for logs (`sim`, `odrive-can`, `mavlink`).
@@ -58,9 +98,14 @@ pub trait Backend: Send {
     /// The newest state sample, if one has ever arrived. Never blocks.
     fn latest_state(&mut self) -> Option<StateSample>;
 
-    /// Hands over the newest wheel-torque command, N·m. Replaces any command not yet sent
-    /// (a back end never queues old commands). Never blocks.
-    fn command(&mut self, torques: WheelTorques);
+    /// What the vehicle takes as its command (wheel torques unless the back end says so).
+    fn actuation(&self) -> Actuation {
+        Actuation::WheelTorque
+    }
+
+    /// Hands over the newest command. Replaces any command not yet sent (a back end never
+    /// queues old commands). Never blocks.
+    fn command(&mut self, command: Command);
 
     /// Asks the vehicle to enable its drives.
     fn arm(&mut self) -> Result<(), Fault>;

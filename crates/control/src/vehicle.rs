@@ -43,7 +43,7 @@ pub struct Vehicle {
 }
 
 /// Torques on the right and left wheels, N·m.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct WheelTorques {
     /// Right wheel τR, N·m.
     pub right: f64,

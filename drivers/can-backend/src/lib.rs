@@ -12,13 +12,13 @@
 pub mod odometry;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use socketcan::{CanFrame, CanSocket, Frame as _, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
-use ugv_backend::{Backend, Fault, FaultKind, StateSample};
+use ugv_backend::{Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, StateSample};
 use ugv_control::{State, WheelTorques};
 use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
 use ugv_odrive_can::{AxisFeedback, DriveProtocol};
@@ -40,35 +40,10 @@ pub struct CanSettings {
     pub feedback_timeout_s: f64,
 }
 
-const NO_FAULT: u8 = 0;
-
-fn encode(f: Fault) -> u8 {
-    let kind = match f.kind {
-        FaultKind::StateTimeout => 1,
-        FaultKind::LinkLost => 2,
-        FaultKind::DriveError => 3,
-        FaultKind::BusError => 4,
-        FaultKind::ArmRefused => 5,
-    };
-    kind | if f.fatal { 0x80 } else { 0 }
-}
-
-fn decode(v: u8) -> Option<Fault> {
-    let kind = match v & 0x7F {
-        1 => FaultKind::StateTimeout,
-        2 => FaultKind::LinkLost,
-        3 => FaultKind::DriveError,
-        4 => FaultKind::BusError,
-        5 => FaultKind::ArmRefused,
-        _ => return None,
-    };
-    Some(Fault { kind, fatal: v & 0x80 != 0 })
-}
-
 /// Counters and switches shared with the receive thread.
 #[derive(Debug, Default)]
 struct Shared {
-    fault: AtomicU8,
+    fault: FaultSlot,
     stop: AtomicBool,
     armed: AtomicBool,
     /// Frames that were not ours or were malformed.
@@ -77,15 +52,6 @@ struct Shared {
     dropped_commands: AtomicU64,
     /// Drive errors are ignored until then, after a reset (read by the receive thread only).
     clearing_until: std::sync::Mutex<Option<Instant>>,
-}
-
-impl Shared {
-    fn raise(&self, f: Fault) {
-        // The first fatal fault stays; a transient one does not overwrite a fatal one.
-        let _ = self.fault.fetch_update(Ordering::AcqRel, Ordering::Acquire, |old| {
-            if decode(old).is_some_and(|o| o.fatal) { None } else { Some(encode(f)) }
-        });
-    }
 }
 
 /// The back end.
@@ -147,8 +113,7 @@ fn receive(
     // Once fatal, stay quiet: our own Estop frames come back to this socket and must not
     // trigger another round.
     let fatal = |kind| {
-        if !decode(shared.fault.load(Ordering::Acquire)).is_some_and(|f| f.fatal) {
-            shared.raise(Fault { kind, fatal: true });
+        if shared.fault.latch(kind) {
             stop_all(&estop, s.nodes);
         }
     };
@@ -158,7 +123,7 @@ fn receive(
         if let Ok(frame) = frame {
             let axis = |node: u8| s.nodes.iter().position(|&n| n == node);
             if frame.is_error_frame() {
-                shared.raise(Fault { kind: FaultKind::BusError, fatal: false });
+                shared.fault.raise(Fault { kind: FaultKind::BusError, fatal: false });
             } else if let Ok(fb) = ODrive.decode(&frame) {
                 match fb {
                     AxisFeedback::Status { node, error, .. } => {
@@ -213,10 +178,10 @@ fn receive(
             if shared.armed.load(Ordering::Acquire) {
                 fatal(FaultKind::LinkLost);
             } else {
-                shared.raise(Fault { kind: FaultKind::LinkLost, fatal: false });
+                shared.fault.raise(Fault { kind: FaultKind::LinkLost, fatal: false });
             }
-        } else if decode(shared.fault.load(Ordering::Acquire)).is_some_and(|f| !f.fatal) {
-            shared.fault.store(NO_FAULT, Ordering::Release);
+        } else {
+            shared.fault.clear_transient();
         }
     }
 }
@@ -230,7 +195,8 @@ impl Backend for CanBackend {
         *self.state.read()
     }
 
-    fn command(&mut self, torques: WheelTorques) {
+    fn command(&mut self, command: BackendCommand) {
+        let torques = command.torques;
         // A fatal fault seen by the receive thread zeroes torque here at once, before the
         // control thread has even read it.
         let fatal = self.fault().is_some_and(|f| f.fatal);
@@ -265,7 +231,7 @@ impl Backend for CanBackend {
     }
 
     fn fault(&self) -> Option<Fault> {
-        decode(self.shared.fault.load(Ordering::Acquire))
+        self.shared.fault.get()
     }
 
     fn reset(&mut self) {
@@ -275,7 +241,7 @@ impl Backend for CanBackend {
         // Heartbeats still in flight may carry the old error: ignore drive errors briefly.
         let until = Instant::now() + Duration::from_secs_f64(self.settings.feedback_timeout_s);
         *self.shared.clearing_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(until);
-        self.shared.fault.store(NO_FAULT, Ordering::Release);
+        self.shared.fault.clear();
     }
 }
 

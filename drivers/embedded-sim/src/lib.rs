@@ -14,7 +14,7 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use triple_buffer::{Input, Output, triple_buffer};
-use ugv_backend::{Backend, Fault, StateSample};
+use ugv_backend::{Backend, Command, Fault, StateSample};
 use ugv_control::integrate::{Ode, rk4_step};
 use ugv_control::plant::HeldInputs;
 use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
@@ -143,8 +143,8 @@ impl Backend for EmbeddedSim {
         *self.state.read()
     }
 
-    fn command(&mut self, torques: WheelTorques) {
-        self.commands.write(torques);
+    fn command(&mut self, command: Command) {
+        self.commands.write(command.torques);
     }
 
     fn arm(&mut self) -> Result<(), Fault> {

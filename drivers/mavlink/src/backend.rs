@@ -1,0 +1,491 @@
+//! The MAVLink back end: the gateway's [`Backend`] over a rover behind an autopilot.
+//!
+//! Two threads share one link. The receive thread tracks the rover's HEARTBEAT (type,
+//! armed flag, custom mode), turns ODOMETRY — or LOCAL_POSITION_NED with the newest
+//! ATTITUDE — into timestamped states in the core's frames ([`crate::frames`]), takes
+//! COMMAND_ACKs and counts messages that do not decode. The send thread sends our HEARTBEAT
+//! at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), each new command as soon as the control thread
+//! hands it over (it is woken, not polled), re-sends the last setpoint at `keepalive_hz` so
+//! an autopilot's offboard-loss timer never fires while we are alive, runs arming and
+//! disarming with COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, ACK waits and retries, and
+//! watches the heartbeat and state ages. A fatal fault (heartbeat or state lost while
+//! armed, arming refused) sends a stop setpoint and a disarm at once and latches.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
+use std::thread::{JoinHandle, Thread};
+use std::time::{Duration, Instant};
+
+use mavlink::MavConnection;
+use mavlink::dialects::common::{
+    COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
+    MavState, MavType,
+};
+use mavlink::error::MessageReadError;
+use triple_buffer::{Input, Output, triple_buffer};
+use ugv_backend::{Actuation, Backend, Command, Fault, FaultKind, FaultSlot, StateSample};
+
+use crate::frames;
+use crate::link::{Link, LinkSettings};
+use crate::profile::Setpoints;
+
+/// Settings of the MAVLink back end.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MavlinkSettings {
+    /// The link to the rover.
+    pub link: LinkSettings,
+    /// Output profile, scaling and target ids.
+    pub setpoints: Setpoints,
+    /// No rover HEARTBEAT for this long is a lost link, s.
+    pub heartbeat_timeout_s: f64,
+    /// No state message for this long is a state timeout, s.
+    pub state_timeout_s: f64,
+    /// Wait this long for a COMMAND_ACK before retrying, s.
+    pub ack_timeout_s: f64,
+    /// Retries of an unacknowledged arm or disarm.
+    pub command_retries: u32,
+    /// Least rate of the setpoint stream, Hz (above the autopilot's offboard-loss rate).
+    pub keepalive_hz: f64,
+}
+
+/// What the receive and send threads share with the control thread.
+#[derive(Debug, Default)]
+struct Shared {
+    fault: FaultSlot,
+    stop: AtomicBool,
+    /// The gateway asked for the drives on.
+    armed: AtomicBool,
+    /// Arm (1) or disarm (2) requested and not yet started by the send thread.
+    request: AtomicU8,
+    /// The last COMMAND_ACK result for ARM_DISARM, plus one (0: none since the last send).
+    ack: AtomicU8,
+    /// Times since `start`, µs; 0 = never.
+    heartbeat_us: AtomicU64,
+    state_us: AtomicU64,
+    malformed_us: AtomicU64,
+    /// The rover's HEARTBEAT: armed flag and custom mode.
+    vehicle_armed: AtomicBool,
+    custom_mode: AtomicU32,
+    /// Commands handed over by the control thread.
+    commands: AtomicU64,
+    /// Messages that did not decode; setpoints the link refused to send.
+    malformed: AtomicU64,
+    send_errors: AtomicU64,
+    sent_setpoints: AtomicU64,
+}
+
+/// Link counters, for logs, benchmarks and tests.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LinkStatus {
+    /// A rover HEARTBEAT was seen within the timeout.
+    pub connected: bool,
+    /// The rover's HEARTBEAT says it is armed.
+    pub vehicle_armed: bool,
+    /// The rover's custom mode.
+    pub custom_mode: u32,
+    /// Messages that did not decode.
+    pub malformed: u64,
+    /// Setpoints sent.
+    pub sent_setpoints: u64,
+    /// Sends that failed.
+    pub send_errors: u64,
+}
+
+/// The back end.
+pub struct MavlinkBackend {
+    settings: MavlinkSettings,
+    command: Input<Command>,
+    state: Output<Option<StateSample>>,
+    shared: Arc<Shared>,
+    start: Instant,
+    sender: Thread,
+    threads: Vec<JoinHandle<()>>,
+}
+
+const ARM: u8 = 1;
+const DISARM: u8 = 2;
+
+fn micros(start: Instant, now: Instant) -> u64 {
+    now.saturating_duration_since(start).as_micros() as u64
+}
+
+impl MavlinkBackend {
+    /// Opens the link and starts the receive and send threads.
+    pub fn open(settings: MavlinkSettings) -> std::io::Result<Self> {
+        let link = Link::open(&settings.link, Duration::from_millis(20))?;
+        let start = Instant::now();
+        let shared = Arc::new(Shared::default());
+        let (state_in, state_out) = triple_buffer(&None);
+        let (command_in, command_out) = triple_buffer(&Command::STOP);
+        let receiver = {
+            let (link, shared, s) = (link.clone(), shared.clone(), settings.clone());
+            std::thread::Builder::new()
+                .name("mavlink-rx".into())
+                .spawn(move || receive(&link, &s, start, state_in, &shared))?
+        };
+        let sender = {
+            let (shared, s) = (shared.clone(), settings.clone());
+            std::thread::Builder::new()
+                .name("mavlink-tx".into())
+                .spawn(move || Sender::new(link, s, start, command_out, shared).run())?
+        };
+        // UDP and serial reads time out, so the receive thread can be joined; a TCP read may
+        // block until the process ends.
+        let mut threads = vec![sender];
+        let joinable = !settings.link.address.starts_with("tcp");
+        let sender = threads[0].thread().clone();
+        if joinable {
+            threads.push(receiver);
+        }
+        Ok(MavlinkBackend {
+            settings,
+            command: command_in,
+            state: state_out,
+            shared,
+            start,
+            sender,
+            threads,
+        })
+    }
+
+    /// The link's counters and the rover's reported state.
+    pub fn status(&self) -> LinkStatus {
+        let s = &self.shared;
+        let hb = s.heartbeat_us.load(Ordering::Acquire);
+        let now = micros(self.start, Instant::now());
+        LinkStatus {
+            connected: hb != 0
+                && (now - hb.min(now)) as f64 <= self.settings.heartbeat_timeout_s * 1e6,
+            vehicle_armed: s.vehicle_armed.load(Ordering::Acquire),
+            custom_mode: s.custom_mode.load(Ordering::Acquire),
+            malformed: s.malformed.load(Ordering::Relaxed),
+            sent_setpoints: s.sent_setpoints.load(Ordering::Relaxed),
+            send_errors: s.send_errors.load(Ordering::Relaxed),
+        }
+    }
+}
+
+fn receive(
+    link: &Link,
+    s: &MavlinkSettings,
+    start: Instant,
+    mut out: Input<Option<StateSample>>,
+    shared: &Shared,
+) {
+    let target = u32::from(s.setpoints.target_system);
+    let mut attitude = None;
+    while !shared.stop.load(Ordering::Acquire) {
+        let (header, msg) = match link.connection.recv() {
+            Ok(m) => m,
+            Err(MessageReadError::Parse(_)) => {
+                shared.malformed.fetch_add(1, Ordering::Relaxed);
+                let now = micros(start, Instant::now()).max(1);
+                shared.malformed_us.store(now, Ordering::Release);
+                continue;
+            }
+            Err(MessageReadError::Io(e)) => {
+                if !matches!(
+                    e.kind(),
+                    std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                ) {
+                    // A closed TCP peer or a vanished serial port: the heartbeat watch will
+                    // report the loss; do not spin.
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                continue;
+            }
+        };
+        if header.system_id != target {
+            continue;
+        }
+        let now = Instant::now();
+        let now_us = micros(start, now).max(1);
+        let state = match &msg {
+            MavMessage::HEARTBEAT(hb) if header.component_id == s.setpoints.target_component => {
+                let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                shared.vehicle_armed.store(armed, Ordering::Release);
+                shared.custom_mode.store(hb.custom_mode, Ordering::Release);
+                shared.heartbeat_us.store(now_us, Ordering::Release);
+                None
+            }
+            MavMessage::ODOMETRY(o) => Some(frames::state_from_odometry(o)),
+            MavMessage::ATTITUDE(a) => {
+                attitude = Some(a.clone());
+                None
+            }
+            MavMessage::LOCAL_POSITION_NED(p) => {
+                attitude.as_ref().map(|a| frames::state_from_position_attitude(p, a))
+            }
+            MavMessage::COMMAND_ACK(ack) if ack.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                shared.ack.store(ack.result as u8 + 1, Ordering::Release);
+                None
+            }
+            _ => None,
+        };
+        match state {
+            Some(Ok(state)) => {
+                shared.state_us.store(now_us, Ordering::Release);
+                out.write(Some(StateSample { stamp: now, state }));
+            }
+            Some(Err(_)) => {
+                shared.malformed.fetch_add(1, Ordering::Relaxed);
+                shared.malformed_us.store(now_us, Ordering::Release);
+            }
+            None => {}
+        }
+    }
+}
+
+/// An arm or disarm in flight.
+struct Pending {
+    arm: bool,
+    attempt: u32,
+    deadline: Instant,
+}
+
+/// The send thread's state.
+struct Sender {
+    link: Link,
+    s: MavlinkSettings,
+    start: Instant,
+    commands: Output<Command>,
+    shared: Arc<Shared>,
+    seen: u64,
+    last_setpoint: Instant,
+    last_heartbeat: Option<Instant>,
+    pending: Option<Pending>,
+}
+
+impl Sender {
+    fn new(
+        link: Link,
+        s: MavlinkSettings,
+        start: Instant,
+        commands: Output<Command>,
+        shared: Arc<Shared>,
+    ) -> Self {
+        Sender {
+            link,
+            s,
+            start,
+            commands,
+            shared,
+            seen: 0,
+            last_setpoint: start,
+            last_heartbeat: None,
+            pending: None,
+        }
+    }
+
+    fn run(mut self) {
+        let keepalive = Duration::from_secs_f64(1.0 / self.s.keepalive_hz);
+        while !self.shared.stop.load(Ordering::Acquire) {
+            let now = Instant::now();
+            if self.last_heartbeat.is_none_or(|t| now - t >= Duration::from_secs(1)) {
+                self.heartbeat();
+                self.last_heartbeat = Some(now);
+            }
+            self.watch(now);
+            self.arming(now);
+            let n = self.shared.commands.load(Ordering::Acquire);
+            if n != self.seen || now - self.last_setpoint >= keepalive {
+                self.seen = n;
+                let command = if self.shared.fault.is_fatal() {
+                    Command::STOP
+                } else {
+                    *self.commands.read()
+                };
+                self.setpoint(&command, now);
+            }
+            std::thread::park_timeout(Duration::from_millis(2).min(keepalive));
+        }
+        self.setpoint(&Command::STOP, Instant::now());
+        self.arm_disarm(false, 0);
+    }
+
+    fn send(&self, msg: &MavMessage) -> bool {
+        let ok = self.link.send(msg).is_ok();
+        if !ok {
+            self.shared.send_errors.fetch_add(1, Ordering::Relaxed);
+        }
+        ok
+    }
+
+    fn heartbeat(&self) {
+        self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: 0,
+            mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
+            autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+            base_mode: MavModeFlag::empty(),
+            system_status: MavState::MAV_STATE_ACTIVE,
+            mavlink_version: 3,
+        }));
+    }
+
+    fn setpoint(&mut self, command: &Command, now: Instant) {
+        let msg = self.s.setpoints.message(command, micros(self.start, now));
+        if self.send(&msg) {
+            self.shared.sent_setpoints.fetch_add(1, Ordering::Relaxed);
+        }
+        self.last_setpoint = now;
+    }
+
+    fn arm_disarm(&self, arm: bool, confirmation: u8) {
+        self.shared.ack.store(0, Ordering::Release);
+        self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: if arm { 1.0 } else { 0.0 },
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            target_system: self.s.setpoints.target_system,
+            target_component: self.s.setpoints.target_component,
+            confirmation,
+            ..COMMAND_LONG_DATA::DEFAULT
+        }));
+    }
+
+    /// Heartbeat and state ages: lost while armed is fatal (stop, disarm, latch); lost while
+    /// disarmed is transient and clears when the rover is back.
+    fn watch(&mut self, now: Instant) {
+        let now_us = micros(self.start, now);
+        let age = |t: &AtomicU64| {
+            let t = t.load(Ordering::Acquire);
+            now_us.saturating_sub(t) as f64 * 1e-6
+        };
+        let lost = age(&self.shared.heartbeat_us) > self.s.heartbeat_timeout_s;
+        let stale = age(&self.shared.state_us) > self.s.state_timeout_s;
+        let kind = if lost {
+            Some(FaultKind::LinkLost)
+        } else if stale {
+            Some(FaultKind::StateTimeout)
+        } else if self.shared.malformed_us.load(Ordering::Acquire) != 0
+            && age(&self.shared.malformed_us) < 1.0
+        {
+            Some(FaultKind::Malformed)
+        } else {
+            None
+        };
+        let fatal = matches!(kind, Some(FaultKind::LinkLost | FaultKind::StateTimeout))
+            && self.shared.armed.load(Ordering::Acquire);
+        match kind {
+            Some(kind) if fatal => self.stop(kind, now),
+            Some(kind) => {
+                self.shared.fault.raise(Fault { kind, fatal: false });
+            }
+            None => self.shared.fault.clear_transient(),
+        }
+    }
+
+    /// Latches a fatal fault: stop setpoint and disarm, at once.
+    fn stop(&mut self, kind: FaultKind, now: Instant) {
+        if self.shared.fault.latch(kind) {
+            self.shared.armed.store(false, Ordering::Release);
+            self.setpoint(&Command::STOP, now);
+            self.arm_disarm(false, 0);
+            self.pending = None;
+        }
+    }
+
+    /// Starts requested arms and disarms, and retries them until acknowledged.
+    fn arming(&mut self, now: Instant) {
+        let ack_wait = Duration::from_secs_f64(self.s.ack_timeout_s);
+        match self.shared.request.swap(0, Ordering::AcqRel) {
+            ARM => self.pending = Some(Pending { arm: true, attempt: 0, deadline: now + ack_wait }),
+            DISARM => {
+                self.pending = Some(Pending { arm: false, attempt: 0, deadline: now + ack_wait })
+            }
+            _ => {
+                let Some(p) = &mut self.pending else { return };
+                let ack = self.shared.ack.load(Ordering::Acquire);
+                if ack != 0 {
+                    let (arm, result) = (p.arm, ack - 1);
+                    self.pending = None;
+                    if arm && result != MavResult::MAV_RESULT_ACCEPTED as u8 {
+                        self.stop(FaultKind::ArmRefused, now);
+                    }
+                    return;
+                }
+                if now < p.deadline {
+                    return;
+                }
+                if p.attempt >= self.s.command_retries {
+                    let arm = p.arm;
+                    self.pending = None;
+                    if arm {
+                        self.stop(FaultKind::ArmRefused, now);
+                    }
+                    return;
+                }
+                p.attempt += 1;
+                p.deadline = now + ack_wait;
+            }
+        }
+        if let Some(p) = &self.pending {
+            self.arm_disarm(p.arm, p.attempt.min(255) as u8);
+        }
+    }
+}
+
+impl Backend for MavlinkBackend {
+    fn name(&self) -> &'static str {
+        "mavlink"
+    }
+
+    fn actuation(&self) -> Actuation {
+        self.settings.setpoints.profile.actuation()
+    }
+
+    fn latest_state(&mut self) -> Option<StateSample> {
+        *self.state.read()
+    }
+
+    fn command(&mut self, command: Command) {
+        let command = if self.shared.fault.is_fatal() { Command::STOP } else { command };
+        self.command.write(command);
+        self.shared.commands.fetch_add(1, Ordering::Release);
+        self.sender.unpark();
+    }
+
+    fn arm(&mut self) -> Result<(), Fault> {
+        if let Some(f) = self.shared.fault.get().filter(|f| f.fatal) {
+            return Err(f);
+        }
+        if !self.status().connected {
+            return Err(Fault { kind: FaultKind::LinkLost, fatal: false });
+        }
+        self.shared.armed.store(true, Ordering::Release);
+        self.shared.request.store(ARM, Ordering::Release);
+        self.sender.unpark();
+        Ok(())
+    }
+
+    fn disarm(&mut self) {
+        self.shared.armed.store(false, Ordering::Release);
+        self.command.write(Command::STOP);
+        self.shared.commands.fetch_add(1, Ordering::Release);
+        self.shared.request.store(DISARM, Ordering::Release);
+        self.sender.unpark();
+    }
+
+    fn fault(&self) -> Option<Fault> {
+        self.shared.fault.get()
+    }
+
+    fn reset(&mut self) {
+        self.shared.fault.clear();
+    }
+}
+
+impl Drop for MavlinkBackend {
+    fn drop(&mut self) {
+        self.disarm();
+        self.shared.stop.store(true, Ordering::Release);
+        self.sender.unpark();
+        for t in self.threads.drain(..) {
+            let _ = t.join();
+        }
+        let s = self.status();
+        eprintln!(
+            "mavlink backend on {}: {} setpoints sent, {} send errors, {} malformed messages",
+            self.settings.link.address, s.sent_setpoints, s.send_errors, s.malformed
+        );
+    }
+}

@@ -1,0 +1,205 @@
+//! The MAVLink sim rover: the core's plant of eq. (1), integrated in real time by the
+//! embedded simulator with configurable true friction (τd1, τd2), behind a MAVLink
+//! autopilot face. It sends HEARTBEAT as MAV_TYPE_GROUND_ROVER (armed flag in base_mode)
+//! at 1 Hz and ODOMETRY at a configurable rate, answers MAV_CMD_COMPONENT_ARM_DISARM with
+//! COMMAND_ACK, applies `actuator` torques, and for the velocity profiles runs a PI loop of
+//! its own on (v, ω). Setpoints older than `setpoint_timeout_s` count as lost: zero torque,
+//! as an autopilot's offboard failsafe would.
+
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use mavlink::MavConnection;
+use mavlink::dialects::common::{
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
+    MavState, MavType,
+};
+use ugv_backend::{Backend, Command};
+use ugv_control::{Vehicle, WheelTorques};
+use ugv_embedded_sim::{EmbeddedSim, SimSettings};
+
+use crate::frames;
+use crate::link::{Link, LinkSettings};
+use crate::profile::{Received, received};
+
+/// Settings of the sim rover.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RoverSettings {
+    /// Our link (usually `udpin:` so the gateway's `udpout:` reaches us).
+    pub link: LinkSettings,
+    /// The simulated vehicle and its true friction.
+    pub sim: SimSettings,
+    /// ODOMETRY rate, Hz.
+    pub odometry_hz: f64,
+    /// Wheel torque that `controls[i] = ±1` means, N·m.
+    pub max_wheel_torque_nm: f64,
+    /// Speed that ArduPilot-style thrust 1 means, m/s.
+    pub cruise_speed_mps: f64,
+    /// Inner velocity loop: proportional gain, 1/s, and integral gain, 1/s², on v and ω.
+    pub velocity_gains: [f64; 2],
+    /// Setpoints older than this are lost: zero torque, s.
+    pub setpoint_timeout_s: f64,
+    /// Refuse every arm request (MAV_RESULT_DENIED), to exercise the gateway's handling.
+    pub refuse_arm: bool,
+}
+
+/// Switches and counters of a running rover.
+#[derive(Debug, Default)]
+pub struct RoverHandle {
+    /// Ends the rover.
+    pub stop: AtomicBool,
+    /// Stops all sending (the link looks dead) while the vehicle keeps moving.
+    pub silent: AtomicBool,
+    /// Setpoints received.
+    pub setpoints: AtomicU64,
+    /// Messages that did not decode.
+    pub malformed: AtomicU64,
+}
+
+/// The PI velocity loop of the velocity profiles: (v, ω) errors → (τ1, τ2) through the
+/// nominal input gains of eq. (1).
+struct VelocityLoop {
+    vehicle: Vehicle,
+    gains: [f64; 2],
+    integral: [f64; 2],
+}
+
+impl VelocityLoop {
+    fn torques(&mut self, want: [f64; 2], have: [f64; 2], dt: f64) -> WheelTorques {
+        let d = self.vehicle.dynamics();
+        let [kp, ki] = self.gains;
+        let mut tau = [0.0; 2];
+        for i in 0..2 {
+            let e = want[i] - have[i];
+            self.integral[i] += e * dt;
+            tau[i] = kp * e + ki * self.integral[i];
+        }
+        Vehicle::wheel_torques([d.inv_a * tau[0], d.inv_b * tau[1]])
+    }
+}
+
+/// Runs the rover until `handle.stop`; returns when stopped or when the link cannot open.
+pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()> {
+    let link = Link::open(&settings.link, Duration::from_millis(20))?;
+    let (mut sim, _sim_handle) = EmbeddedSim::start(settings.sim);
+    let mut inner = VelocityLoop {
+        vehicle: settings.sim.vehicle,
+        gains: settings.velocity_gains,
+        integral: [0.0; 2],
+    };
+    let start = Instant::now();
+    let odometry_period = Duration::from_secs_f64(1.0 / settings.odometry_hz);
+    let step = Duration::from_micros(500).min(odometry_period);
+    let (mut next_odometry, mut next_heartbeat) = (start, start);
+    let (mut armed, mut last_setpoint, mut wanted) = (false, None::<Instant>, None::<Received>);
+    let mut last_step = start;
+    while !handle.stop.load(Ordering::Acquire) {
+        loop {
+            match link.connection.try_recv() {
+                Ok((_, msg)) => {
+                    if let Some(r) = received(&msg, settings.cruise_speed_mps) {
+                        handle.setpoints.fetch_add(1, Ordering::Relaxed);
+                        (wanted, last_setpoint) = (Some(r), Some(Instant::now()));
+                    } else if let MavMessage::COMMAND_LONG(c) = &msg
+                        && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
+                    {
+                        let arm = c.param1 == 1.0;
+                        let result = if arm && settings.refuse_arm {
+                            MavResult::MAV_RESULT_DENIED
+                        } else {
+                            if arm {
+                                let _ = sim.arm();
+                            } else {
+                                sim.disarm();
+                            }
+                            armed = arm;
+                            inner.integral = [0.0; 2];
+                            MavResult::MAV_RESULT_ACCEPTED
+                        };
+                        if !handle.silent.load(Ordering::Acquire) {
+                            let _ = link.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                                command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                                result,
+                            }));
+                        }
+                    }
+                }
+                Err(mavlink::error::MessageReadError::Parse(_)) => {
+                    handle.malformed.fetch_add(1, Ordering::Relaxed);
+                }
+                Err(_) => break,
+            }
+        }
+        let now = Instant::now();
+        let dt = (now - last_step).as_secs_f64();
+        last_step = now;
+        let state = sim.latest_state().map(|s| s.state).unwrap_or(settings.sim.initial);
+        let fresh =
+            last_setpoint.is_some_and(|t| (now - t).as_secs_f64() <= settings.setpoint_timeout_s);
+        let torques = match wanted.filter(|_| armed && fresh) {
+            Some(Received::Torques([r, l])) => WheelTorques {
+                right: r * settings.max_wheel_torque_nm,
+                left: l * settings.max_wheel_torque_nm,
+            },
+            Some(Received::Velocity { v_mps, omega_radps }) => {
+                inner.torques([v_mps, omega_radps], [state.v, state.omega], dt)
+            }
+            None => WheelTorques::default(),
+        };
+        sim.command(Command::torque(torques));
+        let silent = handle.silent.load(Ordering::Acquire);
+        if now >= next_heartbeat {
+            next_heartbeat += Duration::from_secs(1);
+            if !silent {
+                let _ = link.send(&heartbeat(armed));
+            }
+        }
+        if now >= next_odometry {
+            next_odometry += odometry_period;
+            if now > next_odometry + 10 * odometry_period {
+                next_odometry = now; // far behind: do not burst
+            }
+            if !silent {
+                let t = (now - start).as_micros() as u64;
+                let _ = link.send(&MavMessage::ODOMETRY(frames::odometry_from_state(&state, t)));
+            }
+        }
+        let wake = next_odometry.min(now + step);
+        if let Some(d) = wake.checked_duration_since(Instant::now()) {
+            std::thread::sleep(d);
+        }
+    }
+    Ok(())
+}
+
+fn heartbeat(armed: bool) -> MavMessage {
+    let mut base_mode =
+        MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+    if armed {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_GROUND_ROVER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode,
+        system_status: if armed { MavState::MAV_STATE_ACTIVE } else { MavState::MAV_STATE_STANDBY },
+        mavlink_version: 3,
+    })
+}
+
+/// A rover on its own thread, for tests and benchmarks in one process.
+pub fn spawn(settings: RoverSettings) -> (Arc<RoverHandle>, std::thread::JoinHandle<()>) {
+    let handle = Arc::new(RoverHandle::default());
+    let h = handle.clone();
+    let thread = std::thread::Builder::new()
+        .name("mavlink-rover".into())
+        .spawn(move || {
+            if let Err(e) = run(&settings, &h) {
+                eprintln!("mavlink rover: {e}");
+            }
+        })
+        .expect("spawning the rover thread");
+    (handle, thread)
+}
