@@ -13,6 +13,10 @@ use ugv_planner::TeleopLimits;
 /// The environment variable that overrides `http.token`.
 pub const TOKEN_ENV: &str = "UGV_API_TOKEN";
 
+/// The environment variable that overrides the MAVLink signing keys (back end and ground
+/// station).
+pub const MAVLINK_KEY_ENV: &str = "UGV_MAVLINK_KEY";
+
 /// A configuration value out of its range.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error("{field} = {value} is out of range: must be {allowed}")]
@@ -55,6 +59,74 @@ pub struct Config {
     pub backend: BackendConfig,
     /// Zenoh.
     pub zenoh: ZenohConfig,
+    /// The MAVLink ground-station link (optional).
+    #[serde(default)]
+    pub ground_station: Option<GroundStationConfig>,
+}
+
+/// A MAVLink link's own end: connection string, our ids, signing.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkLinkConfig {
+    /// Connection string: `udpin:`, `udpout:`, `tcpin:`, `tcpout:` HOST:PORT or
+    /// `serial:PATH:BAUD`.
+    pub address: String,
+    /// Our system id.
+    pub system_id: u8,
+    /// Our component id.
+    pub component_id: u8,
+    /// MAVLink 2 signing key, 64 hex digits (or `UGV_MAVLINK_KEY`).
+    #[serde(default)]
+    pub signing_key: Option<String>,
+}
+
+/// The MAVLink back end.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MavlinkConfig {
+    /// Our end of the link (`[backend.link]`).
+    pub link: MavlinkLinkConfig,
+    /// The rover's system id.
+    pub target_system: u8,
+    /// The rover's component id (1 = autopilot).
+    pub target_component: u8,
+    /// `actuator`, `velocity-px4` or `velocity-ardupilot` (README: what each controls).
+    pub profile: String,
+    /// Wheel torque that actuator control ±1 means, N·m.
+    pub max_wheel_torque_nm: f64,
+    /// Speed of thrust 1 in the ArduPilot profile (its WP_SPEED), m/s.
+    pub cruise_speed_mps: f64,
+    /// No rover HEARTBEAT for this long is a lost link, s.
+    pub heartbeat_timeout_s: f64,
+    /// No ODOMETRY (or LOCAL_POSITION_NED) for this long is a state timeout, s.
+    pub state_timeout_s: f64,
+    /// Wait for a COMMAND_ACK this long before retrying, s.
+    pub ack_timeout_s: f64,
+    /// Retries of an unacknowledged arm or disarm.
+    pub command_retries: u32,
+    /// Least setpoint rate, Hz (faster than the autopilot's offboard-loss timeout).
+    pub keepalive_hz: f64,
+}
+
+/// The ground-station link: mission upload, progress, the rover's position.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroundStationConfig {
+    /// Our end of the link (`[ground_station.link]`; the ids the ground station sees as
+    /// the vehicle's).
+    pub link: MavlinkLinkConfig,
+    /// Wait for each requested mission item this long before asking again, s.
+    pub item_timeout_s: f64,
+    /// Ask this many times more before cancelling an upload.
+    pub retries: u32,
+    /// Rate of LOCAL_POSITION_NED, ATTITUDE and ODOMETRY to the ground station, Hz.
+    pub telemetry_hz: f64,
+    /// Home for global waypoints: latitude, degrees (with `home_lon_deg`).
+    #[serde(default)]
+    pub home_lat_deg: Option<f64>,
+    /// Home for global waypoints: longitude, degrees.
+    #[serde(default)]
+    pub home_lon_deg: Option<f64>,
 }
 
 /// Zenoh settings.
@@ -132,6 +204,8 @@ pub enum BackendConfig {
     Sim(SimConfig),
     /// Two ODrive axes on SocketCAN.
     OdriveCan(OdriveCanConfig),
+    /// A rover behind a MAVLink autopilot.
+    Mavlink(MavlinkConfig),
 }
 
 /// The SocketCAN back end with two ODrive axes.
@@ -178,6 +252,48 @@ pub struct SimConfig {
     pub brake_time_constant_s: f64,
 }
 
+impl MavlinkLinkConfig {
+    /// Checks the connection string, the ids and the key, naming fields under `section`.
+    fn validate(&self, section: &str) -> Result<(), ConfigError> {
+        let bad = |field: &str, value: String, allowed: &str| ConfigError {
+            field: format!("{section}.{field}"),
+            value,
+            allowed: allowed.into(),
+        };
+        ugv_mavlink::link::check_address(&self.address).map_err(|e| {
+            bad(
+                "address",
+                format!("{:?}", self.address),
+                &format!("a MAVLink connection string ({e})"),
+            )
+        })?;
+        if self.system_id == 0 {
+            return Err(bad("system_id", "0".into(), "in [1, 255]"));
+        }
+        if let Some(key) = &self.signing_key {
+            ugv_mavlink::link::parse_key(key)
+                .map_err(|e| bad("signing_key", "(hidden)".into(), &e))?;
+        }
+        Ok(())
+    }
+
+    /// The link settings (a validated config's key parses).
+    pub fn settings(&self) -> ugv_mavlink::LinkSettings {
+        let signing =
+            self.signing_key.as_deref().and_then(|k| ugv_mavlink::link::parse_key(k).ok());
+        ugv_mavlink::LinkSettings {
+            address: self.address.clone(),
+            system_id: self.system_id,
+            component_id: self.component_id,
+            signing: signing.map(|key| ugv_mavlink::Signing {
+                key,
+                link_id: 0,
+                allow_unsigned: false,
+            }),
+        }
+    }
+}
+
 impl Config {
     /// Reads and validates a file; `UGV_API_TOKEN` overrides the token.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
@@ -187,6 +303,14 @@ impl Config {
             toml::from_str(&text).with_context(|| format!("in {}", path.display()))?;
         if let Ok(token) = std::env::var(TOKEN_ENV) {
             config.http.token = Some(token);
+        }
+        if let Ok(key) = std::env::var(MAVLINK_KEY_ENV) {
+            if let BackendConfig::Mavlink(m) = &mut config.backend {
+                m.link.signing_key = Some(key.clone());
+            }
+            if let Some(g) = &mut config.ground_station {
+                g.link.signing_key = Some(key);
+            }
         }
         config.validate().with_context(|| format!("in {}", path.display()))?;
         Ok(config)
@@ -308,6 +432,44 @@ impl Config {
                 }
                 check("backend.max_motor_torque_nm", c.max_motor_torque_nm, 1e-3, 1e4)?;
                 check("backend.feedback_timeout_s", c.feedback_timeout_s, 1e-3, 10.0)?;
+            }
+            BackendConfig::Mavlink(m) => {
+                m.link.validate("backend.link")?;
+                if ugv_mavlink::Profile::parse(&m.profile).is_none() {
+                    return Err(bad(
+                        "backend.profile",
+                        format!("{:?}", m.profile),
+                        "one of actuator, velocity-px4, velocity-ardupilot",
+                    ));
+                }
+                check("backend.target_system", f64::from(m.target_system), 1.0, 255.0)?;
+                check("backend.max_wheel_torque_nm", m.max_wheel_torque_nm, 1e-3, 1e5)?;
+                check("backend.cruise_speed_mps", m.cruise_speed_mps, 1e-3, 100.0)?;
+                check("backend.heartbeat_timeout_s", m.heartbeat_timeout_s, 1.5, 60.0)?;
+                check("backend.state_timeout_s", m.state_timeout_s, 1e-3, 10.0)?;
+                check("backend.ack_timeout_s", m.ack_timeout_s, 1e-3, 10.0)?;
+                check("backend.command_retries", f64::from(m.command_retries), 0.0, 20.0)?;
+                check("backend.keepalive_hz", m.keepalive_hz, 2.0, 1000.0)?;
+            }
+        }
+        if let Some(g) = &self.ground_station {
+            g.link.validate("ground_station.link")?;
+            check("ground_station.item_timeout_s", g.item_timeout_s, 1e-2, 60.0)?;
+            check("ground_station.retries", f64::from(g.retries), 0.0, 100.0)?;
+            check("ground_station.telemetry_hz", g.telemetry_hz, 0.1, 100.0)?;
+            match (g.home_lat_deg, g.home_lon_deg) {
+                (None, None) => {}
+                (Some(lat), Some(lon)) => {
+                    check("ground_station.home_lat_deg", lat, -85.0, 85.0)?;
+                    check("ground_station.home_lon_deg", lon, -180.0, 180.0)?;
+                }
+                _ => {
+                    return Err(bad(
+                        "ground_station.home_lat_deg",
+                        "(one of two)".into(),
+                        "given together with ground_station.home_lon_deg",
+                    ));
+                }
             }
         }
         Ok(())

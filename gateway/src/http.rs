@@ -359,6 +359,11 @@ impl App {
         Ok(info)
     }
 
+    /// A controlled stop of the current trajectory (or teleop stream).
+    pub fn stop(&self) -> Result<(), ApiError> {
+        enqueue(self, Request::Stop)
+    }
+
     /// A mode request (arm, disarm, e-stop, reset) and the control loop's answer.
     pub async fn command(&self, make: fn(Reply) -> Request) -> Result<Mode, ApiError> {
         let (tx, rx) = oneshot::channel();
@@ -423,7 +428,7 @@ async fn stop(
     if t.trajectory_id == 0 && t.mode != Mode::Tracking {
         return Err(no_trajectory());
     }
-    enqueue(&app, Request::Stop)?;
+    app.stop()?;
     Ok((StatusCode::ACCEPTED, Json(ModeReply { mode: t.mode })))
 }
 

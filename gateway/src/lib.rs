@@ -5,6 +5,7 @@
 
 pub mod api_error;
 pub mod config;
+pub mod ground_station;
 pub mod handoff;
 pub mod http;
 pub mod runtime;

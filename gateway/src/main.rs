@@ -12,6 +12,7 @@ use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
 use ugv_gateway::handoff::Shared;
 use ugv_gateway::{http, runtime, telemetry};
+use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
 use ugv_planner::Bounds;
 
 #[derive(Parser)]
@@ -89,6 +90,11 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     } else {
         None
     };
+    if let Some(gcs) = &config.ground_station {
+        ugv_gateway::ground_station::start(gcs, app.clone(), tokio::runtime::Handle::current())
+            .with_context(|| format!("opening the ground-station link {}", gcs.link.address))?;
+        tracing::info!("ground-station link on {}", gcs.link.address);
+    }
     let listener = tokio::net::TcpListener::bind(config.http.bind)
         .await
         .with_context(|| format!("binding {}", config.http.bind))?;
@@ -147,6 +153,28 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
             })
             .with_context(|| format!("opening CAN interface {}", c.iface))?,
         ),
+        BackendConfig::Mavlink(m) => {
+            let profile = ugv_mavlink::Profile::parse(&m.profile)
+                .with_context(|| format!("backend.profile {:?}", m.profile))?;
+            Box::new(
+                MavlinkBackend::open(MavlinkSettings {
+                    link: m.link.settings(),
+                    setpoints: ugv_mavlink::Setpoints {
+                        profile,
+                        max_wheel_torque_nm: m.max_wheel_torque_nm,
+                        cruise_speed_mps: m.cruise_speed_mps,
+                        target_system: m.target_system,
+                        target_component: m.target_component,
+                    },
+                    heartbeat_timeout_s: m.heartbeat_timeout_s,
+                    state_timeout_s: m.state_timeout_s,
+                    ack_timeout_s: m.ack_timeout_s,
+                    command_retries: m.command_retries,
+                    keepalive_hz: m.keepalive_hz,
+                })
+                .with_context(|| format!("opening MAVLink link {}", m.link.address))?,
+            )
+        }
     })
 }
 

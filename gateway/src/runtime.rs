@@ -76,6 +76,8 @@ pub struct ControlLoop {
     have_state: bool,
     reference: Sample,
     output: Output,
+    /// The command of the newest state sample, held until the next one.
+    held: Option<Command>,
 }
 
 /// Starts the control thread.
@@ -117,6 +119,7 @@ impl ControlLoop {
             have_state: false,
             reference: Sample::default(),
             output: Output::default(),
+            held: None,
             settings,
         }
     }
@@ -370,6 +373,7 @@ impl ControlLoop {
 
         // State: fresh, finite, from a healthy back end.
         let mut dt = 0.0;
+        let mut fresh = false;
         match self.backend.latest_state() {
             Some(sample) => {
                 if !sample.state.is_finite() {
@@ -378,6 +382,7 @@ impl ControlLoop {
                     if let Some(last) = self.last_stamp {
                         dt = seconds(sample.stamp, last);
                     }
+                    fresh = self.last_stamp != Some(sample.stamp);
                     self.last_stamp = Some(sample.stamp);
                     self.state = sample.state;
                     self.have_state = true;
@@ -396,13 +401,19 @@ impl ControlLoop {
         }
 
         self.reference = self.reference(now, tick_dt);
-        let command = if self.supervisor.mode().driving() && self.have_state {
-            self.drive(dt, tick_dt)
-        } else {
-            self.output = Output::default();
-            self.limiter.zero();
-            Command::STOP
+        // The loops run once per state sample: between samples the command is held, so the
+        // adaptive law integrates over exactly the interval its torque acted (a vehicle that
+        // reports at 100 Hz under a 500 Hz tick is controlled at 100 Hz, not fed stale states).
+        let command = match self.held {
+            Some(held) if !fresh && self.supervisor.mode().driving() => held,
+            _ if self.supervisor.mode().driving() && self.have_state => self.drive(dt, tick_dt),
+            _ => {
+                self.output = Output::default();
+                self.limiter.zero();
+                Command::STOP
+            }
         };
+        self.held = self.supervisor.mode().driving().then_some(command);
         self.backend.command(command);
         self.push_telemetry(now);
     }

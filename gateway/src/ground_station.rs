@@ -1,0 +1,289 @@
+//! The MAVLink ground-station link: QGroundControl, MAVProxy or a pymavlink script sees the
+//! gateway as a GROUND_ROVER. An uploaded mission (the mission protocol of
+//! `ugv_mavlink::mission`) becomes a waypoint path for the trajectory planner, started from
+//! the rover's current pose, through the same path as an HTTP POST; MISSION_CLEAR_ALL is a
+//! controlled stop; MISSION_SET_CURRENT restarts from that item; COMMAND_LONG
+//! MAV_CMD_COMPONENT_ARM_DISARM arms and disarms. Progress goes back as MISSION_CURRENT
+//! (on change and at 1 Hz) and MISSION_ITEM_REACHED, the rover's state as
+//! LOCAL_POSITION_NED, ATTITUDE and ODOMETRY at `telemetry_hz`, with a 1 Hz HEARTBEAT.
+//!
+//! Two threads share the link: one receives (and answers), one sends the periodic streams.
+
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use mavlink::MavConnection;
+use mavlink::dialects::common::{
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_REACHED_DATA,
+    MavAutopilot, MavCmd, MavMessage, MavMissionResult, MavModeFlag, MavResult, MavState, MavType,
+};
+use ugv_mavlink::Link;
+use ugv_mavlink::frames;
+use ugv_mavlink::mission::{Event, Home, MissionPoint, MissionServer, MissionSettings};
+use ugv_planner::TrajectoryRequest;
+use ugv_planner::request::{Waypoint, WaypointPath};
+
+use crate::config::GroundStationConfig;
+use crate::handoff::Request;
+use crate::http::{App, SubmitMode};
+use crate::supervisor::Mode;
+
+/// The mission being followed: its trajectory id and the mission seq of each path point.
+#[derive(Debug, Default)]
+struct Progress {
+    trajectory_id: Option<u64>,
+    seqs: Vec<u16>,
+    /// The index (into `seqs`) being approached; all before it were reported reached.
+    next: usize,
+    finished: bool,
+}
+
+struct GroundStation {
+    link: Link,
+    app: Arc<App>,
+    server: Mutex<MissionServer>,
+    progress: Mutex<Progress>,
+    runtime: tokio::runtime::Handle,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// Opens the link and starts its two threads (they run for the life of the process).
+pub fn start(
+    config: &GroundStationConfig,
+    app: Arc<App>,
+    runtime: tokio::runtime::Handle,
+) -> std::io::Result<()> {
+    let link = Link::open(&config.link.settings(), Duration::from_millis(20))?;
+    let home = config
+        .home_lat_deg
+        .zip(config.home_lon_deg)
+        .map(|(lat_deg, lon_deg)| Home { lat_deg, lon_deg });
+    let server = MissionServer::new(MissionSettings {
+        item_timeout: Duration::from_secs_f64(config.item_timeout_s),
+        retries: config.retries,
+        home,
+    });
+    let shared = Arc::new(GroundStation {
+        link,
+        app,
+        server: Mutex::new(server),
+        progress: Mutex::new(Progress::default()),
+        runtime,
+    });
+    let period = Duration::from_secs_f64(1.0 / config.telemetry_hz);
+    let rx = shared.clone();
+    std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
+    std::thread::Builder::new().name("gcs-tx".into()).spawn(move || shared.stream(period))?;
+    Ok(())
+}
+
+impl GroundStation {
+    fn send(&self, msg: &MavMessage) {
+        if let Err(e) = self.link.send(msg) {
+            tracing::debug!("ground station: send failed: {e}");
+        }
+    }
+
+    fn receive(&self) {
+        loop {
+            let (header, msg) = match self.link.connection.recv() {
+                Ok(m) => m,
+                Err(mavlink::error::MessageReadError::Parse(e)) => {
+                    tracing::debug!("ground station: undecodable message: {e}");
+                    continue;
+                }
+                Err(mavlink::error::MessageReadError::Io(e)) => {
+                    if !matches!(
+                        e.kind(),
+                        std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut
+                    ) {
+                        std::thread::sleep(Duration::from_millis(20));
+                    }
+                    continue;
+                }
+            };
+            let peer = (header.system_id as u8, header.component_id);
+            if let MavMessage::COMMAND_LONG(c) = &msg {
+                if c.target_system == self.link.system_id() {
+                    self.command(c.command, c.param1);
+                }
+                continue;
+            }
+            let outcome = lock(&self.server).handle(peer, &msg, Instant::now());
+            for reply in &outcome.replies {
+                self.send(reply);
+            }
+            match outcome.event {
+                Some(Event::Uploaded(points)) => {
+                    let result = self.follow(&points);
+                    let ack = lock(&self.server).ack(result);
+                    if let Some(ack) = ack {
+                        self.send(&ack);
+                    }
+                }
+                Some(Event::SetCurrent(seq)) => {
+                    let points = lock(&self.server).points_from(seq);
+                    match points {
+                        Ok(points) => {
+                            self.follow(&points);
+                        }
+                        Err(e) => {
+                            tracing::warn!("ground station: MISSION_SET_CURRENT {seq}: {e:?}")
+                        }
+                    }
+                }
+                Some(Event::Cleared) => {
+                    *lock(&self.progress) = Progress::default();
+                    let _ = self.app.stop();
+                    tracing::info!("ground station cleared the mission: controlled stop");
+                }
+                None => {}
+            }
+        }
+    }
+
+    /// Plans `points` from the rover's pose and makes them the current trajectory.
+    fn follow(&self, points: &[MissionPoint]) -> MavMissionResult {
+        let request = TrajectoryRequest::Waypoints(WaypointPath {
+            points: points
+                .iter()
+                .map(|p| Waypoint {
+                    x_m: p.x_m,
+                    y_m: p.y_m,
+                    heading_rad: None,
+                    speed_mps: p.speed_mps,
+                })
+                .collect(),
+            limits: Default::default(),
+            stop_at_end: true,
+            looped: false,
+            start_from_current_pose: true,
+        });
+        match self.runtime.block_on(self.app.submit_request(&request, SubmitMode::Replace)) {
+            Ok(info) => {
+                tracing::info!(
+                    id = info.id,
+                    items = points.len(),
+                    "ground station mission accepted"
+                );
+                *lock(&self.progress) = Progress {
+                    trajectory_id: Some(info.id),
+                    seqs: points.iter().map(|p| p.seq).collect(),
+                    next: 0,
+                    finished: false,
+                };
+                self.send(&MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+                    seq: points[0].seq,
+                }));
+                MavMissionResult::MAV_MISSION_ACCEPTED
+            }
+            Err(e) => {
+                tracing::warn!("ground station mission refused: {}", e.body.detail);
+                MavMissionResult::MAV_MISSION_INVALID
+            }
+        }
+    }
+
+    fn command(&self, command: MavCmd, param1: f32) {
+        let result = match command {
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
+                let make: fn(_) -> Request =
+                    if param1 == 1.0 { Request::Arm } else { Request::Disarm };
+                match self.runtime.block_on(self.app.command(make)) {
+                    Ok(_) => MavResult::MAV_RESULT_ACCEPTED,
+                    Err(e) => {
+                        tracing::warn!("ground station arm/disarm refused: {}", e.body.detail);
+                        MavResult::MAV_RESULT_DENIED
+                    }
+                }
+            }
+            _ => MavResult::MAV_RESULT_UNSUPPORTED,
+        };
+        self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }));
+    }
+
+    fn stream(&self, period: Duration) {
+        let start = Instant::now();
+        let (mut next_heartbeat, mut next_state) = (start, start);
+        let mut last_current = None;
+        loop {
+            let now = Instant::now();
+            let latest = *self.app.hub.latest.borrow();
+            let mode = latest.map_or(Mode::Disarmed, |t| t.mode);
+            if now >= next_heartbeat {
+                next_heartbeat += Duration::from_secs(1);
+                self.send(&heartbeat(mode));
+                last_current = None; // MISSION_CURRENT again at 1 Hz
+            }
+            if let Some(t) = latest {
+                if now >= next_state {
+                    next_state = now + period;
+                    let ms = (now - start).as_millis() as u32;
+                    let (p, a) = frames::position_attitude_from_state(&t.state, ms);
+                    self.send(&MavMessage::LOCAL_POSITION_NED(p));
+                    self.send(&MavMessage::ATTITUDE(a));
+                    let us = (now - start).as_micros() as u64;
+                    self.send(&MavMessage::ODOMETRY(frames::odometry_from_state(&t.state, us)));
+                }
+                let current = self.progress(t.trajectory_id, t.waypoint_index, t.mode);
+                if current.is_some() && current != last_current {
+                    last_current = current;
+                    if let Some(seq) = current {
+                        self.send(&MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA { seq }));
+                    }
+                }
+            }
+            if let Some(msg) = lock(&self.server).poll(now) {
+                self.send(&msg);
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// Reports items reached since the last call; the current item's seq.
+    fn progress(&self, trajectory_id: u64, index: usize, mode: Mode) -> Option<u16> {
+        let mut p = lock(&self.progress);
+        let id = p.trajectory_id?;
+        let reached = if trajectory_id == id {
+            index.min(p.seqs.len())
+        } else if mode == Mode::Finished && !p.finished {
+            // The mission's trajectory ended where it should: its last item is reached too.
+            p.finished = true;
+            p.seqs.len()
+        } else {
+            p.next
+        };
+        for i in p.next..reached {
+            self.send(&MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA {
+                seq: p.seqs[i],
+            }));
+        }
+        p.next = p.next.max(reached);
+        p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).copied()
+    }
+}
+
+fn heartbeat(mode: Mode) -> MavMessage {
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
+        | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    if mode.driving() {
+        base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+    }
+    let system_status = match mode {
+        Mode::Disarmed => MavState::MAV_STATE_STANDBY,
+        Mode::Armed | Mode::Tracking | Mode::Finished => MavState::MAV_STATE_ACTIVE,
+        Mode::Fault | Mode::EStopped => MavState::MAV_STATE_CRITICAL,
+    };
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: mode as u32,
+        mavtype: MavType::MAV_TYPE_GROUND_ROVER,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        base_mode,
+        system_status,
+        mavlink_version: 3,
+    })
+}
