@@ -53,6 +53,8 @@ pub struct RoverHandle {
     pub silent: AtomicBool,
     /// Setpoints received.
     pub setpoints: AtomicU64,
+    /// Setpoints received that asked for motion (any non-zero torque or velocity).
+    pub moving_setpoints: AtomicU64,
     /// Messages that did not decode.
     pub malformed: AtomicU64,
 }
@@ -100,6 +102,15 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                 Ok((_, msg)) => {
                     if let Some(r) = received(&msg, settings.cruise_speed_mps) {
                         handle.setpoints.fetch_add(1, Ordering::Relaxed);
+                        let moving = match r {
+                            Received::Torques(t) => t != [0.0; 2],
+                            Received::Velocity { v_mps, omega_radps } => {
+                                v_mps != 0.0 || omega_radps != 0.0
+                            }
+                        };
+                        if moving {
+                            handle.moving_setpoints.fetch_add(1, Ordering::Relaxed);
+                        }
                         (wanted, last_setpoint) = (Some(r), Some(Instant::now()));
                     } else if let MavMessage::COMMAND_LONG(c) = &msg
                         && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM

@@ -1,0 +1,359 @@
+//! The MAVLink back end over UDP loopback against the sim rover and against a hand-driven
+//! peer: heartbeat tracking, ODOMETRY in, setpoints out, arming with ACKs and retries,
+//! link loss, garbage on the link, signing and sequence numbers.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+use std::net::UdpSocket;
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use mavlink::MavConnection;
+use mavlink::dialects::common::{
+    COMMAND_ACK_DATA, HEARTBEAT_DATA, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavType,
+};
+use ugv_backend::{Backend, Command, FaultKind};
+use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
+use ugv_embedded_sim::SimSettings;
+use ugv_mavlink::frames::odometry_from_state;
+use ugv_mavlink::rover::{self, RoverSettings};
+use ugv_mavlink::{
+    Link, LinkSettings, MavlinkBackend, MavlinkSettings, Profile, Setpoints, Signing,
+};
+
+fn free_udp_port() -> u16 {
+    UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port()
+}
+
+fn link(address: String, system_id: u8, signing: Option<Signing>) -> LinkSettings {
+    LinkSettings { address, system_id, component_id: if system_id == 1 { 1 } else { 191 }, signing }
+}
+
+fn backend_settings(
+    address: String,
+    profile: Profile,
+    signing: Option<Signing>,
+) -> MavlinkSettings {
+    MavlinkSettings {
+        link: link(address, 245, signing),
+        setpoints: Setpoints {
+            profile,
+            max_wheel_torque_nm: 100.0,
+            cruise_speed_mps: 2.0,
+            target_system: 1,
+            target_component: 1,
+        },
+        heartbeat_timeout_s: 3.0,
+        state_timeout_s: 0.1,
+        ack_timeout_s: 0.1,
+        command_retries: 3,
+        keepalive_hz: 20.0,
+    }
+}
+
+fn rover_settings(address: String, refuse_arm: bool) -> RoverSettings {
+    RoverSettings {
+        link: link(address, 1, None),
+        sim: SimSettings {
+            vehicle: Vehicle::PAPER,
+            disturbance: Disturbance::constant([5.0, 5.0]),
+            initial: State::default(),
+            rate_hz: 1000.0,
+            brake_time_constant_s: 0.2,
+        },
+        odometry_hz: 100.0,
+        max_wheel_torque_nm: 100.0,
+        cruise_speed_mps: 2.0,
+        velocity_gains: [20.0, 100.0],
+        setpoint_timeout_s: 0.5,
+        refuse_arm,
+    }
+}
+
+fn wait(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let deadline = Instant::now() + timeout;
+    while !done() {
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+/// Commands `c` every 2 ms for `d`, as the control thread would.
+fn drive(b: &mut MavlinkBackend, c: Command, d: Duration) {
+    let end = Instant::now() + d;
+    while Instant::now() < end {
+        b.command(c);
+        std::thread::sleep(Duration::from_millis(2));
+    }
+}
+
+#[test]
+fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
+    let port = free_udp_port();
+    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpout:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    wait("the rover's heartbeat", Duration::from_secs(3), || {
+        b.command(Command::STOP);
+        b.status().connected && b.latest_state().is_some()
+    });
+    b.arm().unwrap();
+    wait("the rover to report armed", Duration::from_secs(2), || b.status().vehicle_armed);
+    drive(
+        &mut b,
+        Command::torque(WheelTorques { right: 20.0, left: 20.0 }),
+        Duration::from_millis(500),
+    );
+    let s = b.latest_state().unwrap().state;
+    assert!(s.v > 0.05 && s.x > 0.005, "moving east (ENU, heading 0) under forward torque: {s:?}");
+    assert!(b.fault().is_none(), "{:?}", b.fault());
+
+    // The rover stops sending; the back end must fault within its state timeout and send
+    // only stop setpoints from then on, however the control thread keeps commanding.
+    rover.silent.store(true, Ordering::Release);
+    let silent_at = Instant::now();
+    wait("a fatal fault", Duration::from_secs(2), || {
+        b.command(Command::torque(WheelTorques { right: 20.0, left: 20.0 }));
+        b.fault().is_some_and(|f| f.fatal)
+    });
+    let elapsed = silent_at.elapsed().as_secs_f64();
+    assert_eq!(b.fault().unwrap().kind, FaultKind::StateTimeout);
+    assert!(elapsed < 0.1 + 0.2, "fault {elapsed:.3} s after the last state, timeout 0.1 s");
+    std::thread::sleep(Duration::from_millis(50));
+    let moving = rover.moving_setpoints.load(Ordering::Relaxed);
+    drive(
+        &mut b,
+        Command::torque(WheelTorques { right: 20.0, left: 20.0 }),
+        Duration::from_millis(300),
+    );
+    assert_eq!(
+        rover.moving_setpoints.load(Ordering::Relaxed),
+        moving,
+        "only stop setpoints after the fault"
+    );
+    assert!(b.arm().is_err(), "a latched fault refuses arming until reset");
+    rover.stop.store(true, Ordering::Release);
+}
+
+#[test]
+fn velocity_profiles_are_followed_by_the_rovers_inner_loop() {
+    for profile in [Profile::VelocityPx4, Profile::VelocityArdupilot] {
+        let port = free_udp_port();
+        let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
+        let mut b = MavlinkBackend::open(backend_settings(
+            format!("udpout:127.0.0.1:{port}"),
+            profile,
+            None,
+        ))
+        .unwrap();
+        assert_eq!(b.actuation(), ugv_backend::Actuation::BodyVelocity);
+        wait("the rover", Duration::from_secs(3), || {
+            b.command(Command::STOP);
+            b.status().connected
+        });
+        b.arm().unwrap();
+        wait("armed", Duration::from_secs(2), || b.status().vehicle_armed);
+        let c = Command { v_mps: 0.5, omega_radps: 0.2, ..Command::STOP };
+        drive(&mut b, c, Duration::from_millis(2500));
+        let s = b.latest_state().unwrap().state;
+        assert!((s.v - 0.5).abs() < 0.02 && (s.omega - 0.2).abs() < 0.02, "{profile:?}: {s:?}");
+        rover.stop.store(true, Ordering::Release);
+    }
+}
+
+#[test]
+fn a_refused_arm_is_a_fatal_fault() {
+    let port = free_udp_port();
+    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), true));
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpout:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    wait("the rover", Duration::from_secs(3), || {
+        b.command(Command::STOP);
+        b.status().connected
+    });
+    b.arm().unwrap();
+    wait("the refusal", Duration::from_secs(2), || b.fault().is_some_and(|f| f.fatal));
+    assert_eq!(b.fault().unwrap().kind, FaultKind::ArmRefused);
+    assert!(!b.status().vehicle_armed);
+    rover.stop.store(true, Ordering::Release);
+}
+
+/// A hand-driven rover: our back end listens (udpin) and this peer sends to it.
+struct Peer {
+    link: Link,
+}
+
+impl Peer {
+    fn new(port: u16, signing: Option<Signing>) -> Peer {
+        let settings = link(format!("udpout:127.0.0.1:{port}"), 1, signing);
+        Peer { link: Link::open(&settings, Duration::from_millis(20)).unwrap() }
+    }
+
+    fn heartbeat(&self) {
+        self.link
+            .send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+                mavtype: MavType::MAV_TYPE_GROUND_ROVER,
+                base_mode: MavModeFlag::empty(),
+                ..HEARTBEAT_DATA::DEFAULT
+            }))
+            .unwrap();
+    }
+
+    fn odometry(&self, x: f64) {
+        let s = State { x, ..State::default() };
+        self.link.send(&MavMessage::ODOMETRY(odometry_from_state(&s, 0))).unwrap();
+    }
+
+    /// Every message the back end sent within `d`, with its header.
+    fn collect(&self, d: Duration) -> Vec<(mavlink::MavHeader, MavMessage)> {
+        let end = Instant::now() + d;
+        let mut got = Vec::new();
+        while Instant::now() < end {
+            self.heartbeat();
+            self.odometry(0.0);
+            while let Ok(m) = self.link.connection.try_recv() {
+                got.push(m);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        got
+    }
+}
+
+#[test]
+fn an_unacknowledged_arm_is_retried_then_refused_and_sequence_numbers_count_up() {
+    let port = free_udp_port();
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpin:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    let peer = Peer::new(port, None);
+    peer.collect(Duration::from_millis(100));
+    b.arm().unwrap();
+    let got = peer.collect(Duration::from_millis(700));
+    let confirmations: Vec<u8> = got
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::COMMAND_LONG(c)
+                if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && c.param1 == 1.0 =>
+            {
+                Some(c.confirmation)
+            }
+            _ => None,
+        })
+        .collect();
+    assert_eq!(confirmations, [0, 1, 2, 3], "first send and three retries");
+    assert_eq!(b.fault().map(|f| (f.kind, f.fatal)), Some((FaultKind::ArmRefused, true)));
+    let seqs: Vec<u8> = got.iter().map(|(h, _)| h.sequence).collect();
+    assert!(seqs.len() > 10);
+    assert!(seqs.windows(2).all(|w| w[1] == w[0].wrapping_add(1)), "per-link sequence: {seqs:?}");
+    assert!(got.iter().all(|(h, _)| h.system_id == 245 && h.component_id == 191));
+    // After the refusal: a stop setpoint and a disarm went out.
+    assert!(got.iter().any(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.param1 == 0.0)));
+    b.reset();
+    assert!(b.fault().is_none());
+    // An acknowledged arm is not retried.
+    b.arm().unwrap();
+    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        result: MavResult::MAV_RESULT_ACCEPTED,
+    });
+    peer.link.send(&ack).unwrap();
+    let got = peer.collect(Duration::from_millis(500));
+    let arms = got
+        .iter()
+        .filter(|(_, m)| matches!(m, MavMessage::COMMAND_LONG(c) if c.param1 == 1.0))
+        .count();
+    assert!(arms <= 1, "{arms} arm commands after the ACK");
+    assert!(b.fault().is_none(), "{:?}", b.fault());
+    assert!(
+        got.iter().any(|(_, m)| matches!(m, MavMessage::HEARTBEAT(h) if h.mavtype == MavType::MAV_TYPE_ONBOARD_CONTROLLER)),
+        "our heartbeat"
+    );
+}
+
+#[test]
+fn garbage_truncated_frames_and_bad_frames_do_not_break_the_link() {
+    let port = free_udp_port();
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpin:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    let peer = Peer::new(port, None);
+    peer.collect(Duration::from_millis(100));
+    assert!(b.status().connected);
+    let junk = UdpSocket::bind("127.0.0.1:0").unwrap();
+    let mut frame = Vec::new();
+    let header = mavlink::MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    let odo = MavMessage::ODOMETRY(odometry_from_state(&State { x: 3.0, ..State::default() }, 0));
+    mavlink::write_v2_msg(&mut frame, header, &odo).unwrap();
+    let mut bad_crc = frame.clone();
+    let last = bad_crc.len() - 1;
+    bad_crc[last] ^= 0xFF;
+    let mut seed = 12345u32;
+    for i in 0..2000 {
+        let noise: Vec<u8> = (0..(i % 300))
+            .map(|_| {
+                seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                (seed >> 16) as u8
+            })
+            .collect();
+        for datagram in [&noise[..], &frame[..frame.len() / 2], &bad_crc[..], &[0xFD][..]] {
+            junk.send_to(datagram, ("127.0.0.1", port)).unwrap();
+        }
+    }
+    wait("the next good state", Duration::from_secs(5), || {
+        peer.odometry(7.0);
+        b.latest_state().is_some_and(|s| (s.state.x - 7.0).abs() < 1e-9)
+    });
+    // An ODOMETRY in a frame we cannot convert: counted as malformed, reported transient.
+    let mut global = odometry_from_state(&State::default(), 0);
+    global.frame_id = MavFrame::MAV_FRAME_GLOBAL;
+    wait("the malformed count", Duration::from_secs(2), || {
+        peer.link.send(&MavMessage::ODOMETRY(global.clone())).unwrap();
+        peer.heartbeat();
+        b.status().malformed >= 1
+    });
+    wait("the malformed report", Duration::from_secs(1), || {
+        b.fault() == Some(ugv_backend::Fault { kind: FaultKind::Malformed, fatal: false })
+    });
+    assert!(
+        b.fault().is_none_or(|f| !f.fatal),
+        "malformed input is reported, never fatal: {:?}",
+        b.fault()
+    );
+    assert!(b.latest_state().is_none_or(|s| s.state.x != 3.0), "the bad-CRC frame was not taken");
+}
+
+#[test]
+fn signed_links_accept_only_the_right_key() {
+    let key = Signing { key: [7; 32], link_id: 1, allow_unsigned: false };
+    let wrong = Signing { key: [8; 32], ..key.clone() };
+    for (peer_key, accepted) in [(Some(key.clone()), true), (Some(wrong), false), (None, false)] {
+        let port = free_udp_port();
+        let b = MavlinkBackend::open(backend_settings(
+            format!("udpin:127.0.0.1:{port}"),
+            Profile::Actuator,
+            Some(key.clone()),
+        ))
+        .unwrap();
+        let peer = Peer::new(port, peer_key.clone());
+        let got = peer.collect(Duration::from_millis(300));
+        assert_eq!(b.status().connected, accepted, "peer key {peer_key:?}");
+        if peer_key.as_ref() == Some(&key) {
+            assert!(!got.is_empty(), "our signed messages verify at the peer");
+        }
+    }
+}
