@@ -196,11 +196,38 @@ impl ControlLoop {
     fn handle(&mut self, request: Request, now: Instant) {
         match request {
             Request::Arm(reply) => {
+                let stale =
+                    self.last_stamp.is_none_or(|s| seconds(now, s) > self.settings.state_timeout_s);
+                if stale && self.supervisor.mode() == Mode::Disarmed {
+                    let _ = reply.send(Err(crate::supervisor::Refusal {
+                        action: "arm",
+                        mode: Mode::Disarmed,
+                        hint: ": no fresh state from the vehicle yet; retry when it reports",
+                    }));
+                    return;
+                }
                 let result = self.supervisor.arm();
                 if let Ok(t) = result {
                     self.publish(Some(t));
                     if let Err(f) = self.backend.arm() {
-                        self.fault(Reason::Backend, Some(f.kind));
+                        if f.fatal {
+                            self.fault(Reason::Backend, Some(f.kind));
+                        } else {
+                            // Not ready (no link yet): refuse without latching anything.
+                            self.backend.disarm();
+                            let t = self
+                                .supervisor
+                                .disarm()
+                                .ok()
+                                .map(|t| Transition { reason: Reason::NotReady, ..t });
+                            self.publish(t);
+                            let _ = reply.send(Err(crate::supervisor::Refusal {
+                                action: "arm",
+                                mode: Mode::Disarmed,
+                                hint: ": the back end is not ready (no link to the vehicle yet); retry",
+                            }));
+                            return;
+                        }
                     } else if let Source::Plan { t0, .. } = &mut self.source {
                         *t0 = Some(now);
                         let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
@@ -366,14 +393,10 @@ impl ControlLoop {
             self.stats.jitter_histogram[bucket] += 1;
         }
 
-        while let Some(r) = self.shared.inbox.pop() {
-            self.handle(r, now);
-        }
-        self.take_teleop(now);
-
         // State: fresh, finite, from a healthy back end.
         let mut dt = 0.0;
         let mut fresh = false;
+        let driving = self.supervisor.mode().driving();
         match self.backend.latest_state() {
             Some(sample) => {
                 if !sample.state.is_finite() {
@@ -387,11 +410,13 @@ impl ControlLoop {
                     self.state = sample.state;
                     self.have_state = true;
                 }
-                if seconds(now, sample.stamp) > self.settings.state_timeout_s {
+                if seconds(now, sample.stamp) > self.settings.state_timeout_s && driving {
                     self.fault(Reason::StaleState, None);
                 }
             }
-            None if seconds(now, self.start) > self.settings.state_timeout_s => {
+            // A disarmed vehicle that is silent (not up yet, rebooting) moves nothing: arming
+            // is refused until it reports, but nothing latches.
+            None if seconds(now, self.start) > self.settings.state_timeout_s && driving => {
                 self.fault(Reason::StaleState, None);
             }
             None => {}
@@ -399,6 +424,12 @@ impl ControlLoop {
         if let Some(f) = self.backend.fault().filter(|f| f.fatal) {
             self.fault(Reason::Backend, Some(f.kind));
         }
+
+        // Requests see the newest state (arming needs a fresh one).
+        while let Some(r) = self.shared.inbox.pop() {
+            self.handle(r, now);
+        }
+        self.take_teleop(now);
 
         self.reference = self.reference(now, tick_dt);
         // The loops run once per state sample: between samples the command is held, so the

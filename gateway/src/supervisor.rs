@@ -64,6 +64,8 @@ pub enum Reason {
     Backend,
     /// The gateway is shutting down.
     Shutdown,
+    /// The back end was not ready to arm (no link to the vehicle yet).
+    NotReady,
 }
 
 /// A mode change.

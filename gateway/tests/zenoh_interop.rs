@@ -14,12 +14,6 @@ use std::process::Command;
 
 use common::*;
 
-fn python() -> std::path::PathBuf {
-    std::env::var_os("UGV_PYTHON")
-        .map(Into::into)
-        .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"))
-}
-
 #[test]
 fn the_python_client_sees_two_gateways_and_drives_them() {
     let (pa, pb) = (free_port(), free_port());

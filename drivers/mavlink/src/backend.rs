@@ -281,8 +281,9 @@ impl Sender {
         let keepalive = Duration::from_secs_f64(1.0 / self.s.keepalive_hz);
         while !self.shared.stop.load(Ordering::Acquire) {
             let now = Instant::now();
-            if self.last_heartbeat.is_none_or(|t| now - t >= Duration::from_secs(1)) {
-                self.heartbeat();
+            if self.last_heartbeat.is_none_or(|t| now - t >= Duration::from_secs(1))
+                && self.heartbeat()
+            {
                 self.last_heartbeat = Some(now);
             }
             self.watch(now);
@@ -303,15 +304,15 @@ impl Sender {
         self.arm_disarm(false, 0);
     }
 
+    /// Whether the message went out (send errors are counted).
     fn send(&self, msg: &MavMessage) -> bool {
-        let ok = self.link.send(msg).is_ok();
-        if !ok {
+        self.link.send(msg).unwrap_or_else(|_| {
             self.shared.send_errors.fetch_add(1, Ordering::Relaxed);
-        }
-        ok
+            false
+        })
     }
 
-    fn heartbeat(&self) {
+    fn heartbeat(&self) -> bool {
         self.send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
             custom_mode: 0,
             mavtype: MavType::MAV_TYPE_ONBOARD_CONTROLLER,
@@ -319,7 +320,7 @@ impl Sender {
             base_mode: MavModeFlag::empty(),
             system_status: MavState::MAV_STATE_ACTIVE,
             mavlink_version: 3,
-        }));
+        }))
     }
 
     fn setpoint(&mut self, command: &Command, now: Instant) {

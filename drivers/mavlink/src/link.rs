@@ -107,10 +107,11 @@ impl Link {
         })
     }
 
-    /// Sends one message with our ids (the connection numbers it). Errors are returned, not
-    /// retried: every stream we send is periodic and the next message supersedes this one.
-    pub fn send(&self, msg: &MavMessage) -> Result<(), mavlink::error::MessageWriteError> {
-        self.connection.send(&self.header, msg).map(|_| ())
+    /// Sends one message with our ids (the connection numbers it); false when it could not
+    /// go out yet (a `udpin:` link before its peer's first message). Errors are returned,
+    /// not retried: every stream we send is periodic and the next message supersedes this.
+    pub fn send(&self, msg: &MavMessage) -> Result<bool, mavlink::error::MessageWriteError> {
+        self.connection.send(&self.header, msg).map(|n| n > 0)
     }
 
     /// Our system id.

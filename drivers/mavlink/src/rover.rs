@@ -160,11 +160,9 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
         };
         sim.command(Command::torque(torques));
         let silent = handle.silent.load(Ordering::Acquire);
-        if now >= next_heartbeat {
-            next_heartbeat += Duration::from_secs(1);
-            if !silent {
-                let _ = link.send(&heartbeat(armed));
-            }
+        // The first heartbeat goes as soon as there is a peer to send it to (udpin).
+        if now >= next_heartbeat && (silent || link.send(&heartbeat(armed)).unwrap_or(false)) {
+            next_heartbeat = now + Duration::from_secs(1);
         }
         if now >= next_odometry {
             next_odometry += odometry_period;

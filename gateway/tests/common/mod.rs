@@ -42,6 +42,28 @@ pub fn free_port() -> u16 {
         .expect("a free port")
 }
 
+/// A loopback UDP port nobody listens on right now.
+pub fn free_udp_port() -> u16 {
+    std::net::UdpSocket::bind("127.0.0.1:0")
+        .and_then(|s| s.local_addr())
+        .map(|a| a.port())
+        .expect("a free UDP port")
+}
+
+/// `configs/mavlink.toml` aimed at a rover on `rover_port`, HTTP on port 0, no Zenoh, the
+/// ground station on `gcs_port`.
+pub fn mavlink_config(rover_port: u16, gcs_port: u16) -> String {
+    let text = std::fs::read_to_string(workspace().join("configs/mavlink.toml"))
+        .expect("configs/mavlink.toml");
+    let out = text
+        .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
+        .replace("udpout:127.0.0.1:14541", &format!("udpout:127.0.0.1:{rover_port}"))
+        .replace("udpin:127.0.0.1:14550", &format!("udpin:127.0.0.1:{gcs_port}"))
+        .replace("[zenoh]\nenabled = true", "[zenoh]\nenabled = false");
+    assert!(out.contains(&format!(":{rover_port}\"")) && out.contains("enabled = false"));
+    out
+}
+
 pub fn temp_dir(name: &str) -> PathBuf {
     let dir = std::env::temp_dir().join(format!(
         "ugv-gw-{}-{name}-{:?}",
@@ -109,6 +131,14 @@ impl Drop for Gateway {
         let _ = self.child.kill();
         let _ = self.child.wait();
     }
+}
+
+/// The Python with the third-party peers: `target/pyenv` (installed by `tests/run.sh`), or
+/// `UGV_PYTHON`.
+pub fn python() -> PathBuf {
+    std::env::var_os("UGV_PYTHON")
+        .map(Into::into)
+        .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"))
 }
 
 pub fn client() -> reqwest::Client {

@@ -1,0 +1,85 @@
+//! The gateway binary on `configs/mavlink.toml` against the MAVLink sim rover over UDP
+//! loopback: the spiral with the improved I&I law, tracked to under 1 cm after 20 s with the
+//! friction estimates at the rover's true τd.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+use ugv_control::{Disturbance, State, Vehicle};
+use ugv_embedded_sim::SimSettings;
+use ugv_mavlink::LinkSettings;
+use ugv_mavlink::rover::{self, RoverSettings};
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
+    let port = free_udp_port();
+    let (rover, _thread) = rover::spawn(RoverSettings {
+        link: LinkSettings {
+            address: format!("udpin:127.0.0.1:{port}"),
+            system_id: 1,
+            component_id: 1,
+            signing: None,
+        },
+        sim: SimSettings {
+            vehicle: Vehicle::PAPER,
+            disturbance: Disturbance::constant([5.0, 5.0]),
+            initial: State::default(),
+            rate_hz: 1000.0,
+            brake_time_constant_s: 0.2,
+        },
+        odometry_hz: 100.0,
+        max_wheel_torque_nm: 100.0,
+        cruise_speed_mps: 2.0,
+        velocity_gains: [20.0, 100.0],
+        setpoint_timeout_s: 0.5,
+        refuse_arm: false,
+    });
+    let dir = temp_dir("mavlink");
+    let config = dir.join("mavlink.toml");
+    std::fs::write(&config, mavlink_config(port, free_udp_port())).unwrap();
+    let gw = Gateway::start_with_file("mavlink", &config);
+    wait_for(&gw, Duration::from_secs(5), "the first ticks", |s| s["ticks"].as_f64() > Some(10.0))
+        .await;
+    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
+    // Until the rover's first HEARTBEAT the arm is refused (409, nothing latched): retry.
+    let deadline = std::time::Instant::now() + Duration::from_secs(5);
+    loop {
+        let (status, body) = post(&gw, "/v1/arm").await;
+        if status == 200 {
+            break;
+        }
+        assert_eq!(status, 409, "{body}");
+        assert!(std::time::Instant::now() < deadline, "never armed: {body}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    wait_for(&gw, Duration::from_secs(30), "20 s of tracking", |s| {
+        f(s, "trajectory_elapsed_s") >= 20.0
+    })
+    .await;
+    // Over the next two seconds every sample is under 1 cm and the estimates average τd.
+    let (mut worst, mut mean) = (0.0f64, [0.0; 2]);
+    const N: usize = 20;
+    for _ in 0..N {
+        let s = state(&gw).await;
+        assert_eq!(s["mode"], "tracking", "{s}");
+        worst = worst.max(f(&s, "xe_m").abs()).max(f(&s, "ye_m").abs());
+        for (i, m) in mean.iter_mut().enumerate() {
+            *m += s["estimate_nm"][i].as_f64().unwrap() / N as f64;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    println!(
+        "MAVLink spiral: worst |xe|, |ye| over 20–22 s = {:.2} mm, mean τ̂d = {mean:?}",
+        worst * 1e3
+    );
+    assert!(worst < 0.01, "worst |xe|, |ye| after 20 s: {worst} m");
+    for (i, m) in mean.iter().enumerate() {
+        assert!((m - 5.0).abs() < 0.5, "mean τ̂d{} = {m}, the rover's τd is 5", i + 1);
+    }
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}

@@ -1,0 +1,125 @@
+//! MAVLink with pymavlink (PyPI, an independent implementation) as a real peer, signed both
+//! ways: a pymavlink rover driven by the gateway's MAVLink back end along the spiral, and a
+//! pymavlink ground station uploading a mission to the gateway's ground-station link, which
+//! then tracks it on the embedded simulator and reports progress.
+//!
+//! Needs pymavlink: `tests/run.sh` installs it in `target/pyenv`; elsewhere set
+//! `UGV_PYTHON` to an interpreter with `pymavlink` installed.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+use serde_json::Value;
+
+const KEY: &str = "3f1a6c0e9b2d4f5a8c7e1b0d2f4a6c8e0b1d3f5a7c9e2b4d6f8a0c1e3b5d7f90";
+
+fn python_peer(script: &str, args: &[String]) -> std::process::Child {
+    let py = python();
+    assert!(py.exists(), "no Python peer at {}: run tests/run.sh or set UGV_PYTHON", py.display());
+    Command::new(py)
+        .arg(workspace().join("tests/mavlink").join(script))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
+fn summary(child: std::process::Child) -> Value {
+    let out = child.wait_with_output().unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "python peer failed: {text}");
+    serde_json::from_str(text.lines().last().unwrap_or(""))
+        .unwrap_or_else(|e| panic!("{e}: {text}"))
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_pymavlink_rover_is_driven_along_the_spiral_over_a_signed_link() {
+    let port = free_udp_port();
+    let rover = python_peer(
+        "rover.py",
+        &[format!("--link=udpin:127.0.0.1:{port}"), "--seconds=24".into(), format!("--key={KEY}")],
+    );
+    let config = mavlink_config(port, free_udp_port())
+        .replace("# signing_key = \"64 hex digits\"", &format!("signing_key = \"{KEY}\""));
+    assert!(config.contains(KEY));
+    let dir = temp_dir("pymavlink-rover");
+    std::fs::write(dir.join("gw.toml"), config).unwrap();
+    let gw = Gateway::start_with_file("pymavlink-rover", &dir.join("gw.toml"));
+    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
+    let deadline = std::time::Instant::now() + Duration::from_secs(8);
+    while post(&gw, "/v1/arm").await.0 != 200 {
+        assert!(std::time::Instant::now() < deadline, "the pymavlink rover never came up");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let s = wait_for(&gw, Duration::from_secs(25), "15 s of tracking", |s| {
+        f(s, "trajectory_elapsed_s") >= 15.0
+    })
+    .await;
+    assert_eq!(s["mode"], "tracking", "{s}");
+    let (xe, ye) = (f(&s, "xe_m"), f(&s, "ye_m"));
+    assert!(xe.abs() < 0.01 && ye.abs() < 0.01, "errors after 15 s: xe {xe}, ye {ye}");
+    println!(
+        "pymavlink rover: xe {:.2} mm, ye {:.2} mm, estimates {}",
+        xe * 1e3,
+        ye * 1e3,
+        s["estimate_nm"]
+    );
+    let r = summary(rover);
+    println!("pymavlink rover summary: {r}");
+    assert!(r["setpoints"].as_u64().unwrap() > 1000, "{r}");
+    assert!(r["acks"].as_u64().unwrap() >= 1 && r["armed"] == true, "{r}");
+    assert_eq!(r["badsig"], 0, "{r}");
+    assert!(
+        r["goodsig"].as_u64().unwrap() >= r["setpoints"].as_u64().unwrap(),
+        "every setpoint pymavlink took had a signature it verified: {r}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() {
+    let gcs_port = free_udp_port();
+    let ground_station = format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 10.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
+         component_id = 1\nsigning_key = \"{KEY}\"\n"
+    );
+    let dir = temp_dir("pymavlink-gcs");
+    std::fs::write(dir.join("gw.toml"), config_text(&[]) + &ground_station).unwrap();
+    let gw = Gateway::start_with_file("pymavlink-gcs", &dir.join("gw.toml"));
+    // NED waypoints (north, east): the rover starts at the origin facing east (ENU θ = 0).
+    let points = [[0.0, 1.5], [1.0, 2.5], [2.0, 1.5], [2.0, 0.5]];
+    let gcs = python_peer(
+        "gcs.py",
+        &[
+            format!("--link=udpout:127.0.0.1:{gcs_port}"),
+            format!("--points={}", serde_json::to_string(&points).unwrap()),
+            format!("--key={KEY}"),
+        ],
+    );
+    let r = summary(gcs);
+    println!("pymavlink ground station summary: {r}");
+    assert_eq!(r["vehicle_type"], 10, "MAV_TYPE_GROUND_ROVER: {r}");
+    assert_eq!(r["ack"], 0, "MAV_MISSION_ACCEPTED: {r}");
+    assert!(r["rerequests"].as_u64().unwrap() >= 1, "the ignored request was asked again: {r}");
+    assert_eq!(r["arm_result"], 0, "MAV_RESULT_ACCEPTED: {r}");
+    let downloaded: Vec<[f64; 2]> = serde_json::from_value(r["downloaded"].clone()).unwrap();
+    assert_eq!(downloaded, points, "the mission reads back as uploaded");
+    assert_eq!(r["reached"], serde_json::json!([0, 1, 2, 3]), "every item reached, in order: {r}");
+    assert_eq!(r["current"][0], 0, "{r}");
+    let [n, e] = [r["position"][0].as_f64().unwrap(), r["position"][1].as_f64().unwrap()];
+    let miss = (n - 2.0).hypot(e - 0.5);
+    assert!(miss < 0.01, "LOCAL_POSITION_NED ({n}, {e}) is {miss} m from the last waypoint");
+    let s = state(&gw).await;
+    assert_eq!(s["mode"], "finished", "{s}");
+    let miss = (f(&s, "x_m") - 0.5).hypot(f(&s, "y_m") - 2.0);
+    assert!(miss < 0.01, "the rover (ENU) is {miss} m from the last waypoint: {s}");
+    assert_eq!(r["badsig"], 0, "{r}");
+    assert!(r["goodsig"].as_u64().unwrap() > 10, "pymavlink verified our signatures: {r}");
+}
