@@ -72,6 +72,7 @@ struct Shared {
     malformed: AtomicU64,
     send_errors: AtomicU64,
     sent_setpoints: AtomicU64,
+    states: AtomicU64,
 }
 
 /// Link counters, for logs, benchmarks and tests.
@@ -89,6 +90,8 @@ pub struct LinkStatus {
     pub sent_setpoints: u64,
     /// Sends that failed.
     pub send_errors: u64,
+    /// State messages taken (ODOMETRY, or LOCAL_POSITION_NED with ATTITUDE).
+    pub states: u64,
 }
 
 /// The back end.
@@ -129,14 +132,10 @@ impl MavlinkBackend {
                 .name("mavlink-tx".into())
                 .spawn(move || Sender::new(link, s, start, command_out, shared).run())?
         };
-        // UDP and serial reads time out, so the receive thread can be joined; a TCP read may
-        // block until the process ends.
-        let mut threads = vec![sender];
-        let joinable = !settings.link.address.starts_with("tcp");
+        // Every transport's reads time out (TCP at 100 ms inside the mavlink crate), so both
+        // threads end soon after `stop`.
+        let threads = vec![sender, receiver];
         let sender = threads[0].thread().clone();
-        if joinable {
-            threads.push(receiver);
-        }
         Ok(MavlinkBackend {
             settings,
             command: command_in,
@@ -161,6 +160,7 @@ impl MavlinkBackend {
             malformed: s.malformed.load(Ordering::Relaxed),
             sent_setpoints: s.sent_setpoints.load(Ordering::Relaxed),
             send_errors: s.send_errors.load(Ordering::Relaxed),
+            states: s.states.load(Ordering::Relaxed),
         }
     }
 }
@@ -225,6 +225,7 @@ fn receive(
         match state {
             Some(Ok(state)) => {
                 shared.state_us.store(now_us, Ordering::Release);
+                shared.states.fetch_add(1, Ordering::Relaxed);
                 out.write(Some(StateSample { stamp: now, state }));
             }
             Some(Err(_)) => {

@@ -77,8 +77,9 @@ pub fn check_address(address: &str) -> io::Result<()> {
 }
 
 impl Link {
-    /// Opens the link. UDP and serial reads time out after `read_timeout` so receive loops
-    /// can notice a stop; TCP reads block (their threads end with the process).
+    /// Opens the link (`tcpin:` returns once a peer has connected). UDP and serial reads
+    /// time out after `read_timeout` (TCP after the mavlink crate's 100 ms) so receive loops
+    /// notice a stop.
     pub fn open(settings: &LinkSettings, read_timeout: Duration) -> io::Result<Link> {
         check_address(&settings.address)?;
         let address = match ConnectionAddress::parse_address(&settings.address)? {

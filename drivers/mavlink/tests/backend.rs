@@ -357,3 +357,54 @@ fn signed_links_accept_only_the_right_key() {
         }
     }
 }
+
+#[test]
+fn local_position_with_attitude_is_a_state_too() {
+    let port = free_udp_port();
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpin:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    let peer = Peer::new(port, None);
+    let s = State { x: 1.5, y: -2.0, theta: 2.0, v: 0.3, omega: -0.4 };
+    let (p, a) = ugv_mavlink::frames::position_attitude_from_state(&s, 0);
+    wait("a state from LOCAL_POSITION_NED + ATTITUDE", Duration::from_secs(2), || {
+        peer.heartbeat();
+        peer.link.send(&MavMessage::ATTITUDE(a.clone())).unwrap();
+        peer.link.send(&MavMessage::LOCAL_POSITION_NED(p.clone())).unwrap();
+        b.latest_state().is_some()
+    });
+    let got = b.latest_state().unwrap().state;
+    for (g, w) in
+        [(got.x, s.x), (got.y, s.y), (got.theta, s.theta), (got.v, s.v), (got.omega, s.omega)]
+    {
+        assert!((g - w).abs() < 1e-5, "{got:?} vs {s:?}");
+    }
+}
+
+#[test]
+fn tcp_connection_strings_work_too() {
+    let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    // The back end listens (tcpin; open returns once a connection is accepted) and the
+    // rover connects out (tcpout).
+    let opened = std::thread::spawn(move || {
+        MavlinkBackend::open(backend_settings(
+            format!("tcpin:127.0.0.1:{port}"),
+            Profile::Actuator,
+            None,
+        ))
+    });
+    std::thread::sleep(Duration::from_millis(200));
+    let (rover, _t) = rover::spawn(RoverSettings {
+        link: link(format!("tcpout:127.0.0.1:{port}"), 1, None),
+        ..rover_settings(String::new(), false)
+    });
+    let mut b = opened.join().unwrap().unwrap();
+    wait("the rover over TCP", Duration::from_secs(5), || {
+        b.command(Command::STOP);
+        b.status().connected && b.latest_state().is_some()
+    });
+    rover.stop.store(true, Ordering::Release);
+}
