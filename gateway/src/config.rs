@@ -106,6 +106,10 @@ pub struct MavlinkConfig {
     pub command_retries: u32,
     /// Least setpoint rate, Hz (faster than the autopilot's offboard-loss timeout).
     pub keepalive_hz: f64,
+    /// Custom mode to switch to before arming (PX4 OFFBOARD = 6, ArduPilot Rover GUIDED =
+    /// 15); none by default.
+    #[serde(default)]
+    pub set_mode: Option<u32>,
 }
 
 /// The ground-station link: mission upload, progress, the rover's position.

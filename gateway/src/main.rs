@@ -171,6 +171,7 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
                     ack_timeout_s: m.ack_timeout_s,
                     command_retries: m.command_retries,
                     keepalive_hz: m.keepalive_hz,
+                    set_mode: m.set_mode,
                 })
                 .with_context(|| format!("opening MAVLink link {}", m.link.address))?,
             )

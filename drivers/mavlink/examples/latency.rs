@@ -62,6 +62,7 @@ fn main() {
         ack_timeout_s: 0.5,
         command_retries: 0,
         keepalive_hz: 2.0,
+        set_mode: None,
     })
     .unwrap();
     let done = Arc::new(AtomicBool::new(false));

@@ -46,6 +46,9 @@ pub struct MavlinkSettings {
     pub command_retries: u32,
     /// Least rate of the setpoint stream, Hz (above the autopilot's offboard-loss rate).
     pub keepalive_hz: f64,
+    /// A custom mode to switch to (MAV_CMD_DO_SET_MODE) before each arm: PX4's OFFBOARD is
+    /// main mode 6, ArduPilot Rover's GUIDED is 15.
+    pub set_mode: Option<u32>,
 }
 
 /// What the receive and send threads share with the control thread.
@@ -57,8 +60,8 @@ struct Shared {
     armed: AtomicBool,
     /// Arm (1) or disarm (2) requested and not yet started by the send thread.
     request: AtomicU8,
-    /// The last COMMAND_ACK result for ARM_DISARM, plus one (0: none since the last send).
-    ack: AtomicU8,
+    /// The last COMMAND_ACK: command id << 8 | (result + 1); 0: none since the last send.
+    ack: AtomicU32,
     /// Times since `start`, µs; 0 = never.
     heartbeat_us: AtomicU64,
     state_us: AtomicU64,
@@ -216,8 +219,10 @@ fn receive(
             MavMessage::LOCAL_POSITION_NED(p) => {
                 attitude.as_ref().map(|a| frames::state_from_position_attitude(p, a))
             }
-            MavMessage::COMMAND_ACK(ack) if ack.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
-                shared.ack.store(ack.result as u8 + 1, Ordering::Release);
+            MavMessage::COMMAND_ACK(ack) => {
+                shared
+                    .ack
+                    .store((ack.command as u32) << 8 | (ack.result as u32 + 1), Ordering::Release);
                 None
             }
             _ => None,
@@ -237,9 +242,26 @@ fn receive(
     }
 }
 
-/// An arm or disarm in flight.
+/// A step of arming or disarming.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Step {
+    SetMode(u32),
+    Arm,
+    Disarm,
+}
+
+impl Step {
+    fn command(self) -> MavCmd {
+        match self {
+            Step::SetMode(_) => MavCmd::MAV_CMD_DO_SET_MODE,
+            Step::Arm | Step::Disarm => MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        }
+    }
+}
+
+/// A command in flight, waiting for its COMMAND_ACK.
 struct Pending {
-    arm: bool,
+    step: Step,
     attempt: u32,
     deadline: Instant,
 }
@@ -302,7 +324,7 @@ impl Sender {
             std::thread::park_timeout(Duration::from_millis(2).min(keepalive));
         }
         self.setpoint(&Command::STOP, Instant::now());
-        self.arm_disarm(false, 0);
+        self.send_step(Step::Disarm, 0);
     }
 
     /// Whether the message went out (send errors are counted).
@@ -332,11 +354,19 @@ impl Sender {
         self.last_setpoint = now;
     }
 
-    fn arm_disarm(&self, arm: bool, confirmation: u8) {
+    fn send_step(&self, step: Step, confirmation: u8) {
         self.shared.ack.store(0, Ordering::Release);
+        let (param1, param2) = match step {
+            Step::SetMode(mode) => {
+                (MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED.bits().into(), mode as f32)
+            }
+            Step::Arm => (1.0, 0.0),
+            Step::Disarm => (0.0, 0.0),
+        };
         self.send(&MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: if arm { 1.0 } else { 0.0 },
-            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            param1,
+            param2,
+            command: step.command(),
             target_system: self.s.setpoints.target_system,
             target_component: self.s.setpoints.target_component,
             confirmation,
@@ -381,48 +411,51 @@ impl Sender {
         if self.shared.fault.latch(kind) {
             self.shared.armed.store(false, Ordering::Release);
             self.setpoint(&Command::STOP, now);
-            self.arm_disarm(false, 0);
+            self.send_step(Step::Disarm, 0);
             self.pending = None;
         }
     }
 
-    /// Starts requested arms and disarms, and retries them until acknowledged.
+    /// Starts requested arms (after a mode switch, when configured) and disarms, and
+    /// retries each command until acknowledged. A refused or unanswered mode switch or arm
+    /// is a fatal ArmRefused; an unanswered disarm is given up (the setpoints are zero).
     fn arming(&mut self, now: Instant) {
-        let ack_wait = Duration::from_secs_f64(self.s.ack_timeout_s);
-        match self.shared.request.swap(0, Ordering::AcqRel) {
-            ARM => self.pending = Some(Pending { arm: true, attempt: 0, deadline: now + ack_wait }),
-            DISARM => {
-                self.pending = Some(Pending { arm: false, attempt: 0, deadline: now + ack_wait })
-            }
-            _ => {
-                let Some(p) = &mut self.pending else { return };
-                let ack = self.shared.ack.load(Ordering::Acquire);
-                if ack != 0 {
-                    let (arm, result) = (p.arm, ack - 1);
-                    self.pending = None;
-                    if arm && result != MavResult::MAV_RESULT_ACCEPTED as u8 {
-                        self.stop(FaultKind::ArmRefused, now);
-                    }
-                    return;
-                }
-                if now < p.deadline {
-                    return;
-                }
-                if p.attempt >= self.s.command_retries {
-                    let arm = p.arm;
-                    self.pending = None;
-                    if arm {
-                        self.stop(FaultKind::ArmRefused, now);
-                    }
-                    return;
-                }
-                p.attempt += 1;
-                p.deadline = now + ack_wait;
-            }
+        let first = match self.shared.request.swap(0, Ordering::AcqRel) {
+            ARM => Some(self.s.set_mode.map_or(Step::Arm, Step::SetMode)),
+            DISARM => Some(Step::Disarm),
+            _ => None,
+        };
+        if let Some(step) = first {
+            return self.begin(step, now);
         }
-        if let Some(p) = &self.pending {
-            self.arm_disarm(p.arm, p.attempt.min(255) as u8);
+        let Some(p) = &mut self.pending else { return };
+        let ack = self.shared.ack.load(Ordering::Acquire);
+        let step = p.step;
+        if ack >> 8 == step.command() as u32 {
+            self.pending = None;
+            let accepted = ack & 0xFF == MavResult::MAV_RESULT_ACCEPTED as u32 + 1;
+            match step {
+                Step::SetMode(_) if accepted => self.begin(Step::Arm, now),
+                Step::SetMode(_) | Step::Arm if !accepted => self.stop(FaultKind::ArmRefused, now),
+                _ => {}
+            }
+        } else if now >= p.deadline && p.attempt >= self.s.command_retries {
+            self.pending = None;
+            if step != Step::Disarm {
+                self.stop(FaultKind::ArmRefused, now);
+            }
+        } else if now >= p.deadline {
+            p.attempt += 1;
+            p.deadline = now + Duration::from_secs_f64(self.s.ack_timeout_s);
+            let attempt = p.attempt.min(255) as u8;
+            self.send_step(step, attempt);
         }
+    }
+
+    fn begin(&mut self, step: Step, now: Instant) {
+        let deadline = now + Duration::from_secs_f64(self.s.ack_timeout_s);
+        self.pending = Some(Pending { step, attempt: 0, deadline });
+        self.send_step(step, 0);
     }
 }
 

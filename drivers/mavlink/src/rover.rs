@@ -2,7 +2,8 @@
 //! embedded simulator with configurable true friction (τd1, τd2), behind a MAVLink
 //! autopilot face. It sends HEARTBEAT as MAV_TYPE_GROUND_ROVER (armed flag in base_mode)
 //! at 1 Hz and ODOMETRY at a configurable rate, answers MAV_CMD_COMPONENT_ARM_DISARM with
-//! COMMAND_ACK, applies `actuator` torques, and for the velocity profiles runs a PI loop of
+//! COMMAND_ACK, takes MAV_CMD_DO_SET_MODE (its custom mode shows in the HEARTBEAT),
+//! applies `actuator` torques, and for the velocity profiles runs a PI loop of
 //! its own on (v, ω). Setpoints older than `setpoint_timeout_s` count as lost: zero torque,
 //! as an autopilot's offboard failsafe would.
 
@@ -96,6 +97,7 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
     let (mut next_odometry, mut next_heartbeat) = (start, start);
     let (mut armed, mut last_setpoint, mut wanted) = (false, None::<Instant>, None::<Received>);
     let mut last_step = start;
+    let mut custom_mode = 0;
     while !handle.stop.load(Ordering::Acquire) {
         loop {
             match link.connection.try_recv() {
@@ -112,6 +114,16 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                             handle.moving_setpoints.fetch_add(1, Ordering::Relaxed);
                         }
                         (wanted, last_setpoint) = (Some(r), Some(Instant::now()));
+                    } else if let MavMessage::COMMAND_LONG(c) = &msg
+                        && c.command == MavCmd::MAV_CMD_DO_SET_MODE
+                    {
+                        custom_mode = c.param2 as u32;
+                        if !handle.silent.load(Ordering::Acquire) {
+                            let _ = link.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+                                command: c.command,
+                                result: MavResult::MAV_RESULT_ACCEPTED,
+                            }));
+                        }
                     } else if let MavMessage::COMMAND_LONG(c) = &msg
                         && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
                     {
@@ -161,7 +173,9 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
         sim.command(Command::torque(torques));
         let silent = handle.silent.load(Ordering::Acquire);
         // The first heartbeat goes as soon as there is a peer to send it to (udpin).
-        if now >= next_heartbeat && (silent || link.send(&heartbeat(armed)).unwrap_or(false)) {
+        if now >= next_heartbeat
+            && (silent || link.send(&heartbeat(armed, custom_mode)).unwrap_or(false))
+        {
             next_heartbeat = now + Duration::from_secs(1);
         }
         if now >= next_odometry {
@@ -182,14 +196,14 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
     Ok(())
 }
 
-fn heartbeat(armed: bool) -> MavMessage {
+fn heartbeat(armed: bool, custom_mode: u32) -> MavMessage {
     let mut base_mode =
         MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
     if armed {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: 0,
+        custom_mode,
         mavtype: MavType::MAV_TYPE_GROUND_ROVER,
         autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
         base_mode,

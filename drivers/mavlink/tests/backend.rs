@@ -48,6 +48,7 @@ fn backend_settings(
         ack_timeout_s: 0.1,
         command_retries: 3,
         keepalive_hz: 20.0,
+        set_mode: None,
     }
 }
 
@@ -163,6 +164,29 @@ fn velocity_profiles_are_followed_by_the_rovers_inner_loop() {
         assert!((s.v - 0.5).abs() < 0.02 && (s.omega - 0.2).abs() < 0.02, "{profile:?}: {s:?}");
         rover.stop.store(true, Ordering::Release);
     }
+}
+
+#[test]
+fn a_configured_mode_is_set_before_arming() {
+    let port = free_udp_port();
+    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
+    let mut settings =
+        backend_settings(format!("udpout:127.0.0.1:{port}"), Profile::VelocityPx4, None);
+    settings.set_mode = Some(6);
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    wait("the rover", Duration::from_secs(3), || {
+        b.command(Command::STOP);
+        b.status().connected
+    });
+    assert_eq!(b.status().custom_mode, 0);
+    b.arm().unwrap();
+    wait("armed in mode 6", Duration::from_secs(3), || {
+        b.command(Command::STOP);
+        let s = b.status();
+        s.vehicle_armed && s.custom_mode == 6
+    });
+    assert!(b.fault().is_none(), "{:?}", b.fault());
+    rover.stop.store(true, Ordering::Release);
 }
 
 #[test]
