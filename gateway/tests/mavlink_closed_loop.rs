@@ -81,5 +81,15 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
     for (i, m) in mean.iter().enumerate() {
         assert!((m - 5.0).abs() < 0.5, "mean τ̂d{} = {m}, the rover's τd is 5", i + 1);
     }
+    // The rover falls silent: the back end's 0.1 s state timeout stops it and the gateway
+    // latches Fault with zero torque.
+    rover.silent.store(true, std::sync::atomic::Ordering::Release);
+    let s = wait_for(&gw, Duration::from_secs(2), "Fault after the rover falls silent", |s| {
+        s["mode"] == "fault"
+    })
+    .await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(state(&gw).await["mode"], "fault", "latched");
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }

@@ -432,3 +432,35 @@ fn tcp_connection_strings_work_too() {
     });
     rover.stop.store(true, Ordering::Release);
 }
+
+#[test]
+fn a_lost_heartbeat_is_a_lost_link_and_the_setpoint_stream_keeps_alive() {
+    let port = free_udp_port();
+    let mut settings = backend_settings(format!("udpin:127.0.0.1:{port}"), Profile::Actuator, None);
+    settings.heartbeat_timeout_s = 0.3;
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    let peer = Peer::new(port, None);
+    peer.collect(Duration::from_millis(100));
+    b.arm().unwrap();
+    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        result: MavResult::MAV_RESULT_ACCEPTED,
+    });
+    peer.link.send(&ack).unwrap();
+    // No commands from a control thread for a second: the keepalive alone streams setpoints.
+    let got = peer.collect(Duration::from_secs(1));
+    let setpoints =
+        got.iter().filter(|(_, m)| matches!(m, MavMessage::SET_ACTUATOR_CONTROL_TARGET(_))).count();
+    assert!((15..=30).contains(&setpoints), "{setpoints} setpoints in 1 s at a 20 Hz keepalive");
+    assert!(b.fault().is_none(), "{:?}", b.fault());
+    // ODOMETRY keeps coming but the HEARTBEAT stops: a lost link, fatal while armed.
+    let silent_at = Instant::now();
+    wait("the lost link", Duration::from_secs(2), || {
+        peer.odometry(0.0);
+        b.command(Command::torque(WheelTorques { right: 1.0, left: 1.0 }));
+        b.fault().is_some_and(|f| f.fatal)
+    });
+    assert_eq!(b.fault().unwrap().kind, FaultKind::LinkLost);
+    let elapsed = silent_at.elapsed().as_secs_f64();
+    assert!(elapsed < 0.3 + 0.2, "lost after {elapsed:.3} s, timeout 0.3 s");
+}
