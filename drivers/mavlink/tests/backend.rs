@@ -464,3 +464,46 @@ fn a_lost_heartbeat_is_a_lost_link_and_the_setpoint_stream_keeps_alive() {
     let elapsed = silent_at.elapsed().as_secs_f64();
     assert!(elapsed < 0.3 + 0.2, "lost after {elapsed:.3} s, timeout 0.3 s");
 }
+
+#[test]
+fn a_serial_connection_string_works_over_a_pseudo_terminal() {
+    use std::io::{Read, Write};
+    let pty = nix::pty::openpty(None, None).unwrap();
+    let path = nix::unistd::ttyname(&pty.slave).unwrap();
+    let mut master = std::fs::File::from(pty.master);
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("serial:{}:115200", path.display()),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    // Our end of the wire: frames written raw, bytes read raw and decoded.
+    let header = mavlink::MavHeader { system_id: 1, component_id: 1, sequence: 0 };
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GROUND_ROVER,
+        ..HEARTBEAT_DATA::DEFAULT
+    });
+    let odo = MavMessage::ODOMETRY(odometry_from_state(&State { x: 2.5, ..State::default() }, 0));
+    let reader = {
+        let mut master = master.try_clone().unwrap();
+        std::thread::spawn(move || {
+            let mut bytes = vec![0u8; 4096];
+            let n = master.read(&mut bytes).unwrap();
+            bytes.truncate(n);
+            bytes
+        })
+    };
+    wait("a state over the serial line", Duration::from_secs(3), || {
+        let mut frame = Vec::new();
+        mavlink::write_v2_msg(&mut frame, header, &hb).unwrap();
+        mavlink::write_v2_msg(&mut frame, header, &odo).unwrap();
+        master.write_all(&frame).unwrap();
+        b.command(Command::STOP);
+        b.latest_state().is_some_and(|s| (s.state.x - 2.5).abs() < 1e-6)
+    });
+    assert!(b.status().connected);
+    let bytes = reader.join().unwrap();
+    let mut r = mavlink::MavlinkReader::new(&bytes[..]);
+    let (h, _) = r.read_message::<MavMessage>(mavlink::MavlinkVersion::V2).unwrap();
+    assert_eq!((h.system_id, h.component_id), (245, 191), "our frames come out of the line");
+}
