@@ -80,30 +80,6 @@ fn rss_kib(pid: u32) -> u64 {
         .unwrap_or(0)
 }
 
-/// (upper bound, cumulative count) of the jitter histogram in /metrics.
-fn jitter_buckets(metrics: &str) -> Vec<(f64, u64)> {
-    metrics
-        .lines()
-        .filter_map(|l| l.strip_prefix("ugv_tick_jitter_seconds_bucket{le=\""))
-        .map(|rest| {
-            let (le, n) = rest.split_once("\"} ").unwrap();
-            (if le == "+Inf" { f64::INFINITY } else { le.parse().unwrap() }, n.parse().unwrap())
-        })
-        .collect()
-}
-
-fn bucket_percentile(buckets: &[(f64, u64)], p: f64) -> f64 {
-    let total = buckets.last().map_or(0, |b| b.1) as f64;
-    buckets.iter().find(|b| b.1 as f64 >= p * total).map_or(f64::NAN, |b| b.0)
-}
-
-fn metric(metrics: &str, name: &str) -> f64 {
-    metrics
-        .lines()
-        .find_map(|l| l.strip_prefix(name).map(|v| v.trim().parse().unwrap()))
-        .unwrap_or(f64::NAN)
-}
-
 const PATH: &str = r#"{"kind": "waypoints", "start_from_current_pose": true, "points": [
   {"x_m": 1, "y_m": 0}, {"x_m": 2, "y_m": 1}, {"x_m": 3, "y_m": 0}, {"x_m": 4, "y_m": 1}, {"x_m": 5, "y_m": 0},
   {"x_m": 6, "y_m": 1}, {"x_m": 7, "y_m": 0}, {"x_m": 8, "y_m": 1}, {"x_m": 9, "y_m": 0}, {"x_m": 10, "y_m": 1}]}"#;
@@ -129,15 +105,15 @@ async fn main() {
         tokio::time::sleep(Duration::from_secs(10)).await;
         let m =
             http.get(format!("{}/metrics", gw.base)).send().await.unwrap().text().await.unwrap();
-        let b = jitter_buckets(&m);
+        let b = ugv_gateway::telemetry::jitter_buckets(&m);
         println!(
             "control {rate} Hz over 10 s tracking: jitter p50 <= {:.0} us, p99 <= {:.0} us, max {:.0} us, overruns {}, ticks {}, last compute {:.1} us",
-            bucket_percentile(&b, 0.5) * 1e6,
-            bucket_percentile(&b, 0.99) * 1e6,
-            metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
-            metric(&m, "ugv_tick_overruns_total"),
-            metric(&m, "ugv_ticks_total"),
-            metric(&m, "ugv_tick_compute_seconds") * 1e6,
+            ugv_gateway::telemetry::bucket_quantile(&b, 0.5) * 1e6,
+            ugv_gateway::telemetry::bucket_quantile(&b, 0.99) * 1e6,
+            ugv_gateway::telemetry::metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
+            ugv_gateway::telemetry::metric(&m, "ugv_tick_overruns_total"),
+            ugv_gateway::telemetry::metric(&m, "ugv_ticks_total"),
+            ugv_gateway::telemetry::metric(&m, "ugv_tick_compute_seconds") * 1e6,
         );
         if rate != 500 {
             println!("  RSS {} KiB", rss_kib(gw.child.id()));

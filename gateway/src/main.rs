@@ -139,18 +139,21 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
             Box::new(backend)
         }
         BackendConfig::OdriveCan(c) => Box::new(
-            CanBackend::open(CanSettings {
-                iface: c.iface.clone(),
-                nodes: [c.right_node, c.left_node],
-                geometry: Geometry {
-                    wheel_radius_m: config.vehicle.wheel_radius_m,
-                    half_wheelbase_m: config.vehicle.half_wheelbase_m,
-                    gear_ratio: c.gear_ratio,
-                    direction: c.direction,
+            CanBackend::open(
+                CanSettings {
+                    iface: c.iface.clone(),
+                    nodes: [c.right_node, c.left_node],
+                    geometry: Geometry {
+                        wheel_radius_m: config.vehicle.wheel_radius_m,
+                        half_wheelbase_m: config.vehicle.half_wheelbase_m,
+                        gear_ratio: c.gear_ratio,
+                        direction: c.direction,
+                    },
+                    max_motor_torque_nm: c.max_motor_torque_nm,
+                    feedback_timeout_s: c.feedback_timeout_s,
                 },
-                max_motor_torque_nm: c.max_motor_torque_nm,
-                feedback_timeout_s: c.feedback_timeout_s,
-            })
+                &tokio::runtime::Handle::current(),
+            )
             .with_context(|| format!("opening CAN interface {}", c.iface))?,
         ),
         BackendConfig::Mavlink(m) => {

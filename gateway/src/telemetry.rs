@@ -246,3 +246,30 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
     }
     s
 }
+
+/// (upper bound, cumulative count) of the tick-jitter histogram in a `/metrics` text.
+pub fn jitter_buckets(metrics: &str) -> Vec<(f64, u64)> {
+    metrics
+        .lines()
+        .filter_map(|l| l.strip_prefix("ugv_tick_jitter_seconds_bucket{le=\""))
+        .filter_map(|rest| {
+            let (le, n) = rest.split_once("\"} ")?;
+            let bound = if le == "+Inf" { f64::INFINITY } else { le.parse().ok()? };
+            Some((bound, n.parse().ok()?))
+        })
+        .collect()
+}
+
+/// The upper bound of the bucket holding quantile `p` of a cumulative histogram.
+pub fn bucket_quantile(buckets: &[(f64, u64)], p: f64) -> f64 {
+    let total = buckets.last().map_or(0, |b| b.1) as f64;
+    buckets.iter().find(|b| b.1 as f64 >= p * total).map_or(f64::NAN, |b| b.0)
+}
+
+/// The value of an unlabelled metric in a `/metrics` text (NaN when absent).
+pub fn metric(metrics: &str, name: &str) -> f64 {
+    metrics
+        .lines()
+        .find_map(|l| l.strip_prefix(name).and_then(|v| v.trim().parse().ok()))
+        .unwrap_or(f64::NAN)
+}

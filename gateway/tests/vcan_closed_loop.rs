@@ -84,6 +84,39 @@ impl Drop for Reaper {
     }
 }
 
+/// Prints (never asserts) the control tick's period jitter from the gateway's histogram.
+async fn report_jitter(gw: &Gateway, rate_hz: u32) {
+    use ugv_gateway::telemetry::{bucket_quantile, jitter_buckets, metric};
+    let m = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let b = jitter_buckets(&m);
+    println!(
+        "vcan: {rate_hz} Hz tick jitter p50 <= {:.0} us, p99 <= {:.0} us, max {:.0} us; {} overruns in {} ticks",
+        bucket_quantile(&b, 0.5) * 1e6,
+        bucket_quantile(&b, 0.99) * 1e6,
+        metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
+        metric(&m, "ugv_tick_overruns_total"),
+        metric(&m, "ugv_ticks_total"),
+    );
+}
+
+/// Reset from a latched fault, start a straight line and arm; returns once moving.
+async fn rearm(gw: &Gateway) {
+    assert_eq!(post(gw, "/v1/reset").await.1["mode"], "disarmed");
+    post_json(
+        gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#,
+    )
+    .await;
+    let (status, body) = post(gw, "/v1/arm").await;
+    assert_eq!(
+        (status, body["mode"].as_str()),
+        (200, Some("tracking")),
+        "re-arm after reset: {body}"
+    );
+    wait_for(gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
+}
+
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_loss() {
@@ -142,6 +175,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     // while tracking holds. Not asserted until it is understood.
 
     report_bus(&capture.lock().unwrap());
+    report_jitter(&gw, 500).await;
 
     // An Estop from outside (cansend, node 1 = right wheel): torque to zero within two ticks.
     let before = capture.lock().unwrap().len();
@@ -173,21 +207,49 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     assert!(torques.iter().all(|t| t.abs() <= 100.0), "a torque above the limit");
     assert!(torques.iter().filter(|t| **t != 0.0).count() > torques.len() / 2);
 
-    // Reset, re-arm, then kill the plant: the back end faults within its timeout.
-    assert_eq!(post(&gw, "/v1/reset").await.1["mode"], "disarmed");
-    post_json(
-        &gw,
-        "/v1/trajectories",
-        r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#,
-    )
-    .await;
-    let (status, body) = post(&gw, "/v1/arm").await;
-    assert_eq!(
-        (status, body["mode"].as_str()),
-        (200, Some("tracking")),
-        "re-arm after reset: {body}"
+    // A drive reporting an axis error (a heartbeat with error bits, injected for node 1):
+    // fatal DriveError, and our Estop goes to both drives.
+    rearm(&gw).await;
+    let before = capture.lock().unwrap().len();
+    assert!(
+        Command::new("cansend").args([&iface, "021#0100000008000000"]).status().unwrap().success()
     );
-    wait_for(&gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
+    let s =
+        wait_for(&gw, Duration::from_secs(5), "the drive fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(gw.logged("DriveError"), "the fault is classified as a drive error");
+    let after: Vec<u16> =
+        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).map(|p| p.1).collect();
+    assert!(after.contains(&0x002) && after.contains(&0x022), "our Estop to both axes");
+
+    // Error frames (the error mask accepts them all): a controller warning is transient and
+    // the loop keeps tracking; bus-off is fatal.
+    rearm(&gw).await;
+    assert!(
+        Command::new("cansend")
+            .args([&iface, "20000004#0004000000000000"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    assert_eq!(state(&gw).await["mode"], "tracking", "a controller warning is transient");
+    assert!(
+        Command::new("cansend")
+            .args([&iface, "20000040#0000000000000000"])
+            .status()
+            .unwrap()
+            .success()
+    );
+    let s =
+        wait_for(&gw, Duration::from_secs(5), "the bus-off fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(gw.logged("BusError"), "bus-off is classified as a bus error");
+
+    // Reset, re-arm, then kill the plant: the back end faults within its timeout.
+    rearm(&gw).await;
     plant.0.kill().unwrap();
     let killed = Instant::now();
     let s = wait_for(&gw, Duration::from_secs(5), "the fault after the plant died", |s| {
@@ -198,5 +260,46 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     println!("vcan: plant killed, fault after {took:.3} s");
     assert!(took < 1.5, "faulted {took} s after the plant died (feedback timeout 0.35 s)");
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    drop((dump, plant));
+}
+
+/// The loop at 1 kHz over vcan: the plant's encoders at 1 kHz, a straight line for 8 s; the
+/// jitter and the bus load are printed (a benchmark), only tracking is asserted.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn the_loop_at_one_kilohertz_over_vcan() {
+    let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
+    let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
+    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
+    let mut dump =
+        Command::new("candump").args(["-L", &iface]).stdout(Stdio::piped()).spawn().unwrap();
+    {
+        let (out, capture) = (dump.stdout.take().unwrap(), capture.clone());
+        std::thread::spawn(move || {
+            for l in BufReader::new(out).lines().map_while(Result::ok) {
+                capture.lock().unwrap().push(l);
+            }
+        });
+    }
+    let plant = Reaper(
+        Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "1000"]).spawn().unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let dir = temp_dir("vcan-1k");
+    let file = dir.join("vcan.toml");
+    let text = config(&iface).replace("rate_hz = 500", "rate_hz = 1000");
+    assert!(text.contains("rate_hz = 1000"));
+    std::fs::write(&file, text).unwrap();
+    let gw = Gateway::start_with_file("vcan-1k", &file);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    assert_eq!(post(&gw, "/v1/arm").await.0, 200);
+    let s = wait_for(&gw, Duration::from_secs(60), "8 s of tracking", |s| {
+        f(s, "trajectory_elapsed_s") > 8.0
+    })
+    .await;
+    assert_eq!(s["mode"], "tracking", "{s}");
+    report_jitter(&gw, 1000).await;
+    report_bus(&capture.lock().unwrap());
     drop((dump, plant));
 }

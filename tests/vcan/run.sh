@@ -60,6 +60,7 @@ command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 [ -x /bin/busybox ] && /bin/busybox --list | grep -x insmod >/dev/null || need+=(busybox-static)
 command -v candump >/dev/null || need+=(can-utils)
 command -v cpio >/dev/null || need+=(cpio)
+command -v strip >/dev/null || need+=(binutils)
 if [ ${#need[@]} -gt 0 ]; then
   echo "== vcan: installing ${need[*]}"
   export DEBIAN_FRONTEND=noninteractive
@@ -95,6 +96,8 @@ i=0
 for b in "${bins[@]}"; do copy_with_libs "$b" "$rd/tests/t$i"; i=$((i + 1)); done
 # The gateway test starts the gateway by its build path and reads configs/ from the workspace.
 for b in "$gateway_bin" "$plant_bin"; do mkdir -p "$rd$(dirname "$b")"; copy_with_libs "$b" "$rd$b"; done
+# Debug info is most of a debug build: without it the initramfs unpacks in the VM's memory.
+strip --strip-debug "$rd"/tests/t* "$rd$gateway_bin" "$rd$plant_bin"
 mkdir -p "$rd$root/configs" && cp "$root"/configs/*.toml "$rd$root/configs/"
 gw_test_dir=$(dirname "$(cargo metadata --format-version 1 --no-deps | python3 -c 'import json,sys
 for p in json.load(sys.stdin)["packages"]:
@@ -123,7 +126,7 @@ chmod +x "$rd/init"
 (cd "$rd" && find . | cpio -o -H newc 2>/dev/null | gzip -1) > "$work/initramfs.cpio.gz"
 
 log="$work/console.log"
-timeout 600 qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 1024 -nographic -no-reboot \
+timeout 600 qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 2048 -nographic -no-reboot \
   -kernel "$vmlinuz" -initrd "$work/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet panic=-1 rdinit=/init" > "$log" 2>&1 || true
 sed -n '/^running\|^test \|UGV-VCAN\|panicked\|assert\|^flood:\|^vcan:\|timed out/p' "$log" | tr -d '\r'

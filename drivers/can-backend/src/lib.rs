@@ -1,22 +1,24 @@
 //! The SocketCAN back end: the gateway's [`Backend`] over two motor drives (left and right
 //! wheel) speaking a [`DriveProtocol`] (ODrive CAN Simple today).
 //!
-//! A receive thread decodes feedback: encoder velocities become (v, ω) and a pose integrated
-//! along exact arcs, published to a lock-free latest-value slot; heartbeats and their error
-//! bits, bus error frames, and an Estop seen on the bus from anyone become classified
+//! A receive task on the gateway's Tokio runtime (the `socketcan` crate's async socket)
+//! decodes feedback, stamped with the kernel's receive time (SO_TIMESTAMPNS): encoder
+//! velocities become (v, ω) and a pose integrated along exact arcs, published to a
+//! lock-free latest-value slot; heartbeats and their error bits, error frames (bus-off is
+//! fatal, the rest transient), and an Estop seen on the bus from anyone become classified
 //! faults, and a fatal fault sends zero torque and Estop at once. The control thread's
 //! `command` writes the two torque frames straight to a non-blocking socket: when the kernel
 //! queue is full (`ENOBUFS`) the command is dropped and the next tick's newest one goes
-//! instead — never a backlog. Receive times are the thread's clock at `read`.
+//! instead — never a backlog.
 
 pub mod odometry;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::thread::JoinHandle;
-use std::time::{Duration, Instant};
+use std::time::{Duration, Instant, SystemTime};
 
-use socketcan::{CanFrame, CanSocket, Frame as _, Socket, SocketOptions};
+use socketcan::tokio::CanSocket as AsyncCanSocket;
+use socketcan::{CanError, CanErrorFrame, CanFrame, CanSocket, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, StateSample};
 use ugv_control::{State, WheelTorques};
@@ -60,27 +62,23 @@ pub struct CanBackend {
     settings: CanSettings,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
-    thread: Option<JoinHandle<()>>,
+    task: tokio::task::JoinHandle<()>,
 }
 
 impl CanBackend {
-    /// Opens the interface and starts the receive thread.
-    pub fn open(settings: CanSettings) -> std::io::Result<Self> {
+    /// Opens the interface and starts the receive task on `runtime`.
+    pub fn open(settings: CanSettings, runtime: &tokio::runtime::Handle) -> std::io::Result<Self> {
         let socket = CanSocket::open(&settings.iface)?;
         socket.set_nonblocking(true)?;
-        let rx = CanSocket::open(&settings.iface)?;
-        rx.set_read_timeout(Duration::from_millis(5))?;
+        let _context = runtime.enter();
+        let rx = AsyncCanSocket::open(&settings.iface)?;
         rx.set_error_filter_accept_all()?;
+        rx.set_recv_timestamp(true)?;
         let estop = CanSocket::open(&settings.iface)?;
         let (state_in, state_out) = triple_buffer(&None);
         let shared = Arc::new(Shared::default());
-        let thread = {
-            let (shared, settings) = (shared.clone(), settings.clone());
-            std::thread::Builder::new()
-                .name("can-rx".into())
-                .spawn(move || receive(rx, estop, settings, state_in, &shared))?
-        };
-        Ok(CanBackend { socket, settings, state: state_out, shared, thread: Some(thread) })
+        let task = runtime.spawn(receive(rx, estop, settings.clone(), state_in, shared.clone()));
+        Ok(CanBackend { socket, settings, state: state_out, shared, task })
     }
 
     fn send(&self, f: &CanFrame) {
@@ -97,12 +95,29 @@ fn stop_all(socket: &CanSocket, nodes: [u8; 2]) {
     }
 }
 
-fn receive(
-    rx: CanSocket,
+/// The kernel's receive time of a frame as an `Instant`: its age on the wall clock taken
+/// from `now` (a stepped wall clock or a missing timestamp falls back to `now`).
+fn kernel_instant(received: std::io::Result<SystemTime>, now: Instant) -> Instant {
+    received
+        .ok()
+        .and_then(|t| SystemTime::now().duration_since(t).ok())
+        .filter(|age| *age < Duration::from_secs(1))
+        .and_then(|age| now.checked_sub(age))
+        .unwrap_or(now)
+}
+
+/// Bus-off stops the vehicle; other error frames (lost arbitration, protocol and
+/// transceiver errors, controller warnings) are transient.
+fn bus_fault(frame: &CanErrorFrame) -> Fault {
+    Fault { kind: FaultKind::BusError, fatal: matches!(frame.into_error(), CanError::BusOff) }
+}
+
+async fn receive(
+    rx: AsyncCanSocket,
     estop: CanSocket,
     s: CanSettings,
     mut out: Input<Option<StateSample>>,
-    shared: &Shared,
+    shared: Arc<Shared>,
 ) {
     let start = Instant::now();
     let timeout = Duration::from_secs_f64(s.feedback_timeout_s);
@@ -118,12 +133,19 @@ fn receive(
         }
     };
     while !shared.stop.load(Ordering::Acquire) {
-        let frame = rx.read_frame();
+        let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
+        let frame = read.await.ok().and_then(Result::ok);
         let now = Instant::now();
-        if let Ok(frame) = frame {
+        if let Some((frame, received)) = frame {
+            let stamp = kernel_instant(Ok(received), now);
             let axis = |node: u8| s.nodes.iter().position(|&n| n == node);
-            if frame.is_error_frame() {
-                shared.fault.raise(Fault { kind: FaultKind::BusError, fatal: false });
+            if let CanFrame::Error(e) = &frame {
+                let f = bus_fault(e);
+                if f.fatal {
+                    fatal(f.kind);
+                } else {
+                    shared.fault.raise(f);
+                }
             } else if let Ok(fb) = ODrive.decode(&frame) {
                 match fb {
                     AxisFeedback::Status { node, error, .. } => {
@@ -142,7 +164,7 @@ fn receive(
                     }
                     AxisFeedback::Motion { node, vel_rev_s, .. } => {
                         if let Some(i) = axis(node) {
-                            motion[i] = Some((now, f64::from(vel_rev_s)));
+                            motion[i] = Some((stamp, f64::from(vel_rev_s)));
                             // Publish once per fresh pair: both wheels newer than the last
                             // state, so (v, ω) never mixes a new wheel with an old one.
                             let fresh = |m: Option<(Instant, f64)>| {
@@ -152,12 +174,13 @@ fn receive(
                                 && fresh(motion[0])
                                 && fresh(motion[1])
                             {
-                                let dt = last
-                                    .map_or(0.0, |l: Instant| now.duration_since(l).as_secs_f64());
+                                let dt = last.map_or(0.0, |l: Instant| {
+                                    stamp.saturating_duration_since(l).as_secs_f64()
+                                });
                                 state = odometry::advance(&state, dt);
                                 (state.v, state.omega) = s.geometry.body_rates([vr, vl]);
-                                last = Some(now);
-                                out.write(Some(StateSample { stamp: now, state }));
+                                last = Some(stamp);
+                                out.write(Some(StateSample { stamp, state }));
                             }
                         }
                     }
@@ -172,7 +195,9 @@ fn receive(
             }
         }
         let stale = |t: Option<Instant>| {
-            t.map_or(now.duration_since(start) > timeout, |t| now.duration_since(t) > timeout)
+            t.map_or(now.duration_since(start) > timeout, |t| {
+                now.saturating_duration_since(t) > timeout
+            })
         };
         if heartbeat.iter().any(|&h| stale(h)) || motion.iter().any(|m| stale(m.map(|m| m.0))) {
             if shared.armed.load(Ordering::Acquire) {
@@ -249,9 +274,7 @@ impl Drop for CanBackend {
     fn drop(&mut self) {
         self.disarm();
         self.shared.stop.store(true, Ordering::Release);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
+        self.task.abort();
         eprintln!(
             "can backend on {}: {} frames not ours or malformed, {} commands dropped on a full queue",
             self.settings.iface,

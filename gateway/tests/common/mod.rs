@@ -13,6 +13,7 @@ pub struct Gateway {
     pub base: String,
     child: Child,
     _dir: PathBuf,
+    log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
 }
 
 pub fn workspace() -> PathBuf {
@@ -95,8 +96,11 @@ impl Gateway {
             .expect("gateway starts");
         let stdout = child.stdout.take().expect("stdout");
         let (tx, rx) = std::sync::mpsc::channel();
+        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let lines = log.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                lines.lock().unwrap_or_else(|e| e.into_inner()).push(line.clone());
                 if let Some(rest) = line.split("HTTP on http://").nth(1) {
                     let addr: String =
                         rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect();
@@ -105,7 +109,12 @@ impl Gateway {
             }
         });
         let addr = rx.recv_timeout(Duration::from_secs(20)).expect("the gateway logs its address");
-        Gateway { base: format!("http://{addr}"), child, _dir: dir }
+        Gateway { base: format!("http://{addr}"), child, _dir: dir, log }
+    }
+
+    /// Whether any log line so far contains `text`.
+    pub fn logged(&self, text: &str) -> bool {
+        self.log.lock().unwrap_or_else(|e| e.into_inner()).iter().any(|l| l.contains(text))
     }
 
     pub fn url(&self, path: &str) -> String {
