@@ -211,11 +211,21 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     // fatal DriveError, and our Estop goes to both drives.
     rearm(&gw).await;
     let before = capture.lock().unwrap().len();
-    assert!(
-        Command::new("cansend").args([&iface, "021#0100000008000000"]).status().unwrap().success()
-    );
-    let s =
-        wait_for(&gw, Duration::from_secs(5), "the drive fault", |s| s["mode"] == "fault").await;
+    // Injected every 100 ms until the fault (the plant's own heartbeats say "no error" in
+    // between); how many it took is printed — see README, "Known limitations".
+    let mut injections = 0;
+    let s = loop {
+        let s = state(&gw).await;
+        if s["mode"] == "fault" {
+            break s;
+        }
+        assert!(injections < 50, "no drive fault after {injections} injected axis errors: {s}");
+        let heartbeat = Command::new("cansend").args([&iface, "021#0100000008000000"]).status();
+        assert!(heartbeat.unwrap().success());
+        injections += 1;
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    println!("vcan: drive fault after {injections} injected axis-error heartbeat(s)");
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("DriveError"), "the fault is classified as a drive error");
@@ -301,5 +311,41 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     assert_eq!(s["mode"], "tracking", "{s}");
     report_jitter(&gw, 1000).await;
     report_bus(&capture.lock().unwrap());
+
+    // ENOBUFS: a qdisc that drops everything makes every send fail for 100 ms. The loop
+    // keeps running, nothing is queued behind the failures: when the bus is back the
+    // torque frames resume at one pair per tick (1 kHz here), not as a burst of stale commands.
+    let tc = |args: &str| {
+        let ok = Command::new("tc").args(args.split(' ')).status().unwrap().success();
+        assert!(ok, "tc {args}");
+    };
+    let before = capture.lock().unwrap().len();
+    tc(&format!("qdisc replace dev {iface} root pfifo limit 0"));
+    std::thread::sleep(Duration::from_millis(100));
+    // Back to a queue that never drops (deleting the root qdisc would leave pfifo_fast
+    // sized by vcan's txqueuelen of 0, which drops frames sent at the same instant).
+    tc(&format!("qdisc replace dev {iface} root pfifo limit 1000"));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let s = state(&gw).await;
+    assert_eq!(s["mode"], "tracking", "ENOBUFS is not a fault: {s}");
+    let frames: Vec<_> =
+        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).collect();
+    let gap = frames
+        .windows(2)
+        .enumerate()
+        .max_by(|a, b| (a.1[1].0 - a.1[0].0).total_cmp(&(b.1[1].0 - b.1[0].0)))
+        .map(|(i, w)| (i + 1, w[1].0 - w[0].0))
+        .unwrap();
+    assert!(gap.1 > 0.05, "no silent gap on the bus while sends failed: {gap:?}");
+    let resumed = frames[gap.0].0;
+    let burst = frames[gap.0..]
+        .iter()
+        .filter(|(t, id, _)| *t < resumed + 0.02 && (*id == 0x00E || *id == 0x02E))
+        .count();
+    println!(
+        "vcan: ENOBUFS for 100 ms: a {:.0} ms gap, {burst} torque frames in the 20 ms after",
+        gap.1 * 1e3
+    );
+    assert!(burst <= 2 * 20 + 2, "{burst} torque frames in 20 ms after the outage: a backlog");
     drop((dump, plant));
 }

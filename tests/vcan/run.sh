@@ -5,7 +5,7 @@
 #
 # On a kernel with vcan it creates vcan0 and runs them natively. On a kernel without AF_CAN
 # (these CI machines) it boots Debian's kernel under QEMU (TCG) with an initramfs holding the
-# test binaries, busybox and can-utils, loads can, can-raw, can-dev and vcan, brings vcan0
+# test binaries, busybox, can-utils and tc, loads can, can-raw, can-dev and vcan, brings vcan0
 # up, runs the tests there and reports their output and exit status back. It installs what
 # it needs (qemu-system-x86, busybox-static, can-utils, cpio, the kernel package) itself and
 # says which mode it used.
@@ -61,6 +61,7 @@ command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
 command -v candump >/dev/null || need+=(can-utils)
 command -v cpio >/dev/null || need+=(cpio)
 command -v strip >/dev/null || need+=(binutils)
+command -v tc >/dev/null || need+=(iproute2)   # a dropping qdisc makes sends fail with ENOBUFS
 if [ ${#need[@]} -gt 0 ]; then
   echo "== vcan: installing ${need[*]}"
   export DEBIAN_FRONTEND=noninteractive
@@ -91,7 +92,7 @@ copy_with_libs() {
     mkdir -p "$rd$(dirname "$lib")" && cp -n "$lib" "$rd$lib"
   done
 }
-for tool in candump cansend cangen; do copy_with_libs "$(command -v $tool)" "$rd/bin/"; done
+for tool in candump cansend cangen tc; do copy_with_libs "$(command -v $tool)" "$rd/bin/"; done
 i=0
 for b in "${bins[@]}"; do copy_with_libs "$b" "$rd/tests/t$i"; i=$((i + 1)); done
 # The gateway test starts the gateway by its build path and reads configs/ from the workspace.
