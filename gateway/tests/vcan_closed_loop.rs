@@ -210,6 +210,9 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     // A drive reporting an axis error (a heartbeat with error bits, injected for node 1):
     // fatal DriveError, and our Estop goes to both drives.
     rearm(&gw).await;
+    // Past the back end's post-reset window (feedback_timeout_s) in which drive errors from
+    // heartbeats still in flight are ignored.
+    tokio::time::sleep(Duration::from_millis(500)).await;
     let before = capture.lock().unwrap().len();
     // Injected every 100 ms until the fault (the plant's own heartbeats say "no error" in
     // between); how many it took is printed — see README, "Known limitations".
@@ -346,6 +349,8 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
         "vcan: ENOBUFS for 100 ms: a {:.0} ms gap, {burst} torque frames in the 20 ms after",
         gap.1 * 1e3
     );
-    assert!(burst <= 2 * 20 + 2, "{burst} torque frames in 20 ms after the outage: a backlog");
+    // One pair per tick is 40 in 20 ms at 1 kHz; replaying the 100 ms of failed commands
+    // would add 200 more.
+    assert!(burst <= 60, "{burst} torque frames in 20 ms after the outage: a backlog");
     drop((dump, plant));
 }

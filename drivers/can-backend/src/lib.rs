@@ -27,6 +27,9 @@ use ugv_odrive_can::{AxisFeedback, DriveProtocol};
 
 pub use odometry::Geometry;
 
+/// The receive socket's buffer: about 4 s of a saturated 1 Mbit/s bus.
+const RECEIVE_BUFFER_BYTES: libc::c_int = 8 << 20;
+
 /// Settings of the CAN back end.
 #[derive(Debug, Clone, PartialEq)]
 pub struct CanSettings {
@@ -74,6 +77,13 @@ impl CanBackend {
         let rx = AsyncCanSocket::open(&settings.iface)?;
         rx.set_error_filter_accept_all()?;
         rx.set_recv_timestamp(true)?;
+        // A deep receive queue (the kernel's default holds ~200 frames, a tenth of a second
+        // of this bus) so a stalled receive task loses no frames: forced past rmem_max where
+        // we may (root), else as large as rmem_max allows.
+        let size: libc::c_int = RECEIVE_BUFFER_BYTES;
+        if rx.set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, &size).is_err() {
+            rx.set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUF, &size)?;
+        }
         let estop = CanSocket::open(&settings.iface)?;
         let (state_in, state_out) = triple_buffer(&None);
         let shared = Arc::new(Shared::default());

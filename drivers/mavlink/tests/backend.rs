@@ -236,6 +236,22 @@ impl Peer {
         self.link.send(&MavMessage::ODOMETRY(odometry_from_state(&s, 0))).unwrap();
     }
 
+    /// Waits for the back end's arm command, then acknowledges it (as an autopilot would:
+    /// never before the command arrives).
+    fn ack_arm(&self) {
+        let deadline = Instant::now() + Duration::from_secs(2);
+        while !self.collect(Duration::from_millis(20)).iter().any(|(_, m)| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM && c.param1 == 1.0)
+        }) {
+            assert!(Instant::now() < deadline, "no arm command");
+        }
+        let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            result: MavResult::MAV_RESULT_ACCEPTED,
+        });
+        self.link.send(&ack).unwrap();
+    }
+
     /// Every message the back end sent within `d`, with its header.
     fn collect(&self, d: Duration) -> Vec<(mavlink::MavHeader, MavMessage)> {
         let end = Instant::now() + d;
@@ -288,11 +304,7 @@ fn an_unacknowledged_arm_is_retried_then_refused_and_sequence_numbers_count_up()
     assert!(b.fault().is_none());
     // An acknowledged arm is not retried.
     b.arm().unwrap();
-    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        result: MavResult::MAV_RESULT_ACCEPTED,
-    });
-    peer.link.send(&ack).unwrap();
+    peer.ack_arm();
     let got = peer.collect(Duration::from_millis(500));
     let arms = got
         .iter()
@@ -442,11 +454,7 @@ fn a_lost_heartbeat_is_a_lost_link_and_the_setpoint_stream_keeps_alive() {
     let peer = Peer::new(port, None);
     peer.collect(Duration::from_millis(100));
     b.arm().unwrap();
-    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
-        command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        result: MavResult::MAV_RESULT_ACCEPTED,
-    });
-    peer.link.send(&ack).unwrap();
+    peer.ack_arm();
     // No commands from a control thread for a second: the keepalive alone streams setpoints.
     let got = peer.collect(Duration::from_secs(1));
     let setpoints =
