@@ -46,17 +46,8 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
         .await;
     let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
     assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
-    // Until the rover's first HEARTBEAT the arm is refused (409, nothing latched): retry.
-    let deadline = std::time::Instant::now() + Duration::from_secs(5);
-    loop {
-        let (status, body) = post(&gw, "/v1/arm").await;
-        if status == 200 {
-            break;
-        }
-        assert_eq!(status, 409, "{body}");
-        assert!(std::time::Instant::now() < deadline, "never armed: {body}");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    // Until the rover's first HEARTBEAT the arm is refused (409, nothing latched).
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
     wait_for(&gw, Duration::from_secs(30), "20 s of tracking", |s| {
         f(s, "trajectory_elapsed_s") >= 20.0
     })

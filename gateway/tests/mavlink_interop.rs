@@ -53,11 +53,7 @@ async fn a_pymavlink_rover_is_driven_along_the_spiral_over_a_signed_link() {
     let gw = Gateway::start_with_file("pymavlink-rover", &dir.join("gw.toml"));
     let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
     assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
-    let deadline = std::time::Instant::now() + Duration::from_secs(8);
-    while post(&gw, "/v1/arm").await.0 != 200 {
-        assert!(std::time::Instant::now() < deadline, "the pymavlink rover never came up");
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    arm_when_ready(&gw, Duration::from_secs(8)).await;
     let s = wait_for(&gw, Duration::from_secs(25), "15 s of tracking", |s| {
         f(s, "trajectory_elapsed_s") >= 15.0
     })

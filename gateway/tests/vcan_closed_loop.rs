@@ -151,8 +151,8 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     )
     .await;
     assert_eq!(status, 201, "{body}");
-    let (status, body) = post(&gw, "/v1/arm").await;
-    assert_eq!((status, body["mode"].as_str()), (200, Some("tracking")), "{body}");
+    let body = arm_when_ready(&gw, Duration::from_secs(10)).await;
+    assert_eq!(body["mode"], "tracking", "{body}");
     wait_for(&gw, Duration::from_secs(90), "20 s of tracking", |s| {
         f(s, "trajectory_elapsed_s") > 20.0
     })
@@ -306,7 +306,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     let gw = Gateway::start_with_file("vcan-1k", &file);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
     assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
-    assert_eq!(post(&gw, "/v1/arm").await.0, 200);
+    arm_when_ready(&gw, Duration::from_secs(10)).await;
     let s = wait_for(&gw, Duration::from_secs(60), "8 s of tracking", |s| {
         f(s, "trajectory_elapsed_s") > 8.0
     })

@@ -176,6 +176,21 @@ pub async fn post(gw: &Gateway, path: &str) -> (u16, Value) {
     (status, r.json().await.unwrap_or(Value::Null))
 }
 
+/// POST /v1/arm until it is accepted: a gateway refuses (409) until its vehicle has
+/// reported a fresh state. Returns the accepted reply.
+pub async fn arm_when_ready(gw: &Gateway, timeout: Duration) -> Value {
+    let deadline = Instant::now() + timeout;
+    loop {
+        let (status, body) = post(gw, "/v1/arm").await;
+        if status == 200 {
+            return body;
+        }
+        assert_eq!(status, 409, "{body}");
+        assert!(Instant::now() < deadline, "never armed: {body}");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
 /// Polls the state every 50 ms until `done` holds, or panics after `timeout`.
 pub async fn wait_for(
     gw: &Gateway,

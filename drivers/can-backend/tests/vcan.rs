@@ -1,0 +1,59 @@
+//! The CAN back end on real kernel SocketCAN (vcan0): its tick path — `latest_state`,
+//! `command` (two torque frames written to the socket) and `fault` — allocates nothing, and
+//! neither does its receive task while our own frames stream past it (counting global
+//! allocator over every thread). Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
+//! `cargo test` skips it as ignored.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+use std::alloc::System;
+use std::time::Duration;
+
+use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
+use ugv_backend::{Backend, Command};
+use ugv_can_backend::{CanBackend, CanSettings, Geometry};
+use ugv_control::WheelTorques;
+
+#[global_allocator]
+static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
+
+#[test]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+fn the_tick_path_and_the_receive_task_do_not_allocate() {
+    let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
+    let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
+    let mut backend = CanBackend::open(
+        CanSettings {
+            iface,
+            nodes: [1, 0],
+            geometry: Geometry {
+                wheel_radius_m: 0.127,
+                half_wheelbase_m: 0.25,
+                gear_ratio: 1.0,
+                direction: [1.0, 1.0],
+            },
+            max_motor_torque_nm: 100.0,
+            feedback_timeout_s: 10.0,
+        },
+        runtime.handle(),
+    )
+    .unwrap();
+    let tick = |b: &mut CanBackend, i: u32| {
+        let _ = b.latest_state();
+        b.command(Command::torque(WheelTorques { right: f64::from(i % 7), left: -1.0 }));
+        let _ = b.fault();
+    };
+    // Warm up: the runtime's workers, timers and the socket reach their steady state.
+    for i in 0..500 {
+        tick(&mut backend, i);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let region = Region::new(GLOBAL);
+    for i in 0..2000 {
+        tick(&mut backend, i);
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let stats = region.change();
+    assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
+    assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
+}
