@@ -14,10 +14,9 @@ use ugv_embedded_sim::SimSettings;
 use ugv_mavlink::LinkSettings;
 use ugv_mavlink::rover::{self, RoverSettings};
 
-#[tokio::test(flavor = "multi_thread")]
-async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
-    let port = free_udp_port();
-    let (rover, _thread) = rover::spawn(RoverSettings {
+/// The sim rover on `udpin:127.0.0.1:port` with the paper's vehicle and τd = (5, 5).
+fn sim_rover(port: u16) -> (std::sync::Arc<rover::RoverHandle>, std::thread::JoinHandle<()>) {
+    rover::spawn(RoverSettings {
         link: LinkSettings {
             address: format!("udpin:127.0.0.1:{port}"),
             system_id: 1,
@@ -37,7 +36,13 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
         refuse_arm: false,
-    });
+    })
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
+    let port = free_udp_port();
+    let (rover, _thread) = sim_rover(port);
     let dir = temp_dir("mavlink");
     let config = dir.join("mavlink.toml");
     std::fs::write(&config, mavlink_config(port, free_udp_port())).unwrap();
@@ -82,5 +87,34 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert_eq!(state(&gw).await["mode"], "fault", "latched");
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}
+
+/// The `velocity-px4` profile: the gateway runs only the kinematic loop and streams
+/// (vd, ωd); the rover's own PI loop turns them into torque. The gateway commands no torque
+/// and estimates nothing, and the spiral is still tracked.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
+    let port = free_udp_port();
+    let (rover, _thread) = sim_rover(port);
+    let config = mavlink_config(port, free_udp_port())
+        .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
+    assert!(config.contains("velocity-px4"));
+    let dir = temp_dir("mavlink-velocity");
+    std::fs::write(dir.join("gw.toml"), config).unwrap();
+    let gw = Gateway::start_with_file("mavlink-velocity", &dir.join("gw.toml"));
+    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    let s = wait_for(&gw, Duration::from_secs(25), "15 s of tracking", |s| {
+        f(s, "trajectory_elapsed_s") >= 15.0
+    })
+    .await;
+    let (xe, ye) = (f(&s, "xe_m"), f(&s, "ye_m"));
+    println!("velocity-px4 spiral after 15 s: xe {:.2} mm, ye {:.2} mm", xe * 1e3, ye * 1e3);
+    assert_eq!(s["mode"], "tracking", "{s}");
+    assert!(xe.abs() < 0.01 && ye.abs() < 0.01, "xe {xe}, ye {ye}");
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "no torque from the gateway: {s}");
+    assert_eq!(s["estimate_nm"], serde_json::json!([0.0, 0.0]), "the dynamic loop is idle: {s}");
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }

@@ -89,8 +89,9 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
     let dir = temp_dir("pymavlink-gcs");
     std::fs::write(dir.join("gw.toml"), config_text(&[]) + &ground_station).unwrap();
     let gw = Gateway::start_with_file("pymavlink-gcs", &dir.join("gw.toml"));
-    // NED waypoints (north, east): the rover starts at the origin facing east (ENU θ = 0).
-    let points = [[0.0, 1.5], [1.0, 2.5], [2.0, 1.5], [2.0, 0.5]];
+    // NED waypoints (north, east): the rover starts at the origin facing east (ENU θ = 0)
+    // and drives a square back to it, so restarting from item 0 is a turn it can make.
+    let points = [[0.0, 1.5], [1.5, 1.5], [1.5, 0.0], [0.0, 0.0]];
     let gcs = python_peer(
         "gcs.py",
         &[
@@ -110,12 +111,16 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
     assert_eq!(r["reached"], serde_json::json!([0, 1, 2, 3]), "every item reached, in order: {r}");
     assert_eq!(r["current"][0], 0, "{r}");
     let [n, e] = [r["position"][0].as_f64().unwrap(), r["position"][1].as_f64().unwrap()];
-    let miss = (n - 2.0).hypot(e - 0.5);
+    let miss = n.hypot(e);
     assert!(miss < 0.01, "LOCAL_POSITION_NED ({n}, {e}) is {miss} m from the last waypoint");
+    assert_eq!(r["set_current"], 0, "MISSION_SET_CURRENT answered with MISSION_CURRENT: {r}");
+    assert_eq!(r["tracking_again"], true, "the mission restarts from item 0: {r}");
+    assert_eq!(r["clear_ack"], 0, "MISSION_CLEAR_ALL accepted: {r}");
+    assert_eq!(r["stopped"], true, "a controlled stop to rest after the clear: {r}");
+    assert_eq!(r["count_after_clear"], 0, "{r}");
     let s = state(&gw).await;
-    assert_eq!(s["mode"], "finished", "{s}");
-    let miss = (f(&s, "x_m") - 0.5).hypot(f(&s, "y_m") - 2.0);
-    assert!(miss < 0.01, "the rover (ENU) is {miss} m from the last waypoint: {s}");
+    assert_eq!(s["mode"], "armed", "holding after the controlled stop: {s}");
+    assert!(f(&s, "v_mps").abs() < 0.01, "at rest: {s}");
     assert_eq!(r["badsig"], 0, "{r}");
     assert!(r["goodsig"].as_u64().unwrap() > 10, "pymavlink verified our signatures: {r}");
 }

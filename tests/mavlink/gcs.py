@@ -5,7 +5,10 @@ the gateway must ask again, reads the mission back, arms with COMMAND_LONG, then
 MISSION_CURRENT / MISSION_ITEM_REACHED and LOCAL_POSITION_NED until the last item is
 reached. Signs with --key and accepts only signed messages. Prints a JSON summary.
 
+Then restarts the mission with MISSION_SET_CURRENT and clears it with MISSION_CLEAR_ALL.
+
 usage: gcs.py --link udpout:127.0.0.1:PORT --points '[[n, e], ...]' [--key HEX]
+              [--restart-from SEQ]
 """
 
 import argparse
@@ -26,6 +29,7 @@ def main() -> int:
     p.add_argument("--points", required=True)
     p.add_argument("--key")
     p.add_argument("--timeout", type=float, default=90.0)
+    p.add_argument("--restart-from", type=int, default=0)
     a = p.parse_args()
     points = json.loads(a.points)
     m = mavutil.mavlink_connection(a.link, source_system=255, source_component=190, dialect="common")
@@ -110,6 +114,33 @@ def main() -> int:
                     position = [msg.x, msg.y]
             break
     out["position"] = position
+
+    # MISSION_SET_CURRENT: the gateway answers MISSION_CURRENT and drives the mission again
+    # from that item (HEARTBEAT custom_mode = the gateway's mode: 2 tracking, 1 armed).
+    m.mav.mission_set_current_send(1, 1, a.restart_from)
+    out["set_current"] = None
+    end = time.monotonic() + 3.0
+    while out["set_current"] != a.restart_from and time.monotonic() < end:
+        cur = recv(["MISSION_CURRENT"], 0.5)  # the 1 Hz report of item 3 may come first
+        out["set_current"] = cur.seq if cur else out["set_current"]
+
+    def mode_within(want, timeout):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            hb = recv(["HEARTBEAT"], 1.5)
+            if hb is not None and hb.custom_mode == want:
+                return True
+        return False
+
+    out["tracking_again"] = mode_within(2, 5.0)
+    # MISSION_CLEAR_ALL: acknowledged, and a controlled stop to rest (armed, holding).
+    m.mav.mission_clear_all_send(1, 1)
+    ack = recv(["MISSION_ACK"])
+    out["clear_ack"] = ack.type if ack else None
+    out["stopped"] = mode_within(1, 15.0)
+    m.mav.mission_request_list_send(1, 1)
+    count = recv(["MISSION_COUNT"])
+    out["count_after_clear"] = count.count if count else None
     sig = m.mav.signing
     out["goodsig"], out["badsig"] = sig.goodsig_count, sig.badsig_count
     print(json.dumps(out))

@@ -8,7 +8,8 @@
 //! caller plans them and sends [`MissionServer::ack`]. Download: MISSION_REQUEST_LIST →
 //! MISSION_COUNT, MISSION_REQUEST_INT / MISSION_REQUEST → MISSION_ITEM_INT, then the ground
 //! station's ACK. MISSION_CLEAR_ALL (or a count of 0) clears and acknowledges;
-//! MISSION_SET_CURRENT answers MISSION_CURRENT and restarts from that item.
+//! MISSION_SET_CURRENT restarts from that item ([`Event::SetCurrent`]; the caller answers
+//! MISSION_CURRENT when the restart is planned) or, out of range, is refused.
 //!
 //! Items: MAV_CMD_NAV_WAYPOINT becomes a waypoint; MAV_CMD_DO_CHANGE_SPEED (param2, m/s)
 //! caps the speed from the next waypoint on. Frames: MAV_FRAME_LOCAL_NED (x, y in m × 10⁴,
@@ -24,8 +25,8 @@
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
-    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_INT_DATA,
-    MISSION_REQUEST_INT_DATA, MavCmd, MavFrame, MavMessage, MavMissionResult,
+    MISSION_ACK_DATA, MISSION_COUNT_DATA, MISSION_ITEM_INT_DATA, MISSION_REQUEST_INT_DATA, MavCmd,
+    MavFrame, MavMessage, MavMissionResult,
 };
 
 use crate::frames::enu_from_ned;
@@ -278,8 +279,7 @@ impl MissionServer {
             }
             MavMessage::MISSION_SET_CURRENT(s) => {
                 if usize::from(s.seq) < self.items.len() {
-                    out.replies
-                        .push(MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA { seq: s.seq }));
+                    // The caller answers MISSION_CURRENT once the restart is planned.
                     out.event = Some(Event::SetCurrent(s.seq));
                 } else {
                     out.replies.push(ack(peer, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE));
