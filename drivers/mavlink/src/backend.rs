@@ -69,6 +69,7 @@ struct Shared {
     /// The rover's HEARTBEAT: armed flag and custom mode.
     vehicle_armed: AtomicBool,
     custom_mode: AtomicU32,
+    vehicle_type: AtomicU32,
     /// Commands handed over by the control thread.
     commands: AtomicU64,
     /// Messages that did not decode; setpoints the link refused to send.
@@ -87,6 +88,8 @@ pub struct LinkStatus {
     pub vehicle_armed: bool,
     /// The rover's custom mode.
     pub custom_mode: u32,
+    /// The MAV_TYPE its HEARTBEAT announces (10 = GROUND_ROVER); 0 before the first.
+    pub vehicle_type: u32,
     /// Messages that did not decode.
     pub malformed: u64,
     /// Setpoints sent.
@@ -160,6 +163,7 @@ impl MavlinkBackend {
                 && (now - hb.min(now)) as f64 <= self.settings.heartbeat_timeout_s * 1e6,
             vehicle_armed: s.vehicle_armed.load(Ordering::Acquire),
             custom_mode: s.custom_mode.load(Ordering::Acquire),
+            vehicle_type: s.vehicle_type.load(Ordering::Acquire),
             malformed: s.malformed.load(Ordering::Relaxed),
             sent_setpoints: s.sent_setpoints.load(Ordering::Relaxed),
             send_errors: s.send_errors.load(Ordering::Relaxed),
@@ -208,6 +212,13 @@ fn receive(
                 let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 shared.vehicle_armed.store(armed, Ordering::Release);
                 shared.custom_mode.store(hb.custom_mode, Ordering::Release);
+                let was = shared.vehicle_type.swap(hb.mavtype as u32, Ordering::AcqRel);
+                if was != hb.mavtype as u32 && hb.mavtype != MavType::MAV_TYPE_GROUND_ROVER {
+                    eprintln!(
+                        "mavlink: system {target} announces {:?}, not a ground rover",
+                        hb.mavtype
+                    );
+                }
                 shared.heartbeat_us.store(now_us, Ordering::Release);
                 None
             }

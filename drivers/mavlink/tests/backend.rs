@@ -102,6 +102,7 @@ fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
         b.command(Command::STOP);
         b.status().connected && b.latest_state().is_some()
     });
+    assert_eq!(b.status().vehicle_type, MavType::MAV_TYPE_GROUND_ROVER as u32);
     b.arm().unwrap();
     wait("the rover to report armed", Duration::from_secs(2), || b.status().vehicle_armed);
     drive(
