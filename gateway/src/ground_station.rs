@@ -12,7 +12,6 @@
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
-use mavlink::MavConnection;
 use mavlink::dialects::common::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_REACHED_DATA,
     MavAutopilot, MavCmd, MavMessage, MavMissionResult, MavModeFlag, MavResult, MavState, MavType,
@@ -89,7 +88,7 @@ impl GroundStation {
 
     fn receive(&self) {
         loop {
-            let (header, msg) = match self.link.connection.recv() {
+            let (header, msg) = match self.link.receive() {
                 Ok(m) => m,
                 Err(mavlink::error::MessageReadError::Parse(e)) => {
                     tracing::debug!("ground station: undecodable message: {e}");

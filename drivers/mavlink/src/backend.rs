@@ -16,7 +16,6 @@ use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
 use std::thread::{JoinHandle, Thread};
 use std::time::{Duration, Instant};
 
-use mavlink::MavConnection;
 use mavlink::dialects::common::{
     COMMAND_LONG_DATA, HEARTBEAT_DATA, MavAutopilot, MavCmd, MavMessage, MavModeFlag, MavResult,
     MavState, MavType,
@@ -182,7 +181,7 @@ fn receive(
     let target = u32::from(s.setpoints.target_system);
     let mut attitude = None;
     while !shared.stop.load(Ordering::Acquire) {
-        let (header, msg) = match link.connection.recv() {
+        let (header, msg) = match link.receive() {
             Ok(m) => m,
             Err(MessageReadError::Parse(_)) => {
                 shared.malformed.fetch_add(1, Ordering::Relaxed);

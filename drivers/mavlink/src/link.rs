@@ -60,6 +60,7 @@ pub struct Link {
     /// The connection (shared by the link's threads; sends are serialised inside it).
     pub connection: Arc<Connection>,
     header: MavHeader,
+    serial: bool,
 }
 
 /// Checks a connection string without opening it.
@@ -99,6 +100,7 @@ impl Link {
             )));
         }
         Ok(Link {
+            serial: settings.address.starts_with("serial:"),
             connection: Arc::new(connection),
             header: MavHeader {
                 system_id: u32::from(settings.system_id),
@@ -113,6 +115,13 @@ impl Link {
     /// not retried: every stream we send is periodic and the next message supersedes this.
     pub fn send(&self, msg: &MavMessage) -> Result<bool, mavlink::error::MessageWriteError> {
         self.connection.send(&self.header, msg).map(|n| n > 0)
+    }
+
+    /// The next message, or an error once the read timeout passes with none, so receive
+    /// loops can check for a stop. (The mavlink crate's blocking `recv` on a serial port
+    /// retries its timeouts forever; its `try_recv` there is one read with the timeout.)
+    pub fn receive(&self) -> Result<(MavHeader, MavMessage), mavlink::error::MessageReadError> {
+        if self.serial { self.connection.try_recv() } else { self.connection.recv() }
     }
 
     /// Our system id.
