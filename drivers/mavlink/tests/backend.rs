@@ -88,20 +88,29 @@ fn drive(b: &mut MavlinkBackend, c: Command, d: Duration) {
     }
 }
 
-#[test]
-fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
+/// The sim rover and a back end connected to it over UDP loopback (its first HEARTBEAT and
+/// state in); `edit` adjusts the back end's settings.
+fn connected(
+    profile: Profile,
+    refuse_arm: bool,
+    edit: impl FnOnce(&mut MavlinkSettings),
+) -> (std::sync::Arc<rover::RoverHandle>, MavlinkBackend) {
     let port = free_udp_port();
-    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
-    let mut b = MavlinkBackend::open(backend_settings(
-        format!("udpout:127.0.0.1:{port}"),
-        Profile::Actuator,
-        None,
-    ))
-    .unwrap();
-    wait("the rover's heartbeat", Duration::from_secs(3), || {
+    let (rover, _thread) =
+        rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), refuse_arm));
+    let mut settings = backend_settings(format!("udpout:127.0.0.1:{port}"), profile, None);
+    edit(&mut settings);
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    wait("the rover's heartbeat and state", Duration::from_secs(3), || {
         b.command(Command::STOP);
         b.status().connected && b.latest_state().is_some()
     });
+    (rover, b)
+}
+
+#[test]
+fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
+    let (rover, mut b) = connected(Profile::Actuator, false, |_| {});
     assert_eq!(b.status().vehicle_type, MavType::MAV_TYPE_GROUND_ROVER as u32);
     b.arm().unwrap();
     wait("the rover to report armed", Duration::from_secs(2), || b.status().vehicle_armed);
@@ -144,19 +153,8 @@ fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
 #[test]
 fn velocity_profiles_are_followed_by_the_rovers_inner_loop() {
     for profile in [Profile::VelocityPx4, Profile::VelocityArdupilot] {
-        let port = free_udp_port();
-        let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
-        let mut b = MavlinkBackend::open(backend_settings(
-            format!("udpout:127.0.0.1:{port}"),
-            profile,
-            None,
-        ))
-        .unwrap();
+        let (rover, mut b) = connected(profile, false, |_| {});
         assert_eq!(b.actuation(), ugv_backend::Actuation::BodyVelocity);
-        wait("the rover", Duration::from_secs(3), || {
-            b.command(Command::STOP);
-            b.status().connected
-        });
         b.arm().unwrap();
         wait("armed", Duration::from_secs(2), || b.status().vehicle_armed);
         let c = Command { v_mps: 0.5, omega_radps: 0.2, ..Command::STOP };
@@ -169,16 +167,7 @@ fn velocity_profiles_are_followed_by_the_rovers_inner_loop() {
 
 #[test]
 fn a_configured_mode_is_set_before_arming() {
-    let port = free_udp_port();
-    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), false));
-    let mut settings =
-        backend_settings(format!("udpout:127.0.0.1:{port}"), Profile::VelocityPx4, None);
-    settings.set_mode = Some(6);
-    let mut b = MavlinkBackend::open(settings).unwrap();
-    wait("the rover", Duration::from_secs(3), || {
-        b.command(Command::STOP);
-        b.status().connected
-    });
+    let (rover, mut b) = connected(Profile::VelocityPx4, false, |s| s.set_mode = Some(6));
     assert_eq!(b.status().custom_mode, 0);
     b.arm().unwrap();
     wait("armed in mode 6", Duration::from_secs(3), || {
@@ -192,18 +181,7 @@ fn a_configured_mode_is_set_before_arming() {
 
 #[test]
 fn a_refused_arm_is_a_fatal_fault() {
-    let port = free_udp_port();
-    let (rover, _t) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), true));
-    let mut b = MavlinkBackend::open(backend_settings(
-        format!("udpout:127.0.0.1:{port}"),
-        Profile::Actuator,
-        None,
-    ))
-    .unwrap();
-    wait("the rover", Duration::from_secs(3), || {
-        b.command(Command::STOP);
-        b.status().connected
-    });
+    let (rover, mut b) = connected(Profile::Actuator, true, |_| {});
     b.arm().unwrap();
     wait("the refusal", Duration::from_secs(2), || b.fault().is_some_and(|f| f.fatal));
     assert_eq!(b.fault().unwrap().kind, FaultKind::ArmRefused);
