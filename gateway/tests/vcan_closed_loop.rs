@@ -84,6 +84,20 @@ impl Drop for Reaper {
     }
 }
 
+/// candump -L on `iface`, its lines collected as they come.
+fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
+    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
+    let mut dump =
+        Command::new("candump").args(["-L", iface]).stdout(Stdio::piped()).spawn().unwrap();
+    let (out, lines) = (dump.stdout.take().unwrap(), capture.clone());
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(l);
+        }
+    });
+    (dump, capture)
+}
+
 /// Prints (never asserts) the control tick's period jitter from the gateway's histogram.
 async fn report_jitter(gw: &Gateway, rate_hz: u32) {
     use ugv_gateway::telemetry::{bucket_quantile, jitter_buckets, metric};
@@ -122,17 +136,7 @@ async fn rearm(gw: &Gateway) {
 async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_loss() {
     let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
     let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
-    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
-    let mut dump =
-        Command::new("candump").args(["-L", &iface]).stdout(Stdio::piped()).spawn().unwrap();
-    {
-        let (out, capture) = (dump.stdout.take().unwrap(), capture.clone());
-        std::thread::spawn(move || {
-            for l in BufReader::new(out).lines().map_while(Result::ok) {
-                capture.lock().unwrap().push(l);
-            }
-        });
-    }
+    let (dump, capture) = candump(&iface);
     // Encoder estimates at the tick rate (500 Hz) rather than the plant's default 1 kHz: under
     // QEMU/TCG the halved load keeps the loop's overruns down.
     let mut plant = Reaper(
@@ -286,17 +290,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
 async fn the_loop_at_one_kilohertz_over_vcan() {
     let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
     let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
-    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
-    let mut dump =
-        Command::new("candump").args(["-L", &iface]).stdout(Stdio::piped()).spawn().unwrap();
-    {
-        let (out, capture) = (dump.stdout.take().unwrap(), capture.clone());
-        std::thread::spawn(move || {
-            for l in BufReader::new(out).lines().map_while(Result::ok) {
-                capture.lock().unwrap().push(l);
-            }
-        });
-    }
+    let (dump, capture) = candump(&iface);
     let plant = Reaper(
         Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "1000"]).spawn().unwrap(),
     );
