@@ -304,13 +304,21 @@ impl ControlLoop {
 
     /// The reference for this tick, advancing the active source; `tick_dt` is the tick's
     /// own period (teleop integrates in real time).
+    /// The instant a plan is sampled at: when the newest state was measured, so the
+    /// tracking errors of eq. (5) compare the pose with the reference of the same instant,
+    /// however late the tick that computes them runs.
+    fn plan_clock(&self, now: Instant) -> Instant {
+        self.last_stamp.unwrap_or(now)
+    }
+
     fn reference(&mut self, now: Instant, tick_dt: f64) -> Sample {
+        let clock = self.plan_clock(now);
         loop {
             match &mut self.source {
                 Source::Hold(p) => return Sample { pose: *p, inputs: Inputs::default() },
                 Source::Plan { plan, t0, .. } => {
                     let Some(t0) = *t0 else { return plan.sample(0.0) };
-                    let t = seconds(now, t0);
+                    let t = seconds(clock, t0);
                     let looped = matches!(plan.as_ref(), Plan::Path(p) if matches!(p.ending(), Ending::Loop { .. }));
                     if looped || t <= plan.duration() {
                         return plan.sample(t);
@@ -319,7 +327,7 @@ impl ControlLoop {
                     let continues =
                         matches!(plan.as_ref(), Plan::Path(p) if p.ending() == Ending::Continue);
                     if let Some((id, next)) = self.queue.pop_front() {
-                        self.replace_source(Source::Plan { id, plan: next, t0: Some(now) });
+                        self.replace_source(Source::Plan { id, plan: next, t0: Some(clock) });
                     } else if continues {
                         let tt = seconds(now, self.start);
                         let stop = Teleop::stopping(
@@ -437,7 +445,7 @@ impl ControlLoop {
         // reports at 100 Hz under a 500 Hz tick is controlled at 100 Hz, not fed stale states).
         let command = match self.held {
             Some(held) if !fresh && self.supervisor.mode().driving() => held,
-            _ if self.supervisor.mode().driving() && self.have_state => self.drive(dt, tick_dt),
+            _ if self.supervisor.mode().driving() && self.have_state => self.drive(dt),
             _ => {
                 self.output = Output::default();
                 self.limiter.zero();
@@ -451,13 +459,14 @@ impl ControlLoop {
 
     /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
     /// loop (eq. 6) alone for one that closes its own velocity loop.
-    fn drive(&mut self, dt: f64, tick_dt: f64) -> Command {
+    fn drive(&mut self, dt: f64) -> Command {
         let command = match self.backend.actuation() {
             Actuation::WheelTorque => {
                 let out = self.controller.tick(&self.state, &self.reference, dt);
                 self.output = out;
                 out.is_finite().then(|| {
-                    Command::torque(self.limiter.apply(Vehicle::wheel_torques(out.tau), tick_dt))
+                    // The slew limit spans the interval since the last command: one sample.
+                    Command::torque(self.limiter.apply(Vehicle::wheel_torques(out.tau), dt))
                 })
             }
             Actuation::BodyVelocity => {
@@ -480,7 +489,7 @@ impl ControlLoop {
     fn push_telemetry(&self, now: Instant) {
         let (id, elapsed, index) = match &self.source {
             Source::Plan { id, plan, t0 } => {
-                let e = t0.map_or(0.0, |t0| seconds(now, t0));
+                let e = t0.map_or(0.0, |t0| seconds(self.plan_clock(now), t0));
                 (*id, e, plan.waypoint_index(e))
             }
             _ => (0, 0.0, 0),

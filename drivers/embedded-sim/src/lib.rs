@@ -1,6 +1,8 @@
 //! The embedded simulator back end: the plant of eq. (1) integrated in real time on its own
 //! thread (RK4 at a fixed rate, default 1 kHz), under the newest wheel-torque command held
 //! over each step, with a configurable true uncertainty (τd1, τd2), optionally stepping.
+//! Simulated time follows the wall clock: a thread woken late catches up step by step, and
+//! each sample is stamped with the instant it describes, so dt from stamps is the plant's dt.
 //!
 //! The paper's lumped τd acts while the drives are enabled. A disarmed vehicle has no drive
 //! torque and brakes to rest (v and ω decay with a time constant), as drives that idle with
@@ -33,6 +35,9 @@ pub struct SimSettings {
     /// Time constant of the brakes of a disarmed vehicle, s.
     pub brake_time_constant_s: f64,
 }
+
+/// The longest stall the simulation replays step by step, s; past it, time skips ahead.
+const MAX_CATCH_UP_S: f64 = 0.5;
 
 /// Switches shared with the simulation thread.
 #[derive(Debug, Default)]
@@ -106,30 +111,37 @@ fn simulate(
     switches: &Switches,
 ) {
     let dt = 1.0 / settings.rate_hz;
-    let period = Duration::from_secs_f64(dt);
-    let start = Instant::now();
-    let mut next = start;
+    // The wall instant of simulated time 0: the state at simulated time t is the vehicle's
+    // state at `origin + t`, which is the stamp it is published with.
+    let mut origin = Instant::now();
     let mut y = settings.initial.to_array();
     let mut t = 0.0;
     while !switches.stop.load(Ordering::Acquire) {
-        y = if switches.armed.load(Ordering::Acquire) {
-            let tau = Vehicle::generalised_inputs(*cmd_out.read());
-            let tau_d = settings.disturbance.at(t);
-            rk4_step(&HeldInputs { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
-        } else {
-            rk4_step(&Braking { tau: settings.brake_time_constant_s }, t, &y, dt)
-        };
-        t += dt;
-        if switches.publishing.load(Ordering::Acquire) {
-            state_in
-                .write(Some(StateSample { stamp: Instant::now(), state: State::from_array(y) }));
+        let behind = origin.elapsed().as_secs_f64() - t;
+        if behind > MAX_CATCH_UP_S {
+            // Stalled far too long (a debugger, a suspended process): resume from now
+            // rather than replay the gap.
+            origin += Duration::from_secs_f64(behind - dt);
         }
-        next += period;
-        let now = Instant::now();
-        if next > now {
-            std::thread::sleep(next - now);
-        } else if now - next > 10 * period {
-            next = now; // fell far behind (a debugger, a loaded machine): do not race to catch up
+        // Catch up with the wall clock in fixed steps under the newest command: a thread
+        // woken late still simulates every millisecond that passed.
+        while t + dt <= origin.elapsed().as_secs_f64() {
+            y = if switches.armed.load(Ordering::Acquire) {
+                let tau = Vehicle::generalised_inputs(*cmd_out.read());
+                let tau_d = settings.disturbance.at(t);
+                rk4_step(&HeldInputs { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
+            } else {
+                rk4_step(&Braking { tau: settings.brake_time_constant_s }, t, &y, dt)
+            };
+            t += dt;
+        }
+        let stamp = origin + Duration::from_secs_f64(t);
+        if switches.publishing.load(Ordering::Acquire) {
+            state_in.write(Some(StateSample { stamp, state: State::from_array(y) }));
+        }
+        let next = stamp + Duration::from_secs_f64(dt);
+        if let Some(wait) = next.checked_duration_since(Instant::now()) {
+            std::thread::sleep(wait);
         }
     }
 }

@@ -120,7 +120,8 @@ fn main() {
         }
         let s = State { y: i as f64, ..State::default() };
         *slot = Some(Instant::now());
-        peer.send(&MavMessage::ODOMETRY(odometry_from_state(&s, i as u64))).unwrap();
+        let measured_us = start.elapsed().as_micros() as u64;
+        peer.send(&MavMessage::ODOMETRY(odometry_from_state(&s, measured_us))).unwrap();
     }
     let achieved = count as f64 / start.elapsed().as_secs_f64();
     let got = receiver.join().unwrap();

@@ -2,7 +2,8 @@
 //!
 //! Two threads share one link. The receive thread tracks the rover's HEARTBEAT (type,
 //! armed flag, custom mode), turns ODOMETRY — or LOCAL_POSITION_NED with the newest
-//! ATTITUDE — into timestamped states in the core's frames ([`crate::frames`]), takes
+//! ATTITUDE — into states in the core's frames ([`crate::frames`]) stamped with the time
+//! the vehicle measured them ([`crate::clock`]), takes
 //! COMMAND_ACKs and counts messages that do not decode. The send thread sends our HEARTBEAT
 //! at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), each new command as soon as the control thread
 //! hands it over (it is woken, not polled), re-sends the last setpoint at `keepalive_hz` so
@@ -24,6 +25,7 @@ use mavlink::error::MessageReadError;
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{Actuation, Backend, Command, Fault, FaultKind, FaultSlot, StateSample};
 
+use crate::clock::VehicleClock;
 use crate::frames;
 use crate::link::{Link, LinkSettings};
 use crate::profile::Setpoints;
@@ -179,7 +181,7 @@ fn receive(
     shared: &Shared,
 ) {
     let target = u32::from(s.setpoints.target_system);
-    let mut attitude = None;
+    let (mut attitude, mut clock) = (None, VehicleClock::default());
     while !shared.stop.load(Ordering::Acquire) {
         let (header, msg) = match link.receive() {
             Ok(m) => m,
@@ -221,13 +223,14 @@ fn receive(
                 shared.heartbeat_us.store(now_us, Ordering::Release);
                 None
             }
-            MavMessage::ODOMETRY(o) => Some(frames::state_from_odometry(o)),
+            MavMessage::ODOMETRY(o) => Some((frames::state_from_odometry(o), o.time_usec)),
             MavMessage::ATTITUDE(a) => {
                 attitude = Some(a.clone());
                 None
             }
             MavMessage::LOCAL_POSITION_NED(p) => {
-                attitude.as_ref().map(|a| frames::state_from_position_attitude(p, a))
+                let measured_us = u64::from(p.time_boot_ms) * 1_000;
+                attitude.as_ref().map(|a| (frames::state_from_position_attitude(p, a), measured_us))
             }
             MavMessage::COMMAND_ACK(ack) => {
                 shared
@@ -238,12 +241,13 @@ fn receive(
             _ => None,
         };
         match state {
-            Some(Ok(state)) => {
+            Some((Ok(state), measured_us)) => {
                 shared.state_us.store(now_us, Ordering::Release);
                 shared.states.fetch_add(1, Ordering::Relaxed);
-                out.write(Some(StateSample { stamp: now, state }));
+                let stamp = start + Duration::from_micros(clock.stamp(measured_us, now_us));
+                out.write(Some(StateSample { stamp, state }));
             }
-            Some(Err(_)) => {
+            Some((Err(_), _)) => {
                 shared.malformed.fetch_add(1, Ordering::Relaxed);
                 shared.malformed_us.store(now_us, Ordering::Release);
             }

@@ -2,9 +2,11 @@
 //! ([`backend`]), the ground-station mission link ([`mission`]), and a sim rover that
 //! integrates the core's plant of eq. (1) behind a MAVLink face ([`rover`]). Frames are
 //! converted in one place ([`frames`]); setpoint encodings are the output profiles
-//! ([`profile`]); connection strings, ids and signing are the [`link`].
+//! ([`profile`]); connection strings, ids and signing are the [`link`]; vehicle timestamps
+//! are mapped onto ours by the [`clock`].
 
 pub mod backend;
+pub mod clock;
 pub mod frames;
 pub mod link;
 pub mod mission;

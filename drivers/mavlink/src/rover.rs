@@ -85,13 +85,13 @@ impl VelocityLoop {
 /// Runs the rover until `handle.stop`; returns when stopped or when the link cannot open.
 pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()> {
     let link = Link::open(&settings.link, Duration::from_millis(20))?;
+    let start = Instant::now();
     let (mut sim, _sim_handle) = EmbeddedSim::start(settings.sim);
     let mut inner = VelocityLoop {
         vehicle: settings.sim.vehicle,
         gains: settings.velocity_gains,
         integral: [0.0; 2],
     };
-    let start = Instant::now();
     let odometry_period = Duration::from_secs_f64(1.0 / settings.odometry_hz);
     let step = Duration::from_micros(500).min(odometry_period);
     let (mut next_odometry, mut next_heartbeat) = (start, start);
@@ -157,7 +157,8 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
         let now = Instant::now();
         let dt = (now - last_step).as_secs_f64();
         last_step = now;
-        let state = sim.latest_state().map(|s| s.state).unwrap_or(settings.sim.initial);
+        let sample = sim.latest_state();
+        let state = sample.map_or(settings.sim.initial, |s| s.state);
         let fresh =
             last_setpoint.is_some_and(|t| (now - t).as_secs_f64() <= settings.setpoint_timeout_s);
         let torques = match wanted.filter(|_| armed && fresh) {
@@ -184,7 +185,9 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                 next_odometry = now; // far behind: do not burst
             }
             if !silent {
-                let t = (now - start).as_micros() as u64;
+                // Stamped with the instant the state describes, not the send time.
+                let t = sample.map_or(now, |s| s.stamp).saturating_duration_since(start);
+                let t = t.as_micros() as u64;
                 let _ = link.send(&MavMessage::ODOMETRY(frames::odometry_from_state(&state, t)));
             }
         }

@@ -210,9 +210,10 @@ impl Peer {
             .unwrap();
     }
 
-    fn odometry(&self, x: f64) {
+    /// ODOMETRY at `x` metres east, stamped `time_usec` by the vehicle (0: unknown).
+    fn odometry(&self, x: f64, time_usec: u64) {
         let s = State { x, ..State::default() };
-        self.link.send(&MavMessage::ODOMETRY(odometry_from_state(&s, 0))).unwrap();
+        self.link.send(&MavMessage::ODOMETRY(odometry_from_state(&s, time_usec))).unwrap();
     }
 
     /// Waits for the back end's arm command, then acknowledges it (as an autopilot would:
@@ -237,7 +238,7 @@ impl Peer {
         let mut got = Vec::new();
         while Instant::now() < end {
             self.heartbeat();
-            self.odometry(0.0);
+            self.odometry(0.0, 0);
             while let Ok(m) = self.link.connection.try_recv() {
                 got.push(m);
             }
@@ -330,7 +331,7 @@ fn garbage_truncated_frames_and_bad_frames_do_not_break_the_link() {
         }
     }
     wait("the next good state", Duration::from_secs(5), || {
-        peer.odometry(7.0);
+        peer.odometry(7.0, 0);
         b.latest_state().is_some_and(|s| (s.state.x - 7.0).abs() < 1e-9)
     });
     // An ODOMETRY in a frame we cannot convert: counted as malformed, reported transient.
@@ -400,6 +401,34 @@ fn local_position_with_attitude_is_a_state_too() {
 }
 
 #[test]
+fn states_are_stamped_on_the_vehicles_clock_not_on_arrival() {
+    let port = free_udp_port();
+    let mut b = MavlinkBackend::open(backend_settings(
+        format!("udpin:127.0.0.1:{port}"),
+        Profile::Actuator,
+        None,
+    ))
+    .unwrap();
+    let peer = Peer::new(port, None);
+    let arrived = |b: &mut MavlinkBackend, x: f64| {
+        wait("an ODOMETRY", Duration::from_secs(2), || {
+            b.latest_state().is_some_and(|s| s.state.x == x)
+        });
+        b.latest_state().unwrap().stamp
+    };
+    peer.heartbeat();
+    peer.odometry(1.0, 5_000_000);
+    let first = arrived(&mut b, 1.0);
+    // Measured 10 ms later by the vehicle, but delivered 40 ms later.
+    std::thread::sleep(Duration::from_millis(40));
+    peer.odometry(2.0, 5_010_000);
+    let second = arrived(&mut b, 2.0);
+    let dt = (second - first).as_secs_f64();
+    assert!((dt - 0.010).abs() < 5e-6, "dt between stamps {dt} s, the vehicle's is 10 ms");
+    assert!(second <= Instant::now());
+}
+
+#[test]
 fn tcp_connection_strings_work_too() {
     let port = std::net::TcpListener::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
     // The back end listens (tcpin; open returns once a connection is accepted) and the
@@ -443,7 +472,7 @@ fn a_lost_heartbeat_is_a_lost_link_and_the_setpoint_stream_keeps_alive() {
     // ODOMETRY keeps coming but the HEARTBEAT stops: a lost link, fatal while armed.
     let silent_at = Instant::now();
     wait("the lost link", Duration::from_secs(2), || {
-        peer.odometry(0.0);
+        peer.odometry(0.0, 0);
         b.command(Command::torque(WheelTorques { right: 1.0, left: 1.0 }));
         b.fault().is_some_and(|f| f.fatal)
     });
