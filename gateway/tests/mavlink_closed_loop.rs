@@ -58,23 +58,13 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
     })
     .await;
     // Over the next two seconds every sample is under 1 cm and the estimates average τd.
-    let (mut worst, mut mean) = (0.0f64, [0.0; 2]);
-    const N: usize = 20;
-    for _ in 0..N {
-        let s = state(&gw).await;
-        assert_eq!(s["mode"], "tracking", "{s}");
-        worst = worst.max(f(&s, "xe_m").abs()).max(f(&s, "ye_m").abs());
-        for (i, m) in mean.iter_mut().enumerate() {
-            *m += s["estimate_nm"][i].as_f64().unwrap() / N as f64;
-        }
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let Settled { worst_m, mean_estimate_nm, .. } = settled(&gw).await;
     println!(
-        "MAVLink spiral: worst |xe|, |ye| over 20–22 s = {:.2} mm, mean τ̂d = {mean:?}",
-        worst * 1e3
+        "MAVLink spiral: worst |xe|, |ye| over 20–22 s = {:.2} mm, mean τ̂d = {mean_estimate_nm:?}",
+        worst_m * 1e3
     );
-    assert!(worst < 0.01, "worst |xe|, |ye| after 20 s: {worst} m");
-    for (i, m) in mean.iter().enumerate() {
+    assert!(worst_m < 0.01, "worst |xe|, |ye| after 20 s: {worst_m} m");
+    for (i, m) in mean_estimate_nm.iter().enumerate() {
         assert!((m - 5.0).abs() < 0.5, "mean τ̂d{} = {m}, the rover's τd is 5", i + 1);
     }
     // The rover falls silent: the back end's 0.1 s state timeout stops it and the gateway

@@ -138,9 +138,14 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
     let (dump, capture) = candump(&iface);
     // Encoder estimates at the tick rate (500 Hz) rather than the plant's default 1 kHz: under
-    // QEMU/TCG the halved load keeps the loop's overruns down.
+    // QEMU/TCG the halved load keeps the loop's overruns down. The true τd differs per
+    // wheel and from the controller's initial estimate (10, 10).
+    const TAU_D: [f64; 2] = [4.0, 6.0];
     let mut plant = Reaper(
-        Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "500"]).spawn().unwrap(),
+        Command::new(&plant_bin)
+            .args(["--iface", &iface, "--encoder-hz", "500", "--tau-d", "4,6"])
+            .spawn()
+            .unwrap(),
     );
     std::thread::sleep(Duration::from_millis(500));
     let dir = temp_dir("vcan");
@@ -161,22 +166,15 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
         f(s, "trajectory_elapsed_s") > 20.0
     })
     .await;
-    let mut worst = 0.0f64;
-    let mut last = state(&gw).await;
-    for _ in 0..20 {
-        last = state(&gw).await;
-        worst = worst.max(f(&last, "xe_m").abs()).max(f(&last, "ye_m").abs());
-        tokio::time::sleep(Duration::from_millis(100)).await;
-    }
+    let Settled { worst_m, mean_estimate_nm, last } = settled(&gw).await;
     println!(
-        "vcan: after 20 s |xe|, |ye| <= {worst:.2e} m; estimates {}; ticks {} overruns {}",
-        last["estimate_nm"], last["ticks"], last["overruns"]
+        "vcan: over 20–22 s |xe|, |ye| <= {worst_m:.2e} m; mean estimates {mean_estimate_nm:?}; ticks {} overruns {}",
+        last["ticks"], last["overruns"]
     );
-    assert_eq!(last["mode"], "tracking");
-    assert!(worst < 0.01, "position error {worst} m after 20 s over vcan");
-    // Known open problem (README, "Known limitations"): over CAN under QEMU the estimates
-    // (printed above) settle away from the plant's τd, unlike on the embedded simulator,
-    // while tracking holds. Not asserted until it is understood.
+    assert!(worst_m < 0.01, "position error {worst_m} m after 20 s over vcan");
+    for (i, (m, t)) in mean_estimate_nm.iter().zip(TAU_D).enumerate() {
+        assert!((m - t).abs() < 0.5, "mean τ̂d{} = {m} over vcan, the plant's τd is {t}", i + 1);
+    }
 
     report_bus(&capture.lock().unwrap());
     report_jitter(&gw, 500).await;

@@ -212,3 +212,26 @@ pub async fn wait_for(
 pub fn f(v: &Value, key: &str) -> f64 {
     v[key].as_f64().unwrap_or_else(|| panic!("{key} missing in {v}"))
 }
+
+/// What two seconds of tracking looked like: the worst |xe|, |ye| and the mean estimate.
+pub struct Settled {
+    pub worst_m: f64,
+    pub mean_estimate_nm: [f64; 2],
+    pub last: Value,
+}
+
+/// Samples the state every 100 ms for two seconds; every sample must be tracking.
+pub async fn settled(gw: &Gateway) -> Settled {
+    const N: usize = 20;
+    let (mut worst_m, mut mean_estimate_nm, mut last) = (0.0f64, [0.0; 2], Value::Null);
+    for _ in 0..N {
+        last = state(gw).await;
+        assert_eq!(last["mode"], "tracking", "{last}");
+        worst_m = worst_m.max(f(&last, "xe_m").abs()).max(f(&last, "ye_m").abs());
+        for (i, m) in mean_estimate_nm.iter_mut().enumerate() {
+            *m += last["estimate_nm"][i].as_f64().unwrap() / N as f64;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    Settled { worst_m, mean_estimate_nm, last }
+}
