@@ -123,6 +123,18 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// A single-threaded Tokio runtime on a thread of its own, for a back end's receive task: a
+/// frame that must stop the rover (an Estop, an axis error) then never waits behind HTTP or
+/// Zenoh work on the shared runtime. It lives as long as the process.
+fn runtime_of_its_own(name: &str) -> anyhow::Result<tokio::runtime::Handle> {
+    let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
+    let handle = runtime.handle().clone();
+    std::thread::Builder::new()
+        .name(name.into())
+        .spawn(move || runtime.block_on(std::future::pending::<()>()))?;
+    Ok(handle)
+}
+
 /// The configured back end.
 fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
     Ok(match &config.backend {
@@ -152,7 +164,7 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
                     max_motor_torque_nm: c.max_motor_torque_nm,
                     feedback_timeout_s: c.feedback_timeout_s,
                 },
-                &tokio::runtime::Handle::current(),
+                &runtime_of_its_own("can-receive")?,
             )
             .with_context(|| format!("opening CAN interface {}", c.iface))?,
         ),

@@ -189,16 +189,21 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     let after: Vec<_> = lines[before..].iter().filter_map(|l| parse(l)).collect();
     let estop_at =
         after.iter().position(|(_, id, _)| *id == 0x022).expect("the injected Estop on the bus");
-    let nonzero_after = after[estop_at..]
+    let late: Vec<f64> = after[estop_at..]
         .iter()
         .filter(|(_, id, d)| (*id == 0x00E || *id == 0x02E) && torque(d) != 0.0)
-        .count();
-    println!("vcan: {nonzero_after} nonzero torque frames after the injected Estop");
-    // Two ticks are four frames; under TCG the receive task is sometimes stalled for tens of
-    // milliseconds, so the bound allows ten ticks (the printed count is usually <= 4).
+        .map(|(t, _, _)| t - after[estop_at].0)
+        .collect();
+    let nonzero_after = late.len();
+    println!(
+        "vcan: {nonzero_after} nonzero torque frames after the injected Estop, the last {:.2} ms after it",
+        late.last().map_or(0.0, |t| t * 1e3)
+    );
+    // Two ticks are four frames. The back end reads Estops in the control thread right
+    // before each torque write, so only a tick already past that read can still send one.
     assert!(
-        nonzero_after <= 20,
-        "{nonzero_after} nonzero torque frames after the Estop (ten ticks, two wheels)"
+        nonzero_after <= 4,
+        "{nonzero_after} nonzero torque frames after the Estop (two ticks, two wheels)"
     );
 
     // The capture decodes to torques within the limit, and there were many.

@@ -4,12 +4,13 @@
 //! A receive task on the gateway's Tokio runtime (the `socketcan` crate's async socket)
 //! decodes feedback, stamped with the kernel's receive time (SO_TIMESTAMPNS): encoder
 //! velocities become (v, ω) and a pose integrated along exact arcs, published to a
-//! lock-free latest-value slot; heartbeats and their error bits, error frames (bus-off is
-//! fatal, the rest transient), and an Estop seen on the bus from anyone become classified
-//! faults, and a fatal fault sends zero torque and Estop at once. The control thread's
-//! `command` writes the two torque frames straight to a non-blocking socket: when the kernel
-//! queue is full (`ENOBUFS`) the command is dropped and the next tick's newest one goes
-//! instead — never a backlog.
+//! lock-free latest-value slot; heartbeats and their error bits and error frames (bus-off is
+//! fatal, the rest transient) become classified faults, and a fatal fault sends zero torque
+//! and Estop at once. The control thread's `command` first reads a socket that passes only
+//! Estops for our two drives — an Estop from anyone on the bus is fatal before the next
+//! torque frame, however late the receive task runs — then writes the two torque frames
+//! straight to a non-blocking socket: when the kernel queue is full (`ENOBUFS`) the command
+//! is dropped and the next tick's newest one goes instead — never a backlog.
 
 pub mod odometry;
 
@@ -18,7 +19,9 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
 use socketcan::tokio::CanSocket as AsyncCanSocket;
-use socketcan::{CanError, CanErrorFrame, CanFrame, CanSocket, Socket, SocketOptions};
+use socketcan::{
+    CanError, CanErrorFrame, CanFilter, CanFrame, CanSocket, Frame, Socket, SocketOptions,
+};
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, StateSample};
 use ugv_control::{State, WheelTorques};
@@ -62,6 +65,8 @@ struct Shared {
 /// The back end.
 pub struct CanBackend {
     socket: CanSocket,
+    /// Non-blocking, filtered to Estops addressed to our nodes.
+    estops: CanSocket,
     settings: CanSettings,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
@@ -84,11 +89,27 @@ impl CanBackend {
         if rx.set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUFFORCE, &size).is_err() {
             rx.set_socket_option(libc::SOL_SOCKET, libc::SO_RCVBUF, &size)?;
         }
+        let estops = CanSocket::open(&settings.iface)?;
+        estops.set_nonblocking(true)?;
+        let filters = settings
+            .nodes
+            .map(|n| CanFilter::new(ODrive.estop::<CanFrame>(n).raw_id(), libc::CAN_SFF_MASK));
+        estops.set_filters(&filters)?;
         let estop = CanSocket::open(&settings.iface)?;
         let (state_in, state_out) = triple_buffer(&None);
         let shared = Arc::new(Shared::default());
         let task = runtime.spawn(receive(rx, estop, settings.clone(), state_in, shared.clone()));
-        Ok(CanBackend { socket, settings, state: state_out, shared, task })
+        Ok(CanBackend { socket, estops, settings, state: state_out, shared, task })
+    }
+
+    /// Latches an Estop that anyone put on the bus for one of our drives since the last call.
+    fn take_estops(&self) {
+        while let Ok(frame) = self.estops.read_frame() {
+            let ours = matches!(decode_command(&frame), Ok((n, Command::Estop)) if self.settings.nodes.contains(&n));
+            if ours && self.shared.fault.latch(FaultKind::DriveError) {
+                stop_all(&self.socket, self.settings.nodes);
+            }
+        }
     }
 
     fn send(&self, f: &CanFrame) {
@@ -195,11 +216,8 @@ async fn receive(
                         }
                     }
                 }
-            } else if let Ok((node, Command::Estop)) = decode_command(&frame) {
-                // Someone on the bus stopped one of our drives.
-                if s.nodes.contains(&node) {
-                    fatal(FaultKind::DriveError);
-                }
+            } else if let Ok((_, Command::Estop)) = decode_command(&frame) {
+                // The control thread's Estop socket acts on these (`take_estops`).
             } else {
                 shared.junk_frames.fetch_add(1, Ordering::Relaxed);
             }
@@ -232,8 +250,9 @@ impl Backend for CanBackend {
 
     fn command(&mut self, command: BackendCommand) {
         let torques = command.torques;
-        // A fatal fault seen by the receive thread zeroes torque here at once, before the
-        // control thread has even read it.
+        self.take_estops();
+        // A fatal fault (an Estop just read, or one the receive task saw) zeroes torque here
+        // at once, before the control loop has even read it.
         let fatal = self.fault().is_some_and(|f| f.fatal);
         let torques = if fatal { WheelTorques { right: 0.0, left: 0.0 } } else { torques };
         let m = self.settings.geometry.motor_torques([torques.right, torques.left]);
@@ -276,6 +295,8 @@ impl Backend for CanBackend {
         // Heartbeats still in flight may carry the old error: ignore drive errors briefly.
         let until = Instant::now() + Duration::from_secs_f64(self.settings.feedback_timeout_s);
         *self.shared.clearing_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(until);
+        // Our own Estops from the fault being cleared are still queued: they are not news.
+        while self.estops.read_frame().is_ok() {}
         self.shared.fault.clear();
     }
 }
