@@ -312,9 +312,12 @@ impl App {
         mode: SubmitMode,
     ) -> Result<TrajectoryInfo, ApiError> {
         let latest = *self.hub.latest.borrow();
-        let rover = latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| {
-            ugv_control::reference::Pose { x: t.state.x, y: t.state.y, theta: t.state.theta }
-        });
+        // A replacing path takes over at the rover's speed; a queued one starts later, at rest.
+        let rover =
+            latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| match mode {
+                SubmitMode::Replace => t.state,
+                SubmitMode::Queue => ugv_control::State { v: 0.0, omega: 0.0, ..t.state },
+            });
         let plan: Plan = ugv_planner::plan(request, rover, &self.bounds).map_err(|e| {
             ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "unplannable", e.detail.clone())
                 .with_field(e.field.clone())

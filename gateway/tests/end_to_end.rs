@@ -153,3 +153,42 @@ async fn a_queued_trajectory_follows_the_current_one() {
     let miss = (f(&s, "x_m") - 2.5).hypot(f(&s, "y_m") - 1.0);
     assert!(miss < 0.02, "{miss} m from the end of the queued path: {s}");
 }
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_new_path_takes_over_a_moving_rover_at_its_speed() {
+    let gw = Gateway::start("takeover", &[]);
+    let straight = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 20, "y_m": 0}],
+                       "limits": {"max_speed_mps": 1.0, "max_accel_mps2": 1.0}}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", straight).await.0, 201);
+    post(&gw, "/v1/arm").await;
+    let s = wait_for(&gw, Duration::from_secs(10), "cruising", |s| f(s, "v_mps") > 0.85).await;
+    // A bend to the left from wherever the rover is now, replacing the straight path.
+    let x = f(&s, "x_m");
+    let bend = format!(
+        r#"{{"kind": "waypoints", "points": [{{"x_m": {}, "y_m": 0.5}}, {{"x_m": {}, "y_m": 2}}],
+             "start_from_current_pose": true, "limits": {{"max_speed_mps": 1.0, "max_accel_mps2": 1.0}}}}"#,
+        x + 3.0,
+        x + 5.0
+    );
+    let (status, body) = post_json(&gw, "/v1/trajectories", &bend).await;
+    assert_eq!(status, 201, "{body}");
+    // The new reference starts at the rover's speed (from rest it would be ~0 here, then
+    // climb at 1 m/s²), and the rover never slows down for the hand-over.
+    let first =
+        wait_for(&gw, Duration::from_secs(2), "the new path", |s| s["trajectory_id"] == 2).await;
+    assert!(
+        f(&first, "vr_mps") > 0.7,
+        "the new path starts at {} m/s: {first}",
+        f(&first, "vr_mps")
+    );
+    let mut slowest = f64::INFINITY;
+    for _ in 0..25 {
+        slowest = slowest.min(f(&state(&gw).await, "v_mps"));
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    assert!(slowest > 0.7, "the rover slowed to {slowest} m/s during the hand-over");
+    let s =
+        wait_for(&gw, Duration::from_secs(20), "the bend's end", |s| s["mode"] == "finished").await;
+    let miss = (f(&s, "x_m") - (x + 5.0)).hypot(f(&s, "y_m") - 2.0);
+    assert!(miss < 0.02, "{miss} m from the bend's last point: {s}");
+}

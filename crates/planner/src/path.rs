@@ -129,6 +129,8 @@ pub struct WaypointInput<'a> {
     pub speed_caps: &'a [Option<f64>],
     /// Names each point's field in errors, e.g. `points[3]`.
     pub field: &'a dyn Fn(usize) -> String,
+    /// Speed at the first point, m/s (0: from rest; capped by the limits there).
+    pub start_speed: f64,
 }
 
 /// Limits, already validated positive.
@@ -172,11 +174,18 @@ const CHECK_TARGET: f64 = 0.99;
 const CHECKS_PER_INTERVAL: usize = 8;
 
 /// The speed profile (forward/backward passes with per-interval accelerations `accel`,
-/// from rest, to rest when `at_rest_end`) as knot times and the C² time law u(t).
-fn time_law(samples: &[ProfileSample], ds: &[f64], accel: &[f64], at_rest_end: bool) -> TimeKnots {
+/// from `start_speed` (within the first sample's limit), to rest when `at_rest_end`) as knot
+/// times and the C² time law u(t).
+fn time_law(
+    samples: &[ProfileSample],
+    ds: &[f64],
+    accel: &[f64],
+    start_speed: f64,
+    at_rest_end: bool,
+) -> TimeKnots {
     let m = samples.len();
     let mut v: Vec<f64> = samples.iter().map(|s| s.v_max).collect();
-    v[0] = 0.0;
+    v[0] = v[0].min(start_speed);
     if at_rest_end {
         v[m - 1] = 0.0;
     }
@@ -348,7 +357,7 @@ impl PathReference {
         let at_rest_end = stop && laps.is_none();
         let mut accel = vec![limits.accel * LIMIT_MARGIN; m - 1];
         let mut rounds = 0;
-        let mut tk = time_law(&samples, &ds, &accel, at_rest_end);
+        let mut tk = time_law(&samples, &ds, &accel, input.start_speed, at_rest_end);
         let mut excess: Vec<f64> = (0..m - 1)
             .map(|j| interval_excess(&geometry, &tk, segment_of[j], j, &limits))
             .collect();
@@ -369,7 +378,7 @@ impl PathReference {
                     accel[j] *= slow;
                 }
             }
-            let next = time_law(&samples, &ds, &accel, at_rest_end);
+            let next = time_law(&samples, &ds, &accel, input.start_speed, at_rest_end);
             // Only intervals whose knot speeds or accelerations moved need a new check.
             let moved = |i: usize| next.v[i] != tk.v[i] || next.knot_accel[i] != tk.knot_accel[i];
             for j in 0..m - 1 {

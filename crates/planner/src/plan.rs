@@ -1,6 +1,7 @@
 //! From a [`TrajectoryRequest`] to a [`Plan`]: validation (every error names its field and
 //! index), then the waypoint, timed-pose or input-driven reference.
 
+use ugv_control::State;
 use ugv_control::reference::{Inputs, Pose, ReferenceInputs, Sample, SpiralReading};
 
 use crate::error::{ErrorKind, PlanError, finite, positive};
@@ -69,18 +70,21 @@ impl ReferenceInputs for Plan {
     }
 }
 
-/// Plans `request`; `current` is the rover's pose where known (needed by
-/// `start_from_current_pose` and by primitives without a start).
+/// Plans `request`; `current` is the rover's state where known (its pose is needed by
+/// `start_from_current_pose` and by primitives without a start; a waypoint path that starts
+/// from the rover also starts at its forward speed, so it takes over a moving rover
+/// smoothly).
 pub fn plan(
     request: &TrajectoryRequest,
-    current: Option<Pose>,
+    current: Option<State>,
     bounds: &Bounds,
 ) -> Result<Plan, PlanError> {
+    let pose = current.map(|s| Pose { x: s.x, y: s.y, theta: s.theta });
     match request {
         TrajectoryRequest::Waypoints(w) => waypoints(w, current, bounds).map(Plan::Path),
         TrajectoryRequest::TimedPoses(p) => timed_poses(p, bounds).map(Plan::Path),
-        TrajectoryRequest::Primitive(p) => primitive(p, current, bounds).map(Plan::Inputs),
-        TrajectoryRequest::Unicycle(u) => unicycle(u, current, bounds).map(Plan::Inputs),
+        TrajectoryRequest::Primitive(p) => primitive(p, pose, bounds).map(Plan::Inputs),
+        TrajectoryRequest::Unicycle(u) => unicycle(u, pose, bounds).map(Plan::Inputs),
     }
 }
 
@@ -137,7 +141,7 @@ fn no_repeats(points: &[V2], field: &dyn Fn(usize) -> String) -> Result<(), Plan
 
 fn waypoints(
     w: &WaypointPath,
-    current: Option<Pose>,
+    current: Option<State>,
     bounds: &Bounds,
 ) -> Result<PathReference, PlanError> {
     let lim = limits(&w.limits)?;
@@ -157,23 +161,25 @@ fn waypoints(
         headings.push(p.heading_rad);
         caps.push(p.speed_mps);
     }
-    let mut added = 0;
+    let (mut added, mut start_speed) = (0, 0.0);
     if w.start_from_current_pose {
-        let pose = current.ok_or_else(|| {
+        let rover = current.ok_or_else(|| {
             PlanError::new(
                 ErrorKind::OutOfRange,
                 "start_from_current_pose",
                 "the rover's pose is not known yet",
             )
         })?;
-        for (name, v) in [("x", pose.x), ("y", pose.y), ("theta", pose.theta)] {
-            finite(|| format!("current pose {name}"), v)?;
+        for (name, v) in [("x", rover.x), ("y", rover.y), ("theta", rover.theta), ("v", rover.v)] {
+            finite(|| format!("current state {name}"), v)?;
         }
-        if points.first().is_some_and(|&p| distance(p, [pose.x, pose.y]) < SAME_POINT_M) {
-            headings[0] = headings[0].or(Some(pose.theta));
+        // Paths drive forward: a rover reversing or at rest starts from rest.
+        start_speed = rover.v.max(0.0);
+        if points.first().is_some_and(|&p| distance(p, [rover.x, rover.y]) < SAME_POINT_M) {
+            headings[0] = headings[0].or(Some(rover.theta));
         } else {
-            points.insert(0, [pose.x, pose.y]);
-            headings.insert(0, Some(pose.theta));
+            points.insert(0, [rover.x, rover.y]);
+            headings.insert(0, Some(rover.theta));
             caps.insert(0, None);
             added = 1;
         }
@@ -224,8 +230,13 @@ fn waypoints(
         (points, headings, caps, None)
     };
     let field_of = |k: usize| field(k % n);
-    let input =
-        WaypointInput { points: &points, headings: &headings, speed_caps: &caps, field: &field_of };
+    let input = WaypointInput {
+        points: &points,
+        headings: &headings,
+        speed_caps: &caps,
+        field: &field_of,
+        start_speed,
+    };
     let plan = PathReference::waypoints(&input, lim, w.stop_at_end, laps, added)?;
     if plan.duration() > bounds.max_duration_s {
         return Err(PlanError::new(

@@ -7,8 +7,8 @@ mod common;
 
 use common::*;
 use proptest::prelude::*;
-use ugv_control::reference::Pose;
-use ugv_planner::path::Ending;
+use ugv_control::State;
+use ugv_planner::path::{Ending, LIMIT_MARGIN};
 use ugv_planner::request::Limits;
 use ugv_planner::{Bounds, Plan, TrajectoryRequest, plan};
 
@@ -169,7 +169,7 @@ fn speed_caps_apply_from_their_waypoint_on() {
 fn start_from_current_pose_prepends_the_rover() {
     let mut req = path(vec![wp(2.0, 0.0), wp(4.0, 1.0)]);
     req.start_from_current_pose = true;
-    let rover = Pose { x: 0.0, y: 0.5, theta: 0.3 };
+    let rover = State { x: 0.0, y: 0.5, theta: 0.3, ..State::default() };
     let p =
         plan(&TrajectoryRequest::Waypoints(req.clone()), Some(rover), &Bounds::default()).unwrap();
     let s = p.start_pose();
@@ -178,6 +178,25 @@ fn start_from_current_pose_prepends_the_rover() {
     assert_eq!(p.waypoint_index(0.1), 0, "approaching the request's first point");
     let err = plan(&TrajectoryRequest::Waypoints(req), None, &Bounds::default()).unwrap_err();
     assert_eq!(err.field, "start_from_current_pose");
+}
+
+#[test]
+fn a_path_from_a_moving_rover_starts_at_its_speed_within_the_limits() {
+    // Straight ahead of the rover, then a bend.
+    let mut req = path(vec![wp(3.0, 0.0), wp(6.0, 1.0), wp(8.0, 3.0)]);
+    req.start_from_current_pose = true;
+    let limits = Limits::default();
+    // Forward at 0.6 m/s; faster than the 1 m/s limit; reversing.
+    for (v, start) in [(0.6, 0.6), (3.0, LIMIT_MARGIN * limits.max_speed_mps), (-0.4, 0.0)] {
+        let rover = State { v, ..State::default() };
+        let p = plan(&TrajectoryRequest::Waypoints(req.clone()), Some(rover), &Bounds::default())
+            .unwrap();
+        let first = p.sample(0.0).inputs;
+        assert!((first.v - start).abs() < 1e-9, "v {v}: starts at {}", first.v);
+        let worst = worst_ratios(&p, &limits, 1e-3);
+        assert!(worst.iter().all(|&r| r <= 1.0), "v {v}: limits {worst:?}");
+        assert!(consistency_error(&p, 1e-3) < 1e-6, "v {v}: eq. (3) still holds");
+    }
 }
 
 #[test]

@@ -5,7 +5,7 @@
 mod common;
 
 use common::*;
-use ugv_control::reference::Pose;
+use ugv_control::State;
 use ugv_planner::request::{Limits, TimedPose, TimedPoses};
 use ugv_planner::{Bounds, ErrorKind, PlanError, TrajectoryRequest, plan};
 
@@ -14,7 +14,7 @@ fn parse(json: &str) -> TrajectoryRequest {
 }
 
 fn fails(req: TrajectoryRequest, kind: ErrorKind, field: &str) -> PlanError {
-    let err = plan(&req, Some(Pose::default()), &Bounds::default()).unwrap_err();
+    let err = plan(&req, Some(State::default()), &Bounds::default()).unwrap_err();
     assert_eq!(err.kind, kind, "{err}");
     assert_eq!(err.field, field, "{err}");
     assert!(err.to_string().starts_with(field));
@@ -36,7 +36,7 @@ fn every_kind_parses_from_json_and_plans() {
     ];
     for json in requests {
         let req = parse(json);
-        let p = plan(&req, Some(Pose::default()), &Bounds::default()).unwrap();
+        let p = plan(&req, Some(State::default()), &Bounds::default()).unwrap();
         assert!(p.duration() > 0.0 && p.length_m() > 0.0, "{json}");
         assert!(consistency_error(&p, 1e-3) < 1e-6, "{json}: eq. (3) drifts");
         // Round trip.

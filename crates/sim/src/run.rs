@@ -28,15 +28,13 @@ pub fn run(scenario: &Scenario) -> anyhow::Result<RunResult> {
 }
 
 /// Reads a trajectory request (the planner's JSON schema) from `path` and plans it from the
-/// scenario's initial rover pose.
+/// scenario's initial rover state.
 pub fn load_plan(path: &std::path::Path, scenario: &Scenario) -> anyhow::Result<Plan> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let request: TrajectoryRequest = serde_json::from_str(&text)
         .with_context(|| format!("{} is not a trajectory request", path.display()))?;
-    let rover = scenario.initial_state().plant;
-    let pose = ugv_control::reference::Pose { x: rover.x, y: rover.y, theta: rover.theta };
-    ugv_planner::plan(&request, Some(pose), &Bounds::default())
+    ugv_planner::plan(&request, Some(scenario.initial_state().plant), &Bounds::default())
         .with_context(|| format!("planning {}", path.display()))
 }
 

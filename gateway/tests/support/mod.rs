@@ -81,12 +81,8 @@ impl Rig {
             duration_s: 60.0,
             start: None,
         });
-        let plan = ugv_planner::plan(
-            &req,
-            Some(ugv_control::reference::Pose::default()),
-            &Bounds::default(),
-        )
-        .unwrap();
+        let plan = ugv_planner::plan(&req, Some(ugv_control::State::default()), &Bounds::default())
+            .unwrap();
         assert!(
             self.shared
                 .inbox
