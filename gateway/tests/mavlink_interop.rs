@@ -45,9 +45,14 @@ async fn a_pymavlink_rover_is_driven_along_the_spiral_over_a_signed_link() {
         "rover.py",
         &[format!("--link=udpin:127.0.0.1:{port}"), "--seconds=24".into(), format!("--key={KEY}")],
     );
+    // A Python rover on a loaded machine can pause for more than the 0.1 s state timeouts
+    // (seen: a Fault mid-run with three busy loops beside it); this test is about interop —
+    // the watchdogs are tested against the Rust sim rover — so they get 0.5 s here.
     let config = mavlink_config(port, free_udp_port())
-        .replace("# signing_key = \"64 hex digits\"", &format!("signing_key = \"{KEY}\""));
+        .replace("# signing_key = \"64 hex digits\"", &format!("signing_key = \"{KEY}\""))
+        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5");
     assert!(config.contains(KEY));
+    assert_eq!(config.matches("state_timeout_s = 0.5").count(), 2, "both state timeouts");
     let dir = temp_dir("pymavlink-rover");
     std::fs::write(dir.join("gw.toml"), config).unwrap();
     let gw = Gateway::start_with_file("pymavlink-rover", &dir.join("gw.toml"));
