@@ -1,8 +1,9 @@
 //! The control thread: one tick of CONTROL.md per period (default 500 Hz) on a dedicated OS
 //! thread. Each tick takes the newest state from the back end (dt from its timestamps), the
-//! reference from the active source (held pose, planned trajectory, teleop stream or a
-//! controlled stop), runs the dual-loop law, passes the torque through the supervisor and
-//! hands it to the back end. No allocation, lock or await in the steady-state tick: inputs
+//! reference from the active source (held pose, planned trajectory sampled at the state's
+//! stamp, teleop stream or a controlled stop), runs the dual-loop law (eqs. 4–6, then 13,
+//! 15–19 or 31) once per new state sample and holds its command in between, passes the
+//! torque through the supervisor and hands it to the back end. No allocation, lock or await in the steady-state tick: inputs
 //! arrive through lock-free queues, telemetry leaves through drop-oldest ones, and replaced
 //! plans are handed back to be freed elsewhere.
 

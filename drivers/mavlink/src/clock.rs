@@ -1,7 +1,7 @@
 //! The vehicle's clock on ours. A state message says when the vehicle measured it (ODOMETRY
-//! `time_usec`, LOCAL_POSITION_NED `time_boot_ms`), and the control loop's dt in eqs. (17)
-//! and (39) must be the vehicle's dt, not the gaps between our receive times, which stretch
-//! and shrink with the network and the scheduler.
+//! `time_usec`, LOCAL_POSITION_NED `time_boot_ms`), and the dt over which the adaptive laws
+//! (eqs. 15–19, 31) integrate must be the vehicle's, not the gaps between our receive times,
+//! which stretch and shrink with the network and the scheduler.
 //!
 //! [`VehicleClock`] maps a vehicle time onto ours with the least-delay offset: the transport
 //! delay is never negative, so the smallest (receive − vehicle) gap seen is the closest to
