@@ -273,6 +273,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
 
     // Reset, re-arm, then kill the plant: the back end faults within its timeout.
     rearm(&gw).await;
+    let before = capture.lock().unwrap().len();
     plant.0.kill().unwrap();
     let killed = Instant::now();
     let s = wait_for(&gw, Duration::from_secs(5), "the fault after the plant died", |s| {
@@ -280,9 +281,33 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     })
     .await;
     let took = killed.elapsed().as_secs_f64();
-    println!("vcan: plant killed, fault after {took:.3} s");
-    assert!(took < 1.5, "faulted {took} s after the plant died (feedback timeout 0.35 s)");
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    // On the bus: the plant's heartbeats (10 Hz) are what falls silent first past the
+    // timeout; from its last one to our Estop.
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let lines = capture.lock().unwrap().clone();
+    let parsed = |lines: &[String]| lines.iter().filter_map(|l| parse(l)).collect::<Vec<_>>();
+    let (earlier, later) = (parsed(&lines[..before]), parsed(&lines[before..]));
+    let estop = later
+        .iter()
+        .position(|(_, id, _)| *id == 0x002 || *id == 0x022)
+        .expect("our Estop after the plant died");
+    let last_heartbeat = later[..estop]
+        .iter()
+        .rev()
+        .chain(earlier.iter().rev())
+        .find(|(_, id, _)| *id == 0x001 || *id == 0x021)
+        .expect("the plant's heartbeats before it died");
+    let silent_s = later[estop].0 - last_heartbeat.0;
+    println!(
+        "vcan: plant killed, fault seen over HTTP after {took:.3} s; on the bus its last heartbeat → our Estop {:.1} ms (feedback timeout 350 ms)",
+        silent_s * 1e3
+    );
+    // The timeout, plus the receive task's 5 ms read timeout and a TCG stall's worth.
+    assert!(
+        (0.35..0.35 + 0.1).contains(&silent_s),
+        "our Estop came {silent_s} s after the plant's last heartbeat (feedback timeout 0.35 s)"
+    );
     drop((dump, plant));
 }
 
