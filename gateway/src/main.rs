@@ -124,8 +124,9 @@ async fn serve(config: Config) -> anyhow::Result<()> {
 }
 
 /// A single-threaded Tokio runtime on a thread of its own, for a back end's receive task: a
-/// frame that must stop the rover (an Estop, an axis error) then never waits behind HTTP or
-/// Zenoh work on the shared runtime. It lives as long as the process.
+/// frame that must stop the rover (an axis error, bus-off) or the feedback the loop runs on
+/// then never waits behind HTTP or Zenoh work on the shared runtime. It lives as long as
+/// the process.
 fn runtime_of_its_own(name: &str) -> anyhow::Result<tokio::runtime::Handle> {
     let runtime = tokio::runtime::Builder::new_current_thread().enable_all().build()?;
     let handle = runtime.handle().clone();

@@ -1,16 +1,17 @@
 //! The SocketCAN back end: the gateway's [`Backend`] over two motor drives (left and right
 //! wheel) speaking a [`DriveProtocol`] (ODrive CAN Simple today).
 //!
-//! A receive task on the gateway's Tokio runtime (the `socketcan` crate's async socket)
-//! decodes feedback, stamped with the kernel's receive time (SO_TIMESTAMPNS): encoder
-//! velocities become (v, ω) and a pose integrated along exact arcs, published to a
-//! lock-free latest-value slot; heartbeats and their error bits and error frames (bus-off is
-//! fatal, the rest transient) become classified faults, and a fatal fault sends zero torque
-//! and Estop at once. The control thread's `command` first reads a socket that passes only
-//! Estops for our two drives — an Estop from anyone on the bus is fatal before the next
-//! torque frame, however late the receive task runs — then writes the two torque frames
-//! straight to a non-blocking socket: when the kernel queue is full (`ENOBUFS`) the command
-//! is dropped and the next tick's newest one goes instead — never a backlog.
+//! A receive task on the Tokio runtime it is given (the gateway gives it one of its own; the
+//! `socketcan` crate's async socket) decodes feedback, stamped with the kernel's receive
+//! time (SO_TIMESTAMPNS): encoder velocities become (v, ω) and a pose integrated along exact
+//! arcs, published to a lock-free latest-value slot; heartbeats and their error bits and
+//! error frames (bus-off is fatal, the rest transient) become classified faults, and a fatal
+//! fault sends zero torque and Estop at once. The control thread's `command` first reads a
+//! socket that passes only Estops for our two drives — an Estop from anyone on the bus is
+//! fatal before the next torque frame, however late the receive task runs — then writes the
+//! two torque frames straight to a non-blocking socket: when the kernel queue is full
+//! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
+//! backlog.
 
 pub mod odometry;
 
@@ -105,8 +106,9 @@ impl CanBackend {
     /// Latches an Estop that anyone put on the bus for one of our drives since the last call.
     fn take_estops(&self) {
         while let Ok(frame) = self.estops.read_frame() {
-            let ours = matches!(decode_command(&frame), Ok((n, Command::Estop)) if self.settings.nodes.contains(&n));
-            if ours && self.shared.fault.latch(FaultKind::DriveError) {
+            let ours = |n: u8| self.settings.nodes.contains(&n);
+            let estop = matches!(decode_command(&frame), Ok((n, Command::Estop)) if ours(n));
+            if estop && self.shared.fault.latch(FaultKind::DriveError) {
                 stop_all(&self.socket, self.settings.nodes);
             }
         }
