@@ -182,6 +182,10 @@ pub struct ControlConfig {
     pub gains: Gains,
     /// Initial adaptive states (τ̂d or τ̂n), N·m.
     pub initial_estimate_nm: [f64; 2],
+    /// Runs the control thread on SCHED_FIFO at this priority (1–99); normal scheduling
+    /// when absent. Needs root, CAP_SYS_NICE or an rtprio limit: refused is a start error.
+    #[serde(default)]
+    pub realtime_priority: Option<u8>,
 }
 
 /// Supervisor limits.
@@ -346,6 +350,9 @@ impl Config {
             64.0 * 1024.0 * 1024.0,
         )?;
         check("control.rate_hz", self.control.rate_hz, 10.0, 5000.0)?;
+        if let Some(p) = self.control.realtime_priority {
+            check("control.realtime_priority", f64::from(p), 1.0, 99.0)?;
+        }
         self.control.gains.validate().map_err(|e| {
             bad(&format!("control.gains.{}", e.name), e.value.to_string(), e.allowed)
         })?;

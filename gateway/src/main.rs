@@ -62,6 +62,15 @@ async fn serve(config: Config) -> anyhow::Result<()> {
     };
     let control =
         runtime::spawn(backend, settings, shared.clone()).context("starting the control thread")?;
+    if let Some(p) = config.control.realtime_priority {
+        runtime::make_realtime(&control, p).map_err(|e| {
+            anyhow::anyhow!(
+                "control.realtime_priority = {p}: the kernel refused SCHED_FIFO ({e}); run as \
+                 root, grant CAP_SYS_NICE or an rtprio limit, or remove the setting"
+            )
+        })?;
+        tracing::info!(priority = p, "control thread on SCHED_FIFO");
+    }
     let hub = telemetry::spawn(shared.clone());
     let app = http::App::new(
         shared.clone(),

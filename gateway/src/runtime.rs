@@ -93,6 +93,17 @@ pub fn spawn(
     })
 }
 
+/// Puts the control thread on SCHED_FIFO at `priority` (1–99), ahead of every normal
+/// thread, so a loaded machine delays its ticks less.
+pub fn make_realtime(control: &JoinHandle<()>, priority: u8) -> Result<(), String> {
+    use std::os::unix::thread::JoinHandleExt;
+    use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy};
+    let priority = ThreadPriority::try_from(priority).map_err(|e| e.to_string())?;
+    let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
+    thread_priority::set_thread_priority_and_policy(control.as_pthread_t(), priority, fifo)
+        .map_err(|e| format!("{e:?}"))
+}
+
 fn seconds(a: Instant, b: Instant) -> f64 {
     a.saturating_duration_since(b).as_secs_f64()
 }

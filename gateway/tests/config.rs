@@ -60,6 +60,10 @@ fn bad_configs_name_field_value_and_range() {
         (("kind = \"sim\"", "kind = \"can\""), "unknown variant `can`"),
         (("robot_id = \"rover1\"", "robot_id = \"rover 1\""), "robot_id"),
         (("# step_time_s = 10.0", "step_time_s = 10.0"), "backend.step_time_s"),
+        (
+            ("# realtime_priority = 50", "realtime_priority = 0"),
+            "control.realtime_priority = 0 is out of range: must be in [1, 99]",
+        ),
     ];
     for ((from, to), needle) in cases {
         let (ok, out) = check(&config_text(&[(from, to)]), None);

@@ -192,3 +192,45 @@ async fn a_new_path_takes_over_a_moving_rover_at_its_speed() {
     let miss = (f(&s, "x_m") - (x + 5.0)).hypot(f(&s, "y_m") - 2.0);
     assert!(miss < 0.02, "{miss} m from the bend's last point: {s}");
 }
+
+/// `control.realtime_priority`: the control thread runs on SCHED_FIFO at that priority (read
+/// back from /proc), or, where the kernel refuses real-time scheduling to this user, the
+/// gateway does not start and says which setting and why.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_realtime_priority_puts_the_control_thread_on_sched_fifo() {
+    let edit = [("# realtime_priority = 50", "realtime_priority = 20")];
+    let allowed = std::process::Command::new("chrt")
+        .args(["-f", "20", "true"])
+        .status()
+        .is_ok_and(|s| s.success());
+    if !allowed {
+        let dir = temp_dir("realtime-refused");
+        std::fs::write(dir.join("gw.toml"), config_text(&edit)).unwrap();
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+            .arg("--config")
+            .arg(dir.join("gw.toml"))
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && err.contains("control.realtime_priority = 20"), "{err}");
+        return;
+    }
+    let gw = Gateway::start("realtime", &edit);
+    let tasks = format!("/proc/{}/task", gw.pid());
+    let control = std::fs::read_dir(&tasks)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .find(|t| std::fs::read_to_string(t.join("comm")).is_ok_and(|c| c.trim() == "control"))
+        .expect("a thread named control");
+    let stat = std::fs::read_to_string(control.join("stat")).unwrap();
+    // Fields after the command name: field 3 (state) first, so rt_priority (40) and policy
+    // (41) sit at 37 and 38.
+    let fields: Vec<&str> = stat.rsplit_once(')').unwrap().1.split_whitespace().collect();
+    assert_eq!((fields[37], fields[38]), ("20", "1"), "rt_priority 20, SCHED_FIFO: {stat}");
+    assert!(gw.logged("control thread on SCHED_FIFO"));
+    // And it still controls: a short path is tracked to its end.
+    let path = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1, "y_m": 0}]}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", path).await.0, 201);
+    post(&gw, "/v1/arm").await;
+    wait_for(&gw, Duration::from_secs(20), "the path to finish", |s| s["mode"] == "finished").await;
+}

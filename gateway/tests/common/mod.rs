@@ -112,6 +112,11 @@ impl Gateway {
         Gateway { base: format!("http://{addr}"), child, _dir: dir, log }
     }
 
+    /// The gateway's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
     /// Whether any log line so far contains `text`.
     pub fn logged(&self, text: &str) -> bool {
         self.log.lock().unwrap_or_else(|e| e.into_inner()).iter().any(|l| l.contains(text))
