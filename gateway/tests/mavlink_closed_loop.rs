@@ -43,20 +43,11 @@ fn sim_rover(port: u16) -> (std::sync::Arc<rover::RoverHandle>, std::thread::Joi
 async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
     let port = free_udp_port();
     let (rover, _thread) = sim_rover(port);
-    let dir = temp_dir("mavlink");
-    let config = dir.join("mavlink.toml");
-    std::fs::write(&config, mavlink_config(port, free_udp_port())).unwrap();
-    let gw = Gateway::start_with_file("mavlink", &config);
+    let gw = Gateway::start_with_text("mavlink", &mavlink_config(port, free_udp_port()));
     wait_for(&gw, Duration::from_secs(5), "the first ticks", |s| s["ticks"].as_f64() > Some(10.0))
         .await;
-    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
     // Until the rover's first HEARTBEAT the arm is refused (409, nothing latched).
-    arm_when_ready(&gw, Duration::from_secs(5)).await;
-    wait_for(&gw, Duration::from_secs(30), "20 s of tracking", |s| {
-        f(s, "trajectory_elapsed_s") >= 20.0
-    })
-    .await;
+    track_spiral(&gw, Duration::from_secs(5), 20.0).await;
     // Over the next two seconds every sample is under 1 cm and the estimates average τd.
     let Settled { worst_m, mean_estimate_nm, .. } = settled(&gw).await;
     println!(
@@ -90,16 +81,8 @@ async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
     let config = mavlink_config(port, free_udp_port())
         .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
     assert!(config.contains("velocity-px4"));
-    let dir = temp_dir("mavlink-velocity");
-    std::fs::write(dir.join("gw.toml"), config).unwrap();
-    let gw = Gateway::start_with_file("mavlink-velocity", &dir.join("gw.toml"));
-    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
-    arm_when_ready(&gw, Duration::from_secs(5)).await;
-    let s = wait_for(&gw, Duration::from_secs(25), "15 s of tracking", |s| {
-        f(s, "trajectory_elapsed_s") >= 15.0
-    })
-    .await;
+    let gw = Gateway::start_with_text("mavlink-velocity", &config);
+    let s = track_spiral(&gw, Duration::from_secs(5), 15.0).await;
     let (xe, ye) = (f(&s, "xe_m"), f(&s, "ye_m"));
     println!("velocity-px4 spiral after 15 s: xe {:.2} mm, ye {:.2} mm", xe * 1e3, ye * 1e3);
     assert_eq!(s["mode"], "tracking", "{s}");

@@ -53,16 +53,8 @@ async fn a_pymavlink_rover_is_driven_along_the_spiral_over_a_signed_link() {
         .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5");
     assert!(config.contains(KEY));
     assert_eq!(config.matches("state_timeout_s = 0.5").count(), 2, "both state timeouts");
-    let dir = temp_dir("pymavlink-rover");
-    std::fs::write(dir.join("gw.toml"), config).unwrap();
-    let gw = Gateway::start_with_file("pymavlink-rover", &dir.join("gw.toml"));
-    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", spiral).await.0, 201);
-    arm_when_ready(&gw, Duration::from_secs(8)).await;
-    let s = wait_for(&gw, Duration::from_secs(25), "15 s of tracking", |s| {
-        f(s, "trajectory_elapsed_s") >= 15.0
-    })
-    .await;
+    let gw = Gateway::start_with_text("pymavlink-rover", &config);
+    let s = track_spiral(&gw, Duration::from_secs(8), 15.0).await;
     assert_eq!(s["mode"], "tracking", "{s}");
     let (xe, ye) = (f(&s, "xe_m"), f(&s, "ye_m"));
     assert!(xe.abs() < 0.01 && ye.abs() < 0.01, "errors after 15 s: xe {xe}, ye {ye}");
@@ -91,9 +83,7 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
          [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
          component_id = 1\nsigning_key = \"{KEY}\"\n"
     );
-    let dir = temp_dir("pymavlink-gcs");
-    std::fs::write(dir.join("gw.toml"), config_text(&[]) + &ground_station).unwrap();
-    let gw = Gateway::start_with_file("pymavlink-gcs", &dir.join("gw.toml"));
+    let gw = Gateway::start_with_text("pymavlink-gcs", &(config_text(&[]) + &ground_station));
     // NED waypoints (north, east): the rover starts at the origin facing east (ENU θ = 0)
     // and drives a square back to it, so restarting from item 0 is a turn it can make.
     let points = [[0.0, 1.5], [1.5, 1.5], [1.5, 0.0], [0.0, 0.0]];

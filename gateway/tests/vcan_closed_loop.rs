@@ -148,10 +148,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
             .unwrap(),
     );
     std::thread::sleep(Duration::from_millis(500));
-    let dir = temp_dir("vcan");
-    let file = dir.join("vcan.toml");
-    std::fs::write(&file, config(&iface)).unwrap();
-    let gw = Gateway::start_with_file("vcan", &file);
+    let gw = Gateway::start_with_text("vcan", &config(&iface));
 
     let (status, body) = post_json(
         &gw,
@@ -323,8 +320,6 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
         Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "1000"]).spawn().unwrap(),
     );
     std::thread::sleep(Duration::from_millis(500));
-    let dir = temp_dir("vcan-1k");
-    let file = dir.join("vcan.toml");
     // TCG stalls a 1 kHz loop for tens of milliseconds now and then (see the printed max
     // jitter): this benchmark allows a second of silence before a watchdog fires.
     let text = config(&iface)
@@ -332,8 +327,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
         .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0")
         .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0");
     assert!(text.contains("rate_hz = 1000") && text.contains("feedback_timeout_s = 1.0"));
-    std::fs::write(&file, text).unwrap();
-    let gw = Gateway::start_with_file("vcan-1k", &file);
+    let gw = Gateway::start_with_text("vcan-1k", &text);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
     assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
     arm_when_ready(&gw, Duration::from_secs(10)).await;

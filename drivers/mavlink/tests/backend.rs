@@ -248,16 +248,21 @@ impl Peer {
     }
 }
 
-#[test]
-fn an_unacknowledged_arm_is_retried_then_refused_and_sequence_numbers_count_up() {
-    let port = free_udp_port();
-    let mut b = MavlinkBackend::open(backend_settings(
+/// An unsigned `actuator` back end on `udpin:` at `port` and a hand-driven peer talking to it.
+fn listening_with_peer(port: u16) -> (MavlinkBackend, Peer) {
+    let b = MavlinkBackend::open(backend_settings(
         format!("udpin:127.0.0.1:{port}"),
         Profile::Actuator,
         None,
     ))
     .unwrap();
-    let peer = Peer::new(port, None);
+    (b, Peer::new(port, None))
+}
+
+#[test]
+fn an_unacknowledged_arm_is_retried_then_refused_and_sequence_numbers_count_up() {
+    let port = free_udp_port();
+    let (mut b, peer) = listening_with_peer(port);
     peer.collect(Duration::from_millis(100));
     b.arm().unwrap();
     let got = peer.collect(Duration::from_millis(700));
@@ -301,13 +306,7 @@ fn an_unacknowledged_arm_is_retried_then_refused_and_sequence_numbers_count_up()
 #[test]
 fn garbage_truncated_frames_and_bad_frames_do_not_break_the_link() {
     let port = free_udp_port();
-    let mut b = MavlinkBackend::open(backend_settings(
-        format!("udpin:127.0.0.1:{port}"),
-        Profile::Actuator,
-        None,
-    ))
-    .unwrap();
-    let peer = Peer::new(port, None);
+    let (mut b, peer) = listening_with_peer(port);
     peer.collect(Duration::from_millis(100));
     assert!(b.status().connected);
     let junk = UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -377,13 +376,7 @@ fn signed_links_accept_only_the_right_key() {
 #[test]
 fn local_position_with_attitude_is_a_state_too() {
     let port = free_udp_port();
-    let mut b = MavlinkBackend::open(backend_settings(
-        format!("udpin:127.0.0.1:{port}"),
-        Profile::Actuator,
-        None,
-    ))
-    .unwrap();
-    let peer = Peer::new(port, None);
+    let (mut b, peer) = listening_with_peer(port);
     let s = State { x: 1.5, y: -2.0, theta: 2.0, v: 0.3, omega: -0.4 };
     let (p, a) = ugv_mavlink::frames::position_attitude_from_state(&s, 0);
     wait("a state from LOCAL_POSITION_NED + ATTITUDE", Duration::from_secs(2), || {
@@ -403,13 +396,7 @@ fn local_position_with_attitude_is_a_state_too() {
 #[test]
 fn states_are_stamped_on_the_vehicles_clock_not_on_arrival() {
     let port = free_udp_port();
-    let mut b = MavlinkBackend::open(backend_settings(
-        format!("udpin:127.0.0.1:{port}"),
-        Profile::Actuator,
-        None,
-    ))
-    .unwrap();
-    let peer = Peer::new(port, None);
+    let (mut b, peer) = listening_with_peer(port);
     let arrived = |b: &mut MavlinkBackend, x: f64| {
         wait("an ODOMETRY", Duration::from_secs(2), || {
             b.latest_state().is_some_and(|s| s.state.x == x)

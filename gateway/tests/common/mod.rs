@@ -77,15 +77,14 @@ pub fn temp_dir(name: &str) -> PathBuf {
 
 impl Gateway {
     pub fn start(name: &str, edits: &[(&str, &str)]) -> Gateway {
-        let dir = temp_dir(name);
-        let config = dir.join("gateway.toml");
-        std::fs::write(&config, config_text(edits)).expect("write config");
-        Gateway::start_with_file(name, &config)
+        Gateway::start_with_text(name, &config_text(edits))
     }
 
-    /// A gateway on an existing config file.
-    pub fn start_with_file(name: &str, config: &Path) -> Gateway {
+    /// A gateway on the config `text` (written to a temp dir of its own).
+    pub fn start_with_text(name: &str, text: &str) -> Gateway {
         let dir = temp_dir(name);
+        let config = dir.join("gateway.toml");
+        std::fs::write(&config, text).expect("write config");
         let mut child = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
             .arg("--config")
             .arg(config)
@@ -194,6 +193,19 @@ pub async fn arm_when_ready(gw: &Gateway, timeout: Duration) -> Value {
         assert!(Instant::now() < deadline, "never armed: {body}");
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
+}
+
+/// POSTs the S3 spiral (50 s), arms once the vehicle is ready (within `arm_within`) and
+/// returns the state once `seconds` of it have been tracked.
+pub async fn track_spiral(gw: &Gateway, arm_within: Duration, seconds: f64) -> Value {
+    let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
+    assert_eq!(post_json(gw, "/v1/trajectories", spiral).await.0, 201);
+    arm_when_ready(gw, arm_within).await;
+    let what = format!("{seconds} s of tracking");
+    wait_for(gw, Duration::from_secs_f64(seconds + 10.0), &what, |s| {
+        f(s, "trajectory_elapsed_s") >= seconds
+    })
+    .await
 }
 
 /// Polls the state every 50 ms until `done` holds, or panics after `timeout`.
