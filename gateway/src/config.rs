@@ -202,6 +202,62 @@ pub struct LimitsConfig {
     pub max_start_offset_m: f64,
     /// Teleoperation limits and deadline; also the deceleration of a controlled stop.
     pub teleop: TeleopLimits,
+    /// What the platform can do: requests are capped by it, measured motion is watched.
+    pub envelope: EnvelopeConfig,
+    /// How far from its reference the rover may be, and for how long.
+    pub tracking: TrackingLimitsConfig,
+}
+
+/// The platform's own limits (`[limits.envelope]`).
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeConfig {
+    /// Top speed, m/s: the cap of every request's speed, and of the measured speed.
+    pub max_speed_mps: f64,
+    /// Top yaw rate, rad/s: the cap of every request's yaw rate, and of the measured one.
+    pub max_yaw_rate_radps: f64,
+    /// Largest acceleration, m/s²: the cap of every request's acceleration.
+    pub max_accel_mps2: f64,
+    /// How long the measured speed or yaw rate may exceed its cap before a controlled stop
+    /// and a latched `envelope` fault, s.
+    pub grace_s: f64,
+}
+
+/// Tracking limits (`[limits.tracking]`), for every source but teleop.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize, serde::Serialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrackingLimitsConfig {
+    /// Largest position error √(xe² + ye²), m.
+    pub max_position_error_m: f64,
+    /// Largest heading error |θe|, rad.
+    pub max_heading_error_rad: f64,
+    /// How long either may be exceeded before a controlled stop and a latched
+    /// `tracking_error` fault, s.
+    pub grace_s: f64,
+}
+
+impl LimitsConfig {
+    /// The envelope every request is planned inside.
+    pub fn planner_envelope(&self) -> ugv_planner::Envelope {
+        let e = &self.envelope;
+        ugv_planner::Envelope {
+            max_speed_mps: e.max_speed_mps,
+            max_yaw_rate_radps: e.max_yaw_rate_radps,
+            max_accel_mps2: e.max_accel_mps2,
+        }
+    }
+
+    /// What the supervisor watches each tick.
+    pub fn watch_limits(&self) -> crate::envelope::WatchLimits {
+        crate::envelope::WatchLimits {
+            max_speed_mps: self.envelope.max_speed_mps,
+            max_yaw_rate_radps: self.envelope.max_yaw_rate_radps,
+            envelope_grace_s: self.envelope.grace_s,
+            max_position_error_m: self.tracking.max_position_error_m,
+            max_heading_error_rad: self.tracking.max_heading_error_rad,
+            tracking_grace_s: self.tracking.grace_s,
+        }
+    }
 }
 
 /// Which back end drives the vehicle.
@@ -370,6 +426,23 @@ impl Config {
         l.teleop
             .validate()
             .map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
+        let e = &l.envelope;
+        check("limits.envelope.max_speed_mps", e.max_speed_mps, 1e-3, 100.0)?;
+        check("limits.envelope.max_yaw_rate_radps", e.max_yaw_rate_radps, 1e-3, 100.0)?;
+        check("limits.envelope.max_accel_mps2", e.max_accel_mps2, 1e-3, 100.0)?;
+        check("limits.envelope.grace_s", e.grace_s, 0.0, 10.0)?;
+        check("limits.teleop.max_speed_mps", l.teleop.max_speed_mps, 0.0, e.max_speed_mps)?;
+        check(
+            "limits.teleop.max_angular_rate_radps",
+            l.teleop.max_angular_rate_radps,
+            0.0,
+            e.max_yaw_rate_radps,
+        )?;
+        check("limits.teleop.max_accel_mps2", l.teleop.max_accel_mps2, 0.0, e.max_accel_mps2)?;
+        let t = &l.tracking;
+        check("limits.tracking.max_position_error_m", t.max_position_error_m, 1e-3, 1e3)?;
+        check("limits.tracking.max_heading_error_rad", t.max_heading_error_rad, 1e-3, 4.0)?;
+        check("limits.tracking.grace_s", t.grace_s, 0.0, 60.0)?;
         let z = &self.zenoh;
         if !["peer", "client", "router"].contains(&z.mode.as_str()) {
             return Err(bad("zenoh.mode", format!("{:?}", z.mode), "one of peer, client, router"));

@@ -3,8 +3,8 @@
 //! telemetry and mode transitions that the tick pushes to without blocking or allocating.
 
 use std::sync::Arc;
-use std::sync::atomic::AtomicBool;
-use std::time::Instant;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use crossbeam_queue::ArrayQueue;
 use tokio::sync::oneshot;
@@ -97,6 +97,8 @@ pub struct Telemetry {
     pub waypoint_index: usize,
     /// Loop statistics.
     pub stats: TickStats,
+    /// The back end's link counters.
+    pub link: ugv_backend::LinkCounters,
 }
 
 /// Everything shared between the control thread and the async side.
@@ -113,7 +115,17 @@ pub struct Shared {
     pub retired: ArrayQueue<Arc<Plan>>,
     /// Cleared to stop the control thread (it zeroes torque and disarms first).
     pub running: AtomicBool,
+    /// When the control thread last finished a tick, ns after `epoch` (0: never).
+    heartbeat_ns: AtomicU64,
+    /// A heartbeat older than this means a stalled control thread, ns.
+    stalled_after_ns: AtomicU64,
+    epoch: Instant,
 }
+
+/// A heartbeat older than this many control periods is a stalled control thread …
+pub const STALLED_AFTER_PERIODS: f64 = 20.0;
+/// … and never less than this, s (a loaded machine delays single ticks by tens of ms).
+pub const STALLED_AFTER_MIN_S: f64 = 0.1;
 
 impl Shared {
     /// Empty queues, running.
@@ -125,6 +137,70 @@ impl Shared {
             transitions: ArrayQueue::new(256),
             retired: ArrayQueue::new(64),
             running: AtomicBool::new(true),
+            heartbeat_ns: AtomicU64::new(0),
+            stalled_after_ns: AtomicU64::new(0),
+            epoch: Instant::now(),
         })
+    }
+
+    /// The control thread's heartbeat: a tick finished at `now`.
+    pub fn beat(&self, now: Instant) {
+        let ns = now.saturating_duration_since(self.epoch).as_nanos().max(1);
+        self.heartbeat_ns.store(u64::try_from(ns).unwrap_or(u64::MAX), Ordering::Release);
+    }
+
+    /// How long ago the control thread last finished a tick, at `now` (None: never).
+    pub fn heartbeat_age(&self, now: Instant) -> Option<Duration> {
+        let ns = self.heartbeat_ns.load(Ordering::Acquire);
+        (ns > 0).then(|| now.saturating_duration_since(self.epoch + Duration::from_nanos(ns)))
+    }
+
+    /// The control thread's tick rate, Hz: sets how old a heartbeat may get.
+    pub fn set_tick_rate(&self, rate_hz: f64) {
+        let s = (STALLED_AFTER_PERIODS / rate_hz).max(STALLED_AFTER_MIN_S);
+        let ns = u64::try_from(Duration::from_secs_f64(s).as_nanos()).unwrap_or(u64::MAX);
+        self.stalled_after_ns.store(ns, Ordering::Release);
+    }
+
+    /// Whether the control thread is alive at `now`: Err with the reason when it never
+    /// ticked, was stopped, or its heartbeat is older than [`STALLED_AFTER_PERIODS`] periods
+    /// (at least [`STALLED_AFTER_MIN_S`]).
+    pub fn control_alive(&self, now: Instant) -> Result<(), String> {
+        if !self.running.load(Ordering::Acquire) {
+            return Err("the control loop is stopping".into());
+        }
+        let limit = Duration::from_nanos(self.stalled_after_ns.load(Ordering::Acquire));
+        match self.heartbeat_age(now) {
+            None => Err("the control loop has not ticked yet".into()),
+            Some(age) if age > limit => Err(format!(
+                "the control loop's last tick was {:.0} ms ago (stalled after {:.0} ms)",
+                age.as_secs_f64() * 1e3,
+                limit.as_secs_f64() * 1e3
+            )),
+            Some(_) => Ok(()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_heartbeat_older_than_the_limit_is_a_stall() {
+        let shared = Shared::new();
+        shared.set_tick_rate(500.0);
+        let t0 = Instant::now();
+        assert!(shared.control_alive(t0).unwrap_err().contains("not ticked"));
+        shared.beat(t0);
+        assert_eq!(shared.control_alive(t0 + Duration::from_millis(100)), Ok(()));
+        let stalled = shared.control_alive(t0 + Duration::from_millis(101)).unwrap_err();
+        assert!(stalled.contains("101 ms ago"), "{stalled}");
+        // A slow loop gets twenty of its own periods.
+        shared.set_tick_rate(50.0);
+        assert_eq!(shared.control_alive(t0 + Duration::from_millis(399)), Ok(()));
+        assert!(shared.control_alive(t0 + Duration::from_millis(401)).is_err());
+        shared.running.store(false, Ordering::Release);
+        assert!(shared.control_alive(t0).unwrap_err().contains("stopping"));
     }
 }

@@ -585,21 +585,13 @@ async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     )
 }
 
-/// Liveness: 200 while the control loop ticks, 503 otherwise.
+/// Liveness: 200 while the control loop ticks, 503 with the reason when it stalled,
+/// stopped or never started.
 #[utoipa::path(get, path = "/healthz", responses((status = 200, body = ModeReply), (status = 503, body = ErrorBody)))]
 async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiError> {
-    let latest = *app.hub.latest.borrow();
-    let dead = || {
-        ApiError::new(
-            StatusCode::SERVICE_UNAVAILABLE,
-            "not_ticking",
-            "the control loop is not running",
-        )
-    };
-    let t = latest.ok_or_else(dead)?;
-    if !app.shared.running.load(Ordering::Acquire) {
-        return Err(dead());
-    }
+    let dead = |why: String| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ticking", why);
+    app.shared.control_alive(Instant::now()).map_err(dead)?;
+    let t = (*app.hub.latest.borrow()).ok_or_else(|| dead("no telemetry yet".into()))?;
     Ok(Json(ModeReply { mode: t.mode }))
 }
 

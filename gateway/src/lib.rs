@@ -5,10 +5,12 @@
 
 pub mod api_error;
 pub mod config;
+pub mod envelope;
 pub mod ground_station;
 pub mod handoff;
 pub mod http;
 pub mod runtime;
 pub mod supervisor;
+pub mod systemd;
 pub mod telemetry;
 pub mod zenoh_link;

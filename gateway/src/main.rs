@@ -27,6 +27,20 @@ struct Cli {
     /// Validate this configuration file and exit (0 when valid).
     #[arg(long, value_name = "FILE", conflicts_with = "config")]
     check_config: Option<PathBuf>,
+    /// Test hook: `stall:T` or `panic:T` makes the control thread stall or panic T s after
+    /// the start (for tests of /healthz, the systemd watchdog and the exit status).
+    #[arg(long, value_name = "WHAT:T", hide = true, value_parser = injection)]
+    inject: Option<runtime::Injection>,
+}
+
+fn injection(s: &str) -> Result<runtime::Injection, String> {
+    let (what, t) = s.split_once(':').ok_or("expected stall:T or panic:T")?;
+    let after_s: f64 = t.parse().map_err(|_| format!("{t:?} is not a number of seconds"))?;
+    match what {
+        "stall" => Ok(runtime::Injection::Stall { after_s }),
+        "panic" => Ok(runtime::Injection::Panic { after_s }),
+        _ => Err(format!("{what:?}: expected stall or panic")),
+    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -43,10 +57,13 @@ fn main() -> anyhow::Result<()> {
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
         .init();
     let config = Config::load(&cli.config)?;
-    tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(serve(config))
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?
+        .block_on(serve(config, cli.inject))
 }
 
-async fn serve(config: Config) -> anyhow::Result<()> {
+async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Result<()> {
     let backend = open_backend(&config)?;
     let backend_name = backend.name();
     let shared = Shared::new();
@@ -59,6 +76,9 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
         state_timeout_s: l.state_timeout_s,
         teleop: l.teleop,
+        watch: l.watch_limits(),
+        max_start_offset_m: l.max_start_offset_m,
+        inject,
     };
     let control =
         runtime::spawn(backend, settings, shared.clone()).context("starting the control thread")?;
@@ -76,7 +96,7 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         shared.clone(),
         hub,
         config.http.token.clone(),
-        Bounds::default(),
+        Bounds { envelope: l.planner_envelope(), ..Bounds::default() },
         l.max_start_offset_m,
     );
     let zenoh = if config.zenoh.enabled {
@@ -118,18 +138,42 @@ async fn serve(config: Config) -> anyhow::Result<()> {
         if zenoh.is_some() { "" } else { " (Zenoh disabled)" }
     );
     let router = http::router(app, config.http.body_limit_bytes, config.http.cors_any_origin);
-    axum::serve(listener, router).with_graceful_shutdown(shutdown_signal()).await?;
+    ugv_gateway::systemd::ready();
+    ugv_gateway::systemd::spawn_watchdog(shared.clone())
+        .context("starting the systemd watchdog")?;
+    // The control thread only ends on its own by a panic: then the whole gateway stops.
+    let (ended_tx, mut ended) = tokio::sync::watch::channel(None::<Result<(), String>>);
+    std::thread::spawn(move || {
+        let result = control.join().unwrap_or_else(|_| Err("a panic".into()));
+        let _ = ended_tx.send(Some(result));
+    });
+    let mut ended_early = ended.clone();
+    let shutdown = async move {
+        tokio::select! {
+            () = shutdown_signal() => {},
+            _ = ended_early.wait_for(Option::is_some) => {},
+        }
+    };
+    axum::serve(listener, router).with_graceful_shutdown(shutdown).await?;
+    ugv_gateway::systemd::stopping();
+    let died = ended.borrow().is_some();
     tracing::info!("shutting down: zero torque, disarm");
     if let Some(link) = zenoh {
         link.close().await;
     }
     shared.running.store(false, Ordering::Release);
-    let _ = tokio::task::spawn_blocking(move || control.join()).await;
+    let joined = ended.wait_for(Option::is_some).await.ok().and_then(|r| r.clone());
     while let Some(t) = shared.transitions.pop() {
         tracing::info!(from = ?t.from, to = ?t.to, reason = ?t.reason, "mode change");
     }
-    tracing::info!("stopped");
-    Ok(())
+    match joined {
+        Some(Ok(())) if !died => {
+            tracing::info!("stopped");
+            Ok(())
+        }
+        Some(Err(panic)) => anyhow::bail!("the control thread panicked: {panic}"),
+        _ => anyhow::bail!("the control thread ended unexpectedly"),
+    }
 }
 
 /// A single-threaded Tokio runtime on a thread of its own, for a back end's receive task: a

@@ -20,6 +20,7 @@ use ugv_control::{ControlLaw, Controller, Output, State, Vehicle};
 use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
+use crate::envelope::{TrackingErrors, Watch, WatchLimits};
 use crate::handoff::{JITTER_BUCKETS_S, Request, Shared, Telemetry, TickStats};
 use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
 
@@ -43,6 +44,27 @@ pub struct Settings {
     pub state_timeout_s: f64,
     /// Teleop limits, also the controlled stop's deceleration.
     pub teleop: TeleopLimits,
+    /// The envelope and tracking limits the supervisor watches.
+    pub watch: WatchLimits,
+    /// A trajectory about to become active must start this close to the rover, m.
+    pub max_start_offset_m: f64,
+    /// A failure to inject for tests of the supervision around the thread.
+    pub inject: Option<Injection>,
+}
+
+/// A failure of the control thread, injected after a delay (a test hook: `--inject`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Injection {
+    /// The thread stops ticking (it waits until shutdown), `after_s` after the start.
+    Stall {
+        /// Delay, s.
+        after_s: f64,
+    },
+    /// The thread panics `after_s` after the start.
+    Panic {
+        /// Delay, s.
+        after_s: f64,
+    },
 }
 
 /// Where the reference comes from.
@@ -79,29 +101,66 @@ pub struct ControlLoop {
     output: Output,
     /// The command of the newest state sample, held until the next one.
     held: Option<Command>,
+    /// The envelope and tracking limits.
+    watch: Watch,
+    /// A limit was exceeded: the controlled stop under way ends in this fault.
+    stopping_for: Option<Reason>,
 }
 
-/// Starts the control thread.
+/// Starts the control thread. It ends with an error when the loop panicked: the drives
+/// were then sent zero torque and disarmed, and the panic was logged.
 pub fn spawn(
     backend: Box<dyn Backend>,
     settings: Settings,
     shared: Arc<Shared>,
-) -> std::io::Result<JoinHandle<()>> {
+) -> std::io::Result<JoinHandle<Result<(), String>>> {
     std::thread::Builder::new().name("control".into()).spawn(move || {
         let mut l = ControlLoop::new(backend, settings, shared);
-        l.run();
+        let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| l.run()));
+        run.map_err(|panic| {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "a panic".into());
+            // The back end may be mid-call: zero torque and disarm as far as it still can.
+            let stopped = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                l.backend.command(Command::STOP);
+                l.backend.disarm();
+            }));
+            tracing::error!(
+                panic = %what,
+                zero_torque_sent = stopped.is_ok(),
+                "the control thread panicked"
+            );
+            what
+        })
     })
 }
 
 /// Puts the control thread on SCHED_FIFO at `priority` (1–99), ahead of every normal
 /// thread, so a loaded machine delays its ticks less.
-pub fn make_realtime(control: &JoinHandle<()>, priority: u8) -> Result<(), String> {
+pub fn make_realtime<T>(control: &JoinHandle<T>, priority: u8) -> Result<(), String> {
     use std::os::unix::thread::JoinHandleExt;
     use thread_priority::{RealtimeThreadSchedulePolicy, ThreadPriority, ThreadSchedulePolicy};
     let priority = ThreadPriority::try_from(priority).map_err(|e| e.to_string())?;
     let fifo = ThreadSchedulePolicy::Realtime(RealtimeThreadSchedulePolicy::Fifo);
     thread_priority::set_thread_priority_and_policy(control.as_pthread_t(), priority, fifo)
         .map_err(|e| format!("{e:?}"))
+}
+
+/// Why a back end that answered "not ready" refused to arm, for the operator.
+fn not_ready_hint(kind: ugv_backend::FaultKind) -> &'static str {
+    use ugv_backend::FaultKind as K;
+    match kind {
+        K::FeedbackTooSlow => {
+            ": the drives' feedback is too slow (encoder estimates must come at 100 Hz or \
+             faster, heartbeats within half of backend.feedback_timeout_s); see the README's \
+             drive settings"
+        }
+        K::LinkLost | K::StateTimeout => ": no link to the vehicle yet; retry when it reports",
+        _ => ": the back end is not ready; retry",
+    }
 }
 
 fn seconds(a: Instant, b: Instant) -> f64 {
@@ -111,6 +170,7 @@ fn seconds(a: Instant, b: Instant) -> f64 {
 impl ControlLoop {
     /// A loop over `backend`, taking requests from and publishing to `shared`.
     pub fn new(backend: Box<dyn Backend>, settings: Settings, shared: Arc<Shared>) -> Self {
+        shared.set_tick_rate(settings.rate_hz);
         ControlLoop {
             backend,
             controller: Controller::new(settings.law, settings.initial_estimate),
@@ -132,6 +192,8 @@ impl ControlLoop {
             reference: Sample::default(),
             output: Output::default(),
             held: None,
+            watch: Watch::new(settings.watch),
+            stopping_for: None,
             settings,
         }
     }
@@ -141,8 +203,10 @@ impl ControlLoop {
         let mut next = Instant::now();
         while self.shared.running.load(Ordering::Acquire) {
             let now = Instant::now();
+            self.inject(now);
             self.tick(now);
             self.stats.compute_s = seconds(Instant::now(), now);
+            self.shared.beat(Instant::now());
             next += period;
             let after = Instant::now();
             if next > after {
@@ -162,6 +226,21 @@ impl ControlLoop {
             self.publish(t);
         }
         self.push_telemetry(Instant::now());
+    }
+
+    fn inject(&self, now: Instant) {
+        match self.settings.inject {
+            Some(Injection::Stall { after_s }) if seconds(now, self.start) > after_s => {
+                tracing::warn!("injected stall: the control thread stops ticking");
+                while self.shared.running.load(Ordering::Acquire) {
+                    std::thread::sleep(Duration::from_millis(10));
+                }
+            }
+            Some(Injection::Panic { after_s }) if seconds(now, self.start) > after_s => {
+                panic!("injected panic (--inject panic)");
+            }
+            _ => {}
+        }
     }
 
     fn publish(&self, t: Option<Transition>) {
@@ -201,8 +280,21 @@ impl ControlLoop {
         let t = self.supervisor.fault(reason, kind);
         if t.is_some() {
             self.zero_and_disarm();
+            self.reset_estimates();
         }
         self.publish(t);
+    }
+
+    /// Whether `plan` starts within `limits.max_start_offset_m` of the rover.
+    fn starts_near(&self, plan: &Plan) -> bool {
+        let start = plan.start_pose();
+        (start.x - self.state.x).hypot(start.y - self.state.y) <= self.settings.max_start_offset_m
+    }
+
+    /// The adaptive estimates back to their initial values: no wind-up of one run (a
+    /// blocked wheel, torque into an idle axis) survives into the next.
+    fn reset_estimates(&mut self) {
+        self.controller = Controller::new(self.settings.law, self.settings.initial_estimate);
     }
 
     fn handle(&mut self, request: Request, now: Instant) {
@@ -221,6 +313,7 @@ impl ControlLoop {
                 let result = self.supervisor.arm();
                 if let Ok(t) = result {
                     self.publish(Some(t));
+                    self.reset_estimates();
                     if let Err(f) = self.backend.arm() {
                         if f.fatal {
                             self.fault(Reason::Backend, Some(f.kind));
@@ -236,10 +329,19 @@ impl ControlLoop {
                             let _ = reply.send(Err(crate::supervisor::Refusal {
                                 action: "arm",
                                 mode: Mode::Disarmed,
-                                hint: ": the back end is not ready (no link to the vehicle yet); retry",
+                                hint: not_ready_hint(f.kind),
                             }));
                             return;
                         }
+                    } else if let Source::Plan { plan, .. } = &self.source
+                        && !self.starts_near(plan)
+                    {
+                        // Posted while disarmed, and the rover was moved since: armed, holding.
+                        tracing::warn!(
+                            max_start_offset_m = self.settings.max_start_offset_m,
+                            "the loaded trajectory starts too far from the rover: dropped"
+                        );
+                        self.release_source();
                     } else if let Source::Plan { t0, .. } = &mut self.source {
                         *t0 = Some(now);
                         let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
@@ -268,7 +370,11 @@ impl ControlLoop {
             }
             Request::EStop(reply) => {
                 let t = self.supervisor.estop();
-                self.zero_and_disarm();
+                // The drives' own e-stop too, where they have one (latched until reset).
+                self.limiter.zero();
+                self.backend.command(Command::STOP);
+                self.backend.estop();
+                self.release_source();
                 self.publish(Some(t));
                 let _ = reply.send(Ok(t.to));
             }
@@ -276,8 +382,7 @@ impl ControlLoop {
                 let result = self.supervisor.reset();
                 if result.is_ok() {
                     self.backend.reset();
-                    self.controller =
-                        Controller::new(self.settings.law, self.settings.initial_estimate);
+                    self.reset_estimates();
                     self.source = Source::Hold(self.current_pose());
                 }
                 self.publish(result.ok());
@@ -339,7 +444,15 @@ impl ControlLoop {
                     let continues =
                         matches!(plan.as_ref(), Plan::Path(p) if p.ending() == Ending::Continue);
                     if let Some((id, next)) = self.queue.pop_front() {
-                        self.replace_source(Source::Plan { id, plan: next, t0: Some(clock) });
+                        if self.starts_near(&next) {
+                            self.replace_source(Source::Plan { id, plan: next, t0: Some(clock) });
+                        } else {
+                            self.retire(next);
+                            self.release_source();
+                            self.replace_source(Source::Hold(end.pose));
+                            let t = self.supervisor.follow(Mode::Finished, Reason::StartTooFar);
+                            self.publish(t);
+                        }
                     } else if continues {
                         let tt = seconds(now, self.start);
                         let stop = Teleop::stopping(
@@ -361,8 +474,12 @@ impl ControlLoop {
                     let s = tp.sample();
                     if tp.stopped() {
                         self.replace_source(Source::Hold(s.pose));
-                        let t = self.supervisor.follow(Mode::Armed, Reason::Stopped);
-                        self.publish(t);
+                        if let Some(reason) = self.stopping_for.take() {
+                            self.fault(reason, None);
+                        } else {
+                            let t = self.supervisor.follow(Mode::Armed, Reason::Stopped);
+                            self.publish(t);
+                        }
                     }
                     return s;
                 }
@@ -464,9 +581,36 @@ impl ControlLoop {
                 Command::STOP
             }
         };
+        if fresh && self.supervisor.mode().driving() {
+            self.watch_limits(now);
+        }
+        let command = if self.supervisor.mode().driving() { command } else { Command::STOP };
         self.held = self.supervisor.mode().driving().then_some(command);
         self.backend.command(command);
         self.push_telemetry(now);
+    }
+
+    /// The envelope and tracking limits, once per state sample: exceeded, they start a
+    /// controlled stop that ends in a latched fault.
+    fn watch_limits(&mut self, now: Instant) {
+        if self.stopping_for.is_some() {
+            return;
+        }
+        let k = &self.output.kinematic;
+        let errors = (!matches!(self.source, Source::Teleop(_))).then_some(TrackingErrors {
+            xe: k.xe,
+            ye: k.ye,
+            theta_e: k.theta_e,
+        });
+        if let Some(reason) = self.watch.check(seconds(now, self.start), &self.state, errors) {
+            tracing::warn!(?reason, state = ?self.state, ?errors, "limit exceeded: controlled stop, then a latched fault");
+            self.stopping_for = Some(reason);
+            self.begin_stop();
+            if !matches!(self.source, Source::Stopping(_)) {
+                let reason = self.stopping_for.take().unwrap_or(reason);
+                self.fault(reason, None);
+            }
+        }
     }
 
     /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
@@ -519,6 +663,7 @@ impl ControlLoop {
             trajectory_elapsed_s: elapsed,
             waypoint_index: index,
             stats: self.stats,
+            link: self.backend.counters(),
         });
     }
 }

@@ -66,6 +66,13 @@ pub enum Reason {
     Shutdown,
     /// The back end was not ready to arm (no link to the vehicle yet).
     NotReady,
+    /// The measured speed or yaw rate left the vehicle envelope (`limits.envelope`).
+    Envelope,
+    /// The rover stayed too far from its reference (`limits.tracking`).
+    TrackingError,
+    /// A trajectory about to become active starts farther from the rover than
+    /// `limits.max_start_offset_m`: it was dropped.
+    StartTooFar,
 }
 
 /// A mode change.

@@ -120,6 +120,8 @@ pub struct FaultCounts {
     not_finite: AtomicU64,
     backend: AtomicU64,
     estop: AtomicU64,
+    envelope: AtomicU64,
+    tracking_error: AtomicU64,
 }
 
 /// What the drain task offers the rest of the gateway.
@@ -158,6 +160,8 @@ pub fn spawn(shared: Arc<Shared>) -> Hub {
                     Reason::NotFinite => Some(&faults.not_finite),
                     Reason::Backend => Some(&faults.backend),
                     Reason::EStop => Some(&faults.estop),
+                    Reason::Envelope => Some(&faults.envelope),
+                    Reason::TrackingError => Some(&faults.tracking_error),
                     _ => None,
                 };
                 if let Some(c) = counter {
@@ -217,6 +221,24 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
     if let Some(t) = t {
         counter("ugv_ticks_total", "Control ticks run", "", t.stats.ticks);
         counter("ugv_tick_overruns_total", "Ticks that overran their period", "", t.stats.overruns);
+        counter(
+            "ugv_link_malformed_frames_total",
+            "Frames or messages from the vehicle link that were malformed or not ours",
+            "",
+            t.link.malformed,
+        );
+        counter(
+            "ugv_link_bad_values_total",
+            "Values rejected at the decoder as non-finite or implausible",
+            "",
+            t.link.bad_values,
+        );
+        counter(
+            "ugv_link_dropped_commands_total",
+            "Commands dropped because the link's send queue was full",
+            "",
+            t.link.dropped_commands,
+        );
     }
     let _ = writeln!(
         s,
@@ -227,6 +249,8 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
         ("not_finite", &faults.not_finite),
         ("backend", &faults.backend),
         ("estop", &faults.estop),
+        ("envelope", &faults.envelope),
+        ("tracking_error", &faults.tracking_error),
     ] {
         let _ =
             writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));

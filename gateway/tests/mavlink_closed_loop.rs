@@ -91,3 +91,26 @@ async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
     assert_eq!(s["estimate_nm"], serde_json::json!([0.0, 0.0]), "the dynamic loop is idle: {s}");
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }
+
+/// An autopilot that stops obeying (it keeps acting on its last setpoint): the rover drifts
+/// off the spiral, and the gateway's tracking limits end it in a controlled stop and a
+/// latched `tracking_error` fault — not `finished` metres away.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_autopilot_that_ignores_setpoints_ends_in_a_tracking_error_fault() {
+    let port = free_udp_port();
+    let (rover, _thread) = sim_rover(port);
+    let config = mavlink_config(port, free_udp_port())
+        .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
+    let gw = Gateway::start_with_text("mavlink-disobedient", &config);
+    let s = track_spiral(&gw, Duration::from_secs(5), 5.0).await;
+    assert_eq!(s["mode"], "tracking", "{s}");
+    rover.disobedient.store(true, std::sync::atomic::Ordering::Release);
+    let s = wait_for(&gw, Duration::from_secs(20), "the tracking-error fault", |s| {
+        s["mode"] == "fault"
+    })
+    .await;
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("ugv_faults_total{reason=\"tracking_error\"} 1"), "{metrics}");
+    assert!(gw.logged("reason=TrackingError"), "{s}");
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}

@@ -6,39 +6,13 @@
 #![allow(clippy::unwrap_used)] // tests fail loudly
 
 mod common;
+mod vcan_bus;
 
-use std::io::{BufRead, BufReader};
-use std::process::{Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use common::*;
-
-fn config(iface: &str) -> String {
-    let text = std::fs::read_to_string(workspace().join("configs/vcan.toml")).unwrap();
-    text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
-        .replace("iface = \"vcan0\"", &format!("iface = \"{iface}\""))
-        .replace("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")
-        // Under QEMU/TCG everything runs several times slower: a looser state watchdog.
-        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5")
-}
-
-/// candump -L lines: (time s, id, data bytes).
-fn parse(line: &str) -> Option<(f64, u16, Vec<u8>)> {
-    let mut parts = line.split_whitespace();
-    let t: f64 = parts.next()?.trim_matches(|c| c == '(' || c == ')').parse().ok()?;
-    let (id, hex) = parts.nth(1)?.split_once('#')?;
-    let bytes = (0..hex.len())
-        .step_by(2)
-        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16))
-        .collect::<Result<_, _>>()
-        .ok()?;
-    Some((t, u16::from_str_radix(id, 16).ok()?, bytes))
-}
-
-fn torque(bytes: &[u8]) -> f32 {
-    f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]])
-}
+use vcan_bus::*;
 
 /// Prints (never asserts) what the capture says of the bus: frames per second against a
 /// 1 Mbit/s bus's ~7 400 worst-case frames/s, and the age of the newest encoder frame when
@@ -74,30 +48,6 @@ fn report_bus(lines: &[String]) {
     );
 }
 
-/// Kills a helper process however the test ends, so a failure does not leave it on the bus.
-struct Reaper(std::process::Child);
-
-impl Drop for Reaper {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-/// candump -L on `iface`, its lines collected as they come.
-fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
-    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
-    let mut dump =
-        Command::new("candump").args(["-L", iface]).stdout(Stdio::piped()).spawn().unwrap();
-    let (out, lines) = (dump.stdout.take().unwrap(), capture.clone());
-    std::thread::spawn(move || {
-        for l in BufReader::new(out).lines().map_while(Result::ok) {
-            lines.lock().unwrap().push(l);
-        }
-    });
-    (dump, capture)
-}
-
 /// Prints (never asserts) the control tick's period jitter from the gateway's histogram.
 async fn report_jitter(gw: &Gateway, rate_hz: u32) {
     use ugv_gateway::telemetry::{bucket_quantile, jitter_buckets, metric};
@@ -111,24 +61,6 @@ async fn report_jitter(gw: &Gateway, rate_hz: u32) {
         metric(&m, "ugv_tick_overruns_total"),
         metric(&m, "ugv_ticks_total"),
     );
-}
-
-/// Reset from a latched fault, start a straight line and arm; returns once moving.
-async fn rearm(gw: &Gateway) {
-    assert_eq!(post(gw, "/v1/reset").await.1["mode"], "disarmed");
-    post_json(
-        gw,
-        "/v1/trajectories",
-        r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#,
-    )
-    .await;
-    let (status, body) = post(gw, "/v1/arm").await;
-    assert_eq!(
-        (status, body["mode"].as_str()),
-        (200, Some("tracking")),
-        "re-arm after reset: {body}"
-    );
-    wait_for(gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -317,11 +249,15 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
     let (dump, capture) = candump(&iface);
     let plant = Reaper(
-        Command::new(&plant_bin).args(["--iface", &iface, "--encoder-hz", "1000"]).spawn().unwrap(),
+        Command::new(&plant_bin)
+            .args(["--iface", &iface, "--encoder-hz", "1000", "--watchdog-timeout-s", "1.0"])
+            .spawn()
+            .unwrap(),
     );
     std::thread::sleep(Duration::from_millis(500));
     // TCG stalls a 1 kHz loop for tens of milliseconds now and then (see the printed max
-    // jitter): this benchmark allows a second of silence before a watchdog fires.
+    // jitter): this benchmark allows a second of silence before a watchdog fires (the
+    // drives' too, above).
     let text = config(&iface)
         .replace("rate_hz = 500", "rate_hz = 1000")
         .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0")

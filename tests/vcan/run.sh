@@ -24,7 +24,7 @@ for l in sys.stdin:
     if m.get("reason") != "compiler-artifact" or not m.get("executable"):
         continue
     name, kind = m["target"]["name"], m["target"]["kind"]
-    if kind == ["test"] and name in ("vcan", "vcan_closed_loop"):
+    if kind == ["test"] and name in ("vcan", "vcan_closed_loop", "vcan_drive_faults"):
         print("test", m["executable"])
     elif kind == ["bin"] and name in ("ugv-gateway", "ugv-plant") and not m["profile"]["test"]:
         print(name, m["executable"])')

@@ -45,6 +45,18 @@ pub enum FaultKind {
     /// Messages on the link that did not decode.
     #[error("malformed messages on the link")]
     Malformed,
+    /// A drive's own watchdog expired: it got no setpoint within its timeout and went idle.
+    #[error("a drive's watchdog expired (no setpoint within its timeout)")]
+    WatchdogExpired,
+    /// A drive left closed-loop control while armed, or never entered it.
+    #[error("a drive is not in closed-loop control")]
+    AxisIdle,
+    /// A NaN, infinite or physically absurd value from the vehicle, rejected at the decoder.
+    #[error("a non-finite or implausible value from the vehicle")]
+    BadValue,
+    /// The vehicle's feedback comes slower than the gateway needs to control it.
+    #[error("the vehicle's feedback is too slow")]
+    FeedbackTooSlow,
 }
 
 /// A classified fault: fatal ones stop the vehicle and latch; transient ones may clear.
@@ -118,4 +130,26 @@ pub trait Backend: Send {
 
     /// Clears latched faults (the gateway's reset), asking the drives to clear theirs.
     fn reset(&mut self);
+
+    /// An operator e-stop: zero command and, where the drives have one, their own latched
+    /// emergency stop (cleared by [`Backend::reset`]). By default, a disarm.
+    fn estop(&mut self) {
+        self.disarm();
+    }
+
+    /// What the link has counted so far.
+    fn counters(&self) -> LinkCounters {
+        LinkCounters::default()
+    }
+}
+
+/// Counts a back end keeps of its link, for `/metrics`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LinkCounters {
+    /// Frames or messages that were malformed or not ours (our own echoes excluded).
+    pub malformed: u64,
+    /// Values rejected at the decoder as non-finite or implausible.
+    pub bad_values: u64,
+    /// Commands dropped because the link's send queue was full.
+    pub dropped_commands: u64,
 }

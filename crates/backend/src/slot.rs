@@ -6,13 +6,17 @@ use std::sync::atomic::{AtomicU8, Ordering};
 
 use crate::{Fault, FaultKind};
 
-const KINDS: [FaultKind; 6] = [
+const KINDS: [FaultKind; 10] = [
     FaultKind::StateTimeout,
     FaultKind::LinkLost,
     FaultKind::DriveError,
     FaultKind::BusError,
     FaultKind::ArmRefused,
     FaultKind::Malformed,
+    FaultKind::WatchdogExpired,
+    FaultKind::AxisIdle,
+    FaultKind::BadValue,
+    FaultKind::FeedbackTooSlow,
 ];
 const FATAL: u8 = 0x80;
 

@@ -5,6 +5,7 @@
 //!
 //! Entry points: [`plan()`] for a [`TrajectoryRequest`], [`Teleop`] for a setpoint stream.
 
+pub mod envelope;
 pub mod error;
 pub mod inputs;
 pub mod path;
@@ -13,6 +14,7 @@ pub mod request;
 pub mod spline;
 pub mod teleop;
 
+pub use envelope::Envelope;
 pub use error::{ErrorKind, PlanError};
 pub use plan::{Plan, plan};
 pub use request::{Bounds, Limits, TrajectoryRequest, Waypoint, WaypointPath};

@@ -70,7 +70,7 @@ impl ReferenceInputs for Plan {
     }
 }
 
-/// Plans `request`; `current` is the rover's state where known (its pose is needed by
+/// Plans `request` inside the vehicle's envelope; `current` is the rover's state where known (its pose is needed by
 /// `start_from_current_pose` and by primitives without a start; a waypoint path that starts
 /// from the rover also starts at its forward speed, so it takes over a moving rover
 /// smoothly).
@@ -80,12 +80,19 @@ pub fn plan(
     bounds: &Bounds,
 ) -> Result<Plan, PlanError> {
     let pose = current.map(|s| Pose { x: s.x, y: s.y, theta: s.theta });
-    match request {
+    if let TrajectoryRequest::Waypoints(WaypointPath { limits, .. })
+    | TrajectoryRequest::TimedPoses(TimedPoses { limits, .. }) = request
+    {
+        bounds.envelope.check_limits(limits)?;
+    }
+    let plan = match request {
         TrajectoryRequest::Waypoints(w) => waypoints(w, current, bounds).map(Plan::Path),
         TrajectoryRequest::TimedPoses(p) => timed_poses(p, bounds).map(Plan::Path),
         TrajectoryRequest::Primitive(p) => primitive(p, pose, bounds).map(Plan::Inputs),
         TrajectoryRequest::Unicycle(u) => unicycle(u, pose, bounds).map(Plan::Inputs),
-    }
+    }?;
+    bounds.envelope.check_plan(request, &plan)?;
+    Ok(plan)
 }
 
 fn limits(l: &Limits) -> Result<PathLimits, PlanError> {

@@ -220,10 +220,17 @@ pub struct Bounds {
     pub max_length_m: f64,
     /// Longest duration, s.
     pub max_duration_s: f64,
+    /// What the vehicle can do: every request's limits and reference stay inside.
+    pub envelope: crate::envelope::Envelope,
 }
 
 impl Default for Bounds {
     fn default() -> Self {
-        Bounds { max_points: 10_000, max_length_m: 10_000.0, max_duration_s: 3_600.0 }
+        Bounds {
+            max_points: 10_000,
+            max_length_m: 10_000.0,
+            max_duration_s: 3_600.0,
+            envelope: crate::envelope::Envelope::default(),
+        }
     }
 }

@@ -10,7 +10,7 @@ use proptest::prelude::*;
 use ugv_control::State;
 use ugv_planner::path::{Ending, LIMIT_MARGIN};
 use ugv_planner::request::Limits;
-use ugv_planner::{Bounds, Plan, TrajectoryRequest, plan};
+use ugv_planner::{Bounds, Envelope, Plan, TrajectoryRequest, plan};
 
 fn shapes() -> [(&'static str, Vec<ugv_planner::Waypoint>); 3] {
     [("square", square()), ("slalom", slalom()), ("figure eight", figure_eight())]
@@ -240,7 +240,9 @@ proptest! {
         };
         let mut req = path(pts.iter().map(|&(x, y)| wp(x, y)).collect());
         req.limits = limits;
-        match plan(&TrajectoryRequest::Waypoints(req), None, &Bounds::default()) {
+        // An envelope wide enough for every limit drawn: this is about the planner.
+        let wide = Envelope { max_speed_mps: 5.0, max_yaw_rate_radps: 5.0, max_accel_mps2: 5.0 };
+        match plan(&TrajectoryRequest::Waypoints(req), None, &Bounds { envelope: wide, ..Bounds::default() }) {
             Ok(p) => {
                 let worst = worst_ratios(&p, &limits, p.duration() / 4000.0);
                 prop_assert!(worst.iter().all(|&r| r <= 1.0), "limits exceeded: {:?}", worst);

@@ -119,7 +119,8 @@ fn waypoint_errors_name_the_field_and_index() {
 
 #[test]
 fn bounds_cap_points_and_length() {
-    let small = Bounds { max_points: 3, max_length_m: 10.0, max_duration_s: 100.0 };
+    let small =
+        Bounds { max_points: 3, max_length_m: 10.0, max_duration_s: 100.0, ..Bounds::default() };
     let many = path((0..4).map(|k| wp(k as f64, 0.0)).collect());
     let err = plan(&TrajectoryRequest::Waypoints(many), None, &small).unwrap_err();
     assert_eq!((err.kind, err.field.as_str()), (ErrorKind::TooLong, "points"));

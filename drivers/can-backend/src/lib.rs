@@ -2,17 +2,22 @@
 //! wheel) speaking a [`DriveProtocol`] (ODrive CAN Simple today).
 //!
 //! A receive task on the Tokio runtime it is given (the gateway gives it one of its own; the
-//! `socketcan` crate's async socket) decodes feedback, stamped with the kernel's receive
-//! time (SO_TIMESTAMPNS): encoder velocities become (v, ω) and a pose integrated along exact
-//! arcs, published to a lock-free latest-value slot; heartbeats and their error bits and
-//! error frames (bus-off is fatal, the rest transient) become classified faults, and a fatal
-//! fault sends zero torque and Estop at once. The control thread's `command` first reads a
-//! socket that passes only Estops for our two drives — an Estop from anyone on the bus is
-//! fatal before the next torque frame, however late the receive task runs — then writes the
-//! two torque frames straight to a non-blocking socket: when the kernel queue is full
-//! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
-//! backlog.
+//! `socketcan` crate's async socket) feeds every frame, stamped with the kernel's receive
+//! time (SO_TIMESTAMPNS), to the sans-IO [`monitor`]: states go to a lock-free latest-value
+//! slot, faults to the fault slot (a fatal one sends zero torque and Estop at once). The
+//! control thread's `command` first reads a socket that passes only Estops for our two
+//! drives — an Estop from anyone on the bus is fatal before the next torque frame, however
+//! late the receive task runs — then writes the two torque frames straight to a
+//! non-blocking socket (zero until both axes are confirmed in closed loop): when the kernel
+//! queue is full (`ENOBUFS`) the command is dropped and the next tick's newest one goes
+//! instead — never a backlog.
+//!
+//! The drives' watchdogs (`axis.config.enable_watchdog`, `watchdog_timeout` on ODrive) are
+//! fed only by this setpoint path: one torque frame per axis per control tick, armed or
+//! not, and nothing else we send is periodic. If the gateway dies, the frames stop and the
+//! drives go idle on their own within their timeout.
 
+pub mod monitor;
 pub mod odometry;
 
 use std::sync::Arc;
@@ -20,15 +25,16 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
 use socketcan::tokio::CanSocket as AsyncCanSocket;
-use socketcan::{
-    CanError, CanErrorFrame, CanFilter, CanFrame, CanSocket, Frame, Socket, SocketOptions,
-};
+use socketcan::{CanFilter, CanFrame, CanSocket, Frame, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
-use ugv_backend::{Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, StateSample};
-use ugv_control::{State, WheelTorques};
+use ugv_backend::{
+    Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, LinkCounters, StateSample,
+};
+use ugv_control::WheelTorques;
+use ugv_odrive_can::DriveProtocol;
 use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
-use ugv_odrive_can::{AxisFeedback, DriveProtocol};
 
+use crate::monitor::Monitor;
 pub use odometry::Geometry;
 
 /// The receive socket's buffer: about 4 s of a saturated 1 Mbit/s bus.
@@ -49,18 +55,40 @@ pub struct CanSettings {
     pub feedback_timeout_s: f64,
 }
 
-/// Counters and switches shared with the receive thread.
+/// Counters and switches shared with the receive task.
 #[derive(Debug, Default)]
 struct Shared {
     fault: FaultSlot,
+    /// Why arming would be refused now (empty: ready).
+    not_ready: FaultSlot,
     stop: AtomicBool,
     armed: AtomicBool,
-    /// Frames that were not ours or were malformed.
-    junk_frames: AtomicU64,
+    /// Resets so far (the receive task opens its post-reset window on each).
+    resets: AtomicU64,
+    /// Armed and both axes confirmed in closed loop: torque may go out.
+    closed_loop: AtomicBool,
+    /// Frames that were malformed or not ours.
+    malformed: AtomicU64,
+    /// Encoder values rejected as non-finite or implausible.
+    bad_values: AtomicU64,
     /// Commands dropped because the kernel queue was full.
     dropped_commands: AtomicU64,
-    /// Drive errors are ignored until then, after a reset (read by the receive thread only).
-    clearing_until: std::sync::Mutex<Option<Instant>>,
+}
+
+impl Shared {
+    fn set_readiness(&self, not_ready: Option<Fault>) {
+        match not_ready {
+            Some(f) => {
+                self.not_ready.raise(f);
+            }
+            None => self.not_ready.clear(),
+        }
+    }
+
+    fn set_counters(&self, c: LinkCounters) {
+        self.malformed.store(c.malformed, Ordering::Relaxed);
+        self.bad_values.store(c.bad_values, Ordering::Relaxed);
+    }
 }
 
 /// The back end.
@@ -100,7 +128,12 @@ impl CanBackend {
         let (state_in, state_out) = triple_buffer(&None);
         let shared = Arc::new(Shared::default());
         let task = runtime.spawn(receive(rx, estop, settings.clone(), state_in, shared.clone()));
-        Ok(CanBackend { socket, estops, settings, state: state_out, shared, task })
+        let backend = CanBackend { socket, estops, settings, state: state_out, shared, task };
+        // Drives left in closed loop (by a gateway that died, or anyone) go idle.
+        for node in backend.settings.nodes {
+            backend.send(&ODrive.disable(node));
+        }
+        Ok(backend)
     }
 
     /// Latches an Estop that anyone put on the bus for one of our drives since the last call.
@@ -139,12 +172,6 @@ fn kernel_instant(received: std::io::Result<SystemTime>, now: Instant) -> Instan
         .unwrap_or(now)
 }
 
-/// Bus-off stops the vehicle; other error frames (lost arbitration, protocol and
-/// transceiver errors, controller warnings) are transient.
-fn bus_fault(frame: &CanErrorFrame) -> Fault {
-    Fault { kind: FaultKind::BusError, fatal: matches!(frame.into_error(), CanError::BusOff) }
-}
-
 async fn receive(
     rx: AsyncCanSocket,
     estop: CanSocket,
@@ -152,16 +179,15 @@ async fn receive(
     mut out: Input<Option<StateSample>>,
     shared: Arc<Shared>,
 ) {
-    let start = Instant::now();
     let timeout = Duration::from_secs_f64(s.feedback_timeout_s);
-    let mut heartbeat = [None::<Instant>; 2];
-    let mut motion = [None::<(Instant, f64)>; 2];
-    let mut state = State::default();
-    let mut last = None::<Instant>;
+    let mut monitor = Monitor::new(ODrive, s.nodes, s.geometry, timeout, Instant::now());
+    let (mut armed, mut resets) = (false, 0);
     // Once fatal, stay quiet: our own Estop frames come back to this socket and must not
     // trigger another round.
-    let fatal = |kind| {
-        if shared.fault.latch(kind) {
+    let raise = |f: Fault| {
+        if !f.fatal {
+            shared.fault.raise(f);
+        } else if shared.fault.latch(f.kind) {
             stop_all(&estop, s.nodes);
         }
     };
@@ -169,75 +195,39 @@ async fn receive(
         let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
         let frame = read.await.ok().and_then(Result::ok);
         let now = Instant::now();
+        // The control thread's arm, disarm and reset, in the order it made them.
+        let (now_armed, now_resets) =
+            (shared.armed.load(Ordering::Acquire), shared.resets.load(Ordering::Acquire));
+        if now_resets != resets {
+            resets = now_resets;
+            monitor.reset(now);
+        }
+        match (armed, now_armed) {
+            (false, true) => monitor.arm(now),
+            (true, false) => monitor.disarm(),
+            _ => {}
+        }
+        armed = now_armed;
         if let Some((frame, received)) = frame {
-            let stamp = kernel_instant(Ok(received), now);
-            let axis = |node: u8| s.nodes.iter().position(|&n| n == node);
-            if let CanFrame::Error(e) = &frame {
-                let f = bus_fault(e);
-                if f.fatal {
-                    fatal(f.kind);
-                } else {
-                    shared.fault.raise(f);
-                }
-            } else if let Ok(fb) = ODrive.decode(&frame) {
-                match fb {
-                    AxisFeedback::Status { node, error, .. } => {
-                        if let Some(i) = axis(node) {
-                            heartbeat[i] = Some(now);
-                            let clearing = shared
-                                .clearing_until
-                                .lock()
-                                .ok()
-                                .and_then(|c| *c)
-                                .is_some_and(|u| now < u);
-                            if error != 0 && !clearing {
-                                fatal(FaultKind::DriveError);
-                            }
-                        }
-                    }
-                    AxisFeedback::Motion { node, vel_rev_s, .. } => {
-                        if let Some(i) = axis(node) {
-                            motion[i] = Some((stamp, f64::from(vel_rev_s)));
-                            // Publish once per fresh pair: both wheels newer than the last
-                            // state, so (v, ω) never mixes a new wheel with an old one.
-                            let fresh = |m: Option<(Instant, f64)>| {
-                                m.is_some_and(|(t, _)| last.is_none_or(|l| t > l))
-                            };
-                            if let [Some((_, vr)), Some((_, vl))] = motion
-                                && fresh(motion[0])
-                                && fresh(motion[1])
-                            {
-                                let dt = last.map_or(0.0, |l: Instant| {
-                                    stamp.saturating_duration_since(l).as_secs_f64()
-                                });
-                                state = odometry::advance(&state, dt);
-                                (state.v, state.omega) = s.geometry.body_rates([vr, vl]);
-                                last = Some(stamp);
-                                out.write(Some(StateSample { stamp, state }));
-                            }
-                        }
-                    }
-                }
-            } else if let Ok((_, Command::Estop)) = decode_command(&frame) {
-                // The control thread's Estop socket acts on these (`take_estops`).
-            } else {
-                shared.junk_frames.fetch_add(1, Ordering::Relaxed);
+            let o = monitor.handle(now, kernel_instant(Ok(received), now), &frame);
+            if let Some(state) = o.state {
+                out.write(Some(state));
+            }
+            if let Some(f) = o.fault {
+                raise(f);
+            }
+            if let Some(node) = o.idle {
+                let _ = estop.write_frame(&ODrive.disable::<CanFrame>(node));
             }
         }
-        let stale = |t: Option<Instant>| {
-            t.map_or(now.duration_since(start) > timeout, |t| {
-                now.saturating_duration_since(t) > timeout
-            })
-        };
-        if heartbeat.iter().any(|&h| stale(h)) || motion.iter().any(|m| stale(m.map(|m| m.0))) {
-            if shared.armed.load(Ordering::Acquire) {
-                fatal(FaultKind::LinkLost);
-            } else {
-                shared.fault.raise(Fault { kind: FaultKind::LinkLost, fatal: false });
-            }
-        } else {
-            shared.fault.clear_transient();
+        match monitor.poll(now) {
+            Some(f) => raise(f),
+            None => shared.fault.clear_transient(),
         }
+        shared.closed_loop.store(monitor.driving(), Ordering::Release);
+        let ready = monitor.readiness(now).err().map(|kind| Fault { kind, fatal: false });
+        shared.set_readiness(ready);
+        shared.set_counters(monitor.counters());
     }
 }
 
@@ -255,8 +245,11 @@ impl Backend for CanBackend {
         self.take_estops();
         // A fatal fault (an Estop just read, or one the receive task saw) zeroes torque here
         // at once, before the control loop has even read it.
+        // No torque into an axis not confirmed in closed loop (just armed, or dropped out).
         let fatal = self.fault().is_some_and(|f| f.fatal);
-        let torques = if fatal { WheelTorques { right: 0.0, left: 0.0 } } else { torques };
+        let closed_loop = self.shared.closed_loop.load(Ordering::Acquire);
+        let torques =
+            if fatal || !closed_loop { WheelTorques { right: 0.0, left: 0.0 } } else { torques };
         let m = self.settings.geometry.motor_torques([torques.right, torques.left]);
         let max = self.settings.max_motor_torque_nm;
         for (node, t) in self.settings.nodes.into_iter().zip(m) {
@@ -268,13 +261,18 @@ impl Backend for CanBackend {
         if let Some(f) = self.fault().filter(|f| f.fatal) {
             return Err(f);
         }
+        if let Some(f) = self.shared.not_ready.get() {
+            return Err(f);
+        }
+        // Armed before the enable frames leave: the receive task then reads every heartbeat
+        // that answers them as armed.
+        self.shared.armed.store(true, Ordering::Release);
         for node in self.settings.nodes {
             self.send(&ODrive.clear_errors(node));
             for f in ODrive.enable::<CanFrame>(node) {
                 self.send(&f);
             }
         }
-        self.shared.armed.store(true, Ordering::Release);
         Ok(())
     }
 
@@ -295,11 +293,23 @@ impl Backend for CanBackend {
             self.send(&ODrive.clear_errors(node));
         }
         // Heartbeats still in flight may carry the old error: ignore drive errors briefly.
-        let until = Instant::now() + Duration::from_secs_f64(self.settings.feedback_timeout_s);
-        *self.shared.clearing_until.lock().unwrap_or_else(|e| e.into_inner()) = Some(until);
+        self.shared.resets.fetch_add(1, Ordering::AcqRel);
         // Our own Estops from the fault being cleared are still queued: they are not news.
         while self.estops.read_frame().is_ok() {}
         self.shared.fault.clear();
+    }
+
+    fn estop(&mut self) {
+        self.shared.armed.store(false, Ordering::Release);
+        stop_all(&self.socket, self.settings.nodes);
+    }
+
+    fn counters(&self) -> LinkCounters {
+        LinkCounters {
+            malformed: self.shared.malformed.load(Ordering::Relaxed),
+            bad_values: self.shared.bad_values.load(Ordering::Relaxed),
+            dropped_commands: self.shared.dropped_commands.load(Ordering::Relaxed),
+        }
     }
 }
 
@@ -309,9 +319,10 @@ impl Drop for CanBackend {
         self.shared.stop.store(true, Ordering::Release);
         self.task.abort();
         eprintln!(
-            "can backend on {}: {} frames not ours or malformed, {} commands dropped on a full queue",
+            "can backend on {}: {} frames not ours or malformed, {} bad values, {} commands dropped on a full queue",
             self.settings.iface,
-            self.shared.junk_frames.load(Ordering::Relaxed),
+            self.shared.malformed.load(Ordering::Relaxed),
+            self.shared.bad_values.load(Ordering::Relaxed),
             self.shared.dropped_commands.load(Ordering::Relaxed)
         );
     }

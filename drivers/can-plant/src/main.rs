@@ -1,12 +1,17 @@
 //! `ugv-plant`: a differential-drive rover behind two emulated ODrive axes on a CAN
-//! interface (vcan0 by default). It answers Set_Axis_State and Set_Controller_Mode,
-//! applies Set_Input_Torque only while an axis is in closed-loop control, obeys Estop
-//! (the axis goes idle with an error until Clear_Errors), sends Heartbeats (default 10 Hz)
-//! and Get_Encoder_Estimates (default 1 kHz), and integrates eq. (1) in real time with the
+//! interface (vcan0 by default). Each axis ([`axis`]) answers Set_Axis_State and
+//! Set_Controller_Mode, applies Set_Input_Torque only in closed-loop control, obeys Estop
+//! (idle with an error until Clear_Errors) and runs the firmware's watchdog (on by default,
+//! fed by every frame addressed to it). The plant sends Heartbeats (default 10 Hz) and
+//! Get_Encoder_Estimates (default 1 kHz), and integrates eq. (1) in real time with the
 //! core's plant model and a configurable true τd (with an optional step). With both axes
-//! enabled the paper's τd acts; otherwise the rover brakes to rest. Its ground-truth pose
-//! goes out on the debug ids 0x7F0 (x, y as f32 m) and 0x7F1 (θ f32 rad, v f32 m/s), both in
-//! `drivers/odrive-can/odrive.dbc`. Bad frames are counted and reported, never fatal.
+//! enabled the paper's τd acts; otherwise the rover brakes to rest. A wheel can be blocked
+//! from a given time (`--stall-wheel`). Its ground truth goes out on the debug ids 0x7F0
+//! (x, y as f32 m), 0x7F1 (θ f32 rad, v f32 m/s) and 0x7F2 (applied motor torque right,
+//! left, f32 N·m), all in `drivers/odrive-can/odrive.dbc`. Bad frames are counted and
+//! reported, never fatal.
+
+mod axis;
 
 use std::time::{Duration, Instant};
 
@@ -18,14 +23,16 @@ use ugv_can_backend::Geometry;
 use ugv_control::integrate::rk4_step;
 use ugv_control::plant::HeldInputs;
 use ugv_control::{Disturbance, State, Vehicle};
-use ugv_odrive_can::odrive::{Command, ODrive, axis_state, decode_command};
+use ugv_odrive_can::odrive::{ODrive, decode_command, split};
+
+use crate::axis::Axis;
 
 /// Debug id of (x, y), f32 little-endian.
 pub const TRUTH_XY_ID: u16 = 0x7F0;
 /// Debug id of (θ, v), f32 little-endian.
 pub const TRUTH_THETA_V_ID: u16 = 0x7F1;
-/// The axis error an Estop leaves (ODrive's ESTOP_REQUESTED bit).
-pub const ESTOP_ERROR: u32 = 0x0000_4000;
+/// Debug id of the applied motor torques (right, left), f32 little-endian.
+pub const TRUTH_TORQUE_ID: u16 = 0x7F2;
 
 #[derive(Parser)]
 #[command(about = "Two emulated ODrive axes on a CAN interface driving a simulated rover")]
@@ -54,21 +61,32 @@ struct Args {
     /// Ground-truth rate on the debug ids, Hz (0: off).
     #[arg(long, default_value_t = 100.0)]
     truth_hz: f64,
+    /// The axis watchdog's timeout (`axis.config.watchdog_timeout`), s.
+    #[arg(long, default_value_t = 0.1)]
+    watchdog_timeout_s: f64,
+    /// Runs the axes with `axis.config.enable_watchdog = false`.
+    #[arg(long)]
+    no_watchdog: bool,
+    /// Blocks a wheel from a time on, as WHEEL:T (WHEEL `right` or `left`, T in s).
+    #[arg(long)]
+    stall_wheel: Option<String>,
+}
+
+/// `right:T` or `left:T` as (wheel index, time).
+fn stall(s: &str) -> anyhow::Result<(usize, f64)> {
+    let (wheel, t) = s.split_once(':').context("--stall-wheel: expected WHEEL:T")?;
+    let index = match wheel {
+        "right" => 0,
+        "left" => 1,
+        other => anyhow::bail!("--stall-wheel: wheel {other:?} is not right or left"),
+    };
+    Ok((index, t.parse().context("--stall-wheel time")?))
 }
 
 fn pair<T: std::str::FromStr>(s: &str) -> Result<(T, T), String> {
     let (a, b) = s.split_once(',').ok_or_else(|| format!("{s:?}: expected A,B"))?;
     let p = |v: &str| v.trim().parse::<T>().map_err(|_| format!("{v:?} is not a number"));
     Ok((p(a)?, p(b)?))
-}
-
-#[derive(Debug, Clone, Copy, Default)]
-struct Axis {
-    closed_loop: bool,
-    torque_mode: bool,
-    torque: f64,
-    error: u32,
-    pos_rev: f64,
 }
 
 fn f32_pair(id: u16, a: f64, b: f64) -> CanFrame {
@@ -99,10 +117,12 @@ fn main() -> anyhow::Result<()> {
         gear_ratio: a.gear_ratio,
         direction: [1.0, 1.0],
     };
+    let stalled = a.stall_wheel.as_deref().map(stall).transpose()?;
     let socket = CanSocket::open(&a.iface).with_context(|| format!("opening {}", a.iface))?;
     socket.set_nonblocking(true)?;
     let nodes = [a.nodes.0, a.nodes.1];
-    let mut axes = [Axis::default(); 2];
+    let watchdog = (!a.no_watchdog).then_some(a.watchdog_timeout_s);
+    let mut axes = [Axis::new(watchdog); 2];
     let mut y = State::default().to_array();
     let dt = 1.0 / a.encoder_hz;
     let start = Instant::now();
@@ -111,38 +131,22 @@ fn main() -> anyhow::Result<()> {
     let (mut bad, mut t) = (0u64, 0.0);
     eprintln!("ugv-plant on {}: right node {}, left node {}", a.iface, nodes[0], nodes[1]);
     loop {
+        let clock = start.elapsed().as_secs_f64();
         while let Ok(f) = socket.read_frame() {
-            match decode_command(&f) {
-                Ok((node, cmd)) => {
-                    let Some(i) = nodes.iter().position(|&n| n == node) else { continue };
-                    let axis = &mut axes[i];
-                    match cmd {
-                        Command::SetAxisState(s) => {
-                            axis.closed_loop =
-                                s == axis_state::CLOSED_LOOP_CONTROL && axis.error == 0
-                        }
-                        Command::SetControllerMode { control, .. } => {
-                            axis.torque_mode = control == 1
-                        }
-                        Command::SetInputTorque(tq) => axis.torque = f64::from(tq),
-                        Command::Estop => {
-                            axis.closed_loop = false;
-                            axis.error |= ESTOP_ERROR;
-                        }
-                        Command::ClearErrors => axis.error = 0,
-                    }
-                }
-                Err(_) => bad += 1,
+            // Every standard frame for one of our nodes feeds that axis's watchdog.
+            let embedded_can::Id::Standard(id) = embedded_can::Frame::id(&f) else { continue };
+            let Some(i) = nodes.iter().position(|&n| n == split(id).0) else { continue };
+            let command = decode_command(&f).map(|(_, c)| c);
+            if command.is_err() {
+                bad += 1;
             }
+            axes[i].receive(clock, command.ok());
         }
-        let driving = axes.iter().all(|x| x.closed_loop && x.torque_mode);
-        let wheel = |i: usize| {
-            if axes[i].closed_loop && axes[i].torque_mode {
-                axes[i].torque * a.gear_ratio
-            } else {
-                0.0
-            }
-        };
+        for axis in &mut axes {
+            axis.poll(clock);
+        }
+        let driving = axes.iter().all(Axis::driving);
+        let wheel = |i: usize| axes[i].applied_torque_nm() * a.gear_ratio;
         // Advance by the wall time since the last step (in substeps of at most one period),
         // so that physics keeps real time even when this loop cannot keep its rate.
         let now = Instant::now();
@@ -165,6 +169,11 @@ fn main() -> anyhow::Result<()> {
                 y = State { v: s.v * decay, omega: s.omega * decay, ..moved }.to_array();
             }
             t += h;
+            if let Some((i, from)) = stalled
+                && t >= from
+            {
+                y = blocked(State::from_array(y), i, geometry.half_wheelbase_m).to_array();
+            }
         }
         let s = State::from_array(y);
         // Wheel rates → motor velocity and position, per axis (right, left).
@@ -184,15 +193,10 @@ fn main() -> anyhow::Result<()> {
         let now = Instant::now();
         if now >= next_heartbeat {
             for (i, &node) in nodes.iter().enumerate() {
-                let state = if axes[i].closed_loop {
-                    axis_state::CLOSED_LOOP_CONTROL
-                } else {
-                    axis_state::IDLE
-                };
                 let _ = socket.write_frame(&ODrive::heartbeat::<CanFrame>(
                     node,
-                    axes[i].error,
-                    state as u8,
+                    axes[i].error(),
+                    axes[i].state() as u8,
                 ));
             }
             next_heartbeat += Duration::from_secs_f64(1.0 / a.heartbeat_hz);
@@ -200,6 +204,8 @@ fn main() -> anyhow::Result<()> {
         if a.truth_hz > 0.0 && now >= next_truth {
             let _ = socket.write_frame(&f32_pair(TRUTH_XY_ID, s.x, s.y));
             let _ = socket.write_frame(&f32_pair(TRUTH_THETA_V_ID, s.theta, s.v));
+            let (r, l) = (axes[0].applied_torque_nm(), axes[1].applied_torque_nm());
+            let _ = socket.write_frame(&f32_pair(TRUTH_TORQUE_ID, r, l));
             next_truth += Duration::from_secs_f64(1.0 / a.truth_hz);
         }
         if bad > 0 && bad % 1000 == 0 {
@@ -214,4 +220,13 @@ fn main() -> anyhow::Result<()> {
             next = now;
         }
     }
+}
+
+/// The state with wheel `i` (0 right, 1 left) held still: the rover pivots about it at the
+/// other wheel's speed (wheel rates v ± ωR).
+fn blocked(s: State, i: usize, half_wheelbase_m: f64) -> State {
+    let other =
+        if i == 0 { s.v - s.omega * half_wheelbase_m } else { s.v + s.omega * half_wheelbase_m };
+    let omega = (if i == 0 { -other } else { other }) / (2.0 * half_wheelbase_m);
+    State { v: 0.5 * other, omega, ..s }
 }

@@ -52,6 +52,9 @@ pub struct RoverHandle {
     pub stop: AtomicBool,
     /// Stops all sending (the link looks dead) while the vehicle keeps moving.
     pub silent: AtomicBool,
+    /// An autopilot that stopped obeying: setpoints still arrive and keep it from timing
+    /// out, but it keeps acting on the last one it took.
+    pub disobedient: AtomicBool,
     /// Setpoints received.
     pub setpoints: AtomicU64,
     /// Setpoints received that asked for motion (any non-zero torque or velocity).
@@ -113,7 +116,10 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                         if moving {
                             handle.moving_setpoints.fetch_add(1, Ordering::Relaxed);
                         }
-                        (wanted, last_setpoint) = (Some(r), Some(Instant::now()));
+                        if !handle.disobedient.load(Ordering::Acquire) {
+                            wanted = Some(r);
+                        }
+                        last_setpoint = Some(Instant::now());
                     } else if let MavMessage::COMMAND_LONG(c) = &msg
                         && c.command == MavCmd::MAV_CMD_DO_SET_MODE
                     {

@@ -45,6 +45,18 @@ pub mod axis_state {
     pub const CLOSED_LOOP_CONTROL: u32 = 8;
 }
 
+/// Axis error bits (firmware 0.5.x, `AXIS_ERROR_*`).
+pub mod error {
+    /// The watchdog was not fed within `axis.config.watchdog_timeout`.
+    pub const WATCHDOG_TIMER_EXPIRED: u32 = 0x0000_0800;
+    /// An Estop was received; latched until Clear_Errors.
+    pub const ESTOP_REQUESTED: u32 = 0x0000_4000;
+}
+
+/// The fastest motor speed an encoder estimate may report, rev/s (60 000 rpm): anything
+/// beyond is a corrupt value, not motion.
+pub const MAX_PLAUSIBLE_VEL_REV_S: f32 = 1000.0;
+
 /// Control mode "torque control".
 pub const CONTROL_MODE_TORQUE: u32 = 1;
 /// Input mode "passthrough".
@@ -198,15 +210,21 @@ impl DriveProtocol for ODrive {
         match c {
             cmd::HEARTBEAT => {
                 need(8)?;
+                let error = u32_at(d, 0);
                 Ok(AxisFeedback::Status {
                     node,
-                    error: u32_at(d, 0),
+                    error,
                     enabled: u32::from(d[4]) == axis_state::CLOSED_LOOP_CONTROL,
+                    watchdog_expired: error & error::WATCHDOG_TIMER_EXPIRED != 0,
                 })
             }
             cmd::GET_ENCODER_ESTIMATES => {
                 need(8)?;
-                Ok(AxisFeedback::Motion { node, pos_rev: f32_at(d, 0), vel_rev_s: f32_at(d, 4) })
+                let (pos_rev, vel_rev_s) = (f32_at(d, 0), f32_at(d, 4));
+                if !(pos_rev.is_finite() && vel_rev_s.abs() <= MAX_PLAUSIBLE_VEL_REV_S) {
+                    return Err(DecodeError::BadValue { node, cmd: c });
+                }
+                Ok(AxisFeedback::Motion { node, pos_rev, vel_rev_s })
             }
             cmd::ESTOP
             | cmd::SET_AXIS_STATE

@@ -13,6 +13,8 @@ pub enum AxisFeedback {
         error: u32,
         /// The axis is enabled (closed-loop control).
         enabled: bool,
+        /// Among the errors, the drive's own command watchdog expired.
+        watchdog_expired: bool,
     },
     /// Position and velocity of the motor.
     Motion {
@@ -50,6 +52,14 @@ pub enum DecodeError {
         expected: usize,
         /// Bytes received.
         got: usize,
+    },
+    /// A value that no drive can report: NaN, infinite or physically absurd.
+    #[error("command 0x{cmd:02x} from node {node}: a non-finite or implausible value")]
+    BadValue {
+        /// Node id.
+        node: u8,
+        /// Command id.
+        cmd: u8,
     },
     /// A command we send, not feedback (our own frames echoed on the bus).
     #[error("command 0x{cmd:02x} to node {node} is not feedback")]

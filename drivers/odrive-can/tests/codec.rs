@@ -42,11 +42,15 @@ fn feedback_decodes_and_bad_frames_are_classified() {
     let p = ODrive;
     assert_eq!(
         p.decode(&data(0x021, &[0, 0, 0, 0, 8, 0, 0, 0])),
-        Ok(AxisFeedback::Status { node: 1, error: 0, enabled: true })
+        Ok(AxisFeedback::Status { node: 1, error: 0, enabled: true, watchdog_expired: false })
     );
     assert_eq!(
         p.decode(&data(0x001, &[0x40, 0, 0, 0, 1, 0, 0, 0])),
-        Ok(AxisFeedback::Status { node: 0, error: 0x40, enabled: false })
+        Ok(AxisFeedback::Status { node: 0, error: 0x40, enabled: false, watchdog_expired: false })
+    );
+    assert_eq!(
+        p.decode(&data(0x001, &[0x00, 0x08, 0, 0, 1, 0, 0, 0])),
+        Ok(AxisFeedback::Status { node: 0, error: 0x800, enabled: false, watchdog_expired: true })
     );
     assert_eq!(
         p.decode(&data(0x009, &[0x00, 0x00, 0xC0, 0x3F, 0x00, 0x00, 0x80, 0xBE])),
@@ -64,6 +68,13 @@ fn feedback_decodes_and_bad_frames_are_classified() {
         p.decode(&data(0x02E, &[0, 0, 0, 0])),
         Err(DecodeError::NotFeedback { node: 1, cmd: 0x0E })
     );
+    // NaN, infinite or absurd encoder values never reach odometry.
+    for (pos, vel) in [(0.0, f32::NAN), (f32::INFINITY, 1.0), (0.0, -1e4), (f32::NAN, 0.0)] {
+        let f = ODrive::encoder_estimates::<CanFrame>(1, pos, vel);
+        assert_eq!(p.decode(&f), Err(DecodeError::BadValue { node: 1, cmd: 0x09 }), "{pos} {vel}");
+    }
+    let fastest = ODrive::encoder_estimates::<CanFrame>(1, 0.0, -1000.0);
+    assert!(matches!(p.decode(&fastest), Ok(AxisFeedback::Motion { .. })));
     let ext = CanFrame::new(ExtendedId::new(0x021).unwrap(), &[0; 8]).unwrap();
     assert_eq!(p.decode(&ext), Err(DecodeError::NotStandardData));
     let rtr = CanFrame::new_remote(StandardId::new(0x009).unwrap(), 8).unwrap();

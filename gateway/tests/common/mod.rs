@@ -82,12 +82,29 @@ impl Gateway {
 
     /// A gateway on the config `text` (written to a temp dir of its own).
     pub fn start_with_text(name: &str, text: &str) -> Gateway {
+        Gateway::start_with(name, text, &[], &[])
+    }
+
+    /// A gateway on the config `text` with `extra` arguments and `envs`. With
+    /// `WATCHDOG_USEC` among them it is started the way systemd starts it, with
+    /// `WATCHDOG_PID` set to its own pid.
+    pub fn start_with(name: &str, text: &str, extra: &[&str], envs: &[(&str, &str)]) -> Gateway {
         let dir = temp_dir(name);
         let config = dir.join("gateway.toml");
         std::fs::write(&config, text).expect("write config");
-        let mut child = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+        let gateway = env!("CARGO_BIN_EXE_ugv-gateway");
+        let mut command = if envs.iter().any(|(k, _)| *k == "WATCHDOG_USEC") {
+            let mut sh = Command::new("sh");
+            sh.args(["-c", "WATCHDOG_PID=$$ exec \"$0\" \"$@\"", gateway]);
+            sh
+        } else {
+            Command::new(gateway)
+        };
+        let mut child = command
             .arg("--config")
             .arg(config)
+            .args(extra)
+            .envs(envs.iter().copied())
             .env_remove("UGV_API_TOKEN")
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -116,6 +133,11 @@ impl Gateway {
         self.child.id()
     }
 
+    /// The log lines, collected as they come (they outlive the gateway).
+    pub fn log_handle(&self) -> std::sync::Arc<std::sync::Mutex<Vec<String>>> {
+        self.log.clone()
+    }
+
     /// Whether any log line so far contains `text`.
     pub fn logged(&self, text: &str) -> bool {
         self.log.lock().unwrap_or_else(|e| e.into_inner()).iter().any(|l| l.contains(text))
@@ -123,6 +145,24 @@ impl Gateway {
 
     pub fn url(&self, path: &str) -> String {
         format!("{}{path}", self.base)
+    }
+
+    /// SIGKILL: the gateway dies at once, nothing of it runs any more.
+    pub fn kill(&mut self) {
+        self.child.kill().expect("SIGKILL");
+        let _ = self.child.wait();
+    }
+
+    /// The exit status once the gateway exits on its own, within `timeout`.
+    pub fn exit_status(mut self, timeout: Duration) -> std::process::ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("wait") {
+                return status;
+            }
+            assert!(Instant::now() < deadline, "the gateway did not exit within {timeout:?}");
+            std::thread::sleep(Duration::from_millis(50));
+        }
     }
 
     /// SIGTERM, and the exit status.
@@ -143,6 +183,10 @@ impl Drop for Gateway {
     fn drop(&mut self) {
         let _ = self.child.kill();
         let _ = self.child.wait();
+        if std::thread::panicking() {
+            let log = self.log.lock().unwrap_or_else(|e| e.into_inner());
+            eprintln!("--- the gateway's log ---\n{}\n---", log.join("\n"));
+        }
     }
 }
 

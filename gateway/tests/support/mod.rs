@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 use ugv_control::{ControlLaw, Disturbance, Gains, Law, State, Vehicle};
 use ugv_embedded_sim::{EmbeddedSim, SimHandle, SimSettings};
+use ugv_gateway::envelope::WatchLimits;
 use ugv_gateway::handoff::{Request, Shared, Telemetry};
 use ugv_gateway::runtime::{ControlLoop, Settings};
 use ugv_gateway::supervisor::Mode;
@@ -24,6 +25,16 @@ pub fn settings() -> Settings {
         max_torque_slew_nm_per_s: 5000.0,
         state_timeout_s: TIMEOUT_S,
         teleop: TeleopLimits::default(),
+        watch: WatchLimits {
+            max_speed_mps: 2.0,
+            max_yaw_rate_radps: 3.0,
+            envelope_grace_s: 0.25,
+            max_position_error_m: 1.0,
+            max_heading_error_rad: 1.0,
+            tracking_grace_s: 1.0,
+        },
+        max_start_offset_m: 0.5,
+        inject: None,
     }
 }
 

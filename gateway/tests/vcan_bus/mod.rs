@@ -1,0 +1,81 @@
+//! What the vcan tests share: the shipped vcan config adapted to the test bus, candump
+//! capture and parsing, and helper processes that die with the test.
+#![allow(dead_code)] // each test file uses a subset
+
+use std::io::{BufRead, BufReader};
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+
+use std::time::Duration;
+
+use crate::common::*;
+
+/// `configs/vcan.toml` on `iface`, HTTP on port 0, no Zenoh, TCG-tolerant timeouts.
+pub fn config(iface: &str) -> String {
+    let text = std::fs::read_to_string(workspace().join("configs/vcan.toml")).unwrap();
+    text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
+        .replace("iface = \"vcan0\"", &format!("iface = \"{iface}\""))
+        .replace("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")
+        // Under QEMU/TCG everything runs several times slower: a looser state watchdog.
+        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5")
+}
+
+/// candump -L lines: (time s, id, data bytes).
+pub fn parse(line: &str) -> Option<(f64, u16, Vec<u8>)> {
+    let mut parts = line.split_whitespace();
+    let t: f64 = parts.next()?.trim_matches(|c| c == '(' || c == ')').parse().ok()?;
+    let (id, hex) = parts.nth(1)?.split_once('#')?;
+    let bytes = (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16))
+        .collect::<Result<_, _>>()
+        .ok()?;
+    Some((t, u16::from_str_radix(id, 16).ok()?, bytes))
+}
+
+/// The f32 torque of a Set_Input_Torque payload.
+pub fn torque(bytes: &[u8]) -> f32 {
+    f32::from_le_bytes([bytes[0], bytes[1], bytes[2], bytes[3]])
+}
+
+/// Kills a helper process however the test ends, so a failure does not leave it on the bus.
+pub struct Reaper(pub std::process::Child);
+
+impl Drop for Reaper {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// candump -L on `iface`, its lines collected as they come.
+pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
+    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
+    let mut dump =
+        Command::new("candump").args(["-L", iface]).stdout(Stdio::piped()).spawn().unwrap();
+    let (out, lines) = (dump.stdout.take().unwrap(), capture.clone());
+    std::thread::spawn(move || {
+        for l in BufReader::new(out).lines().map_while(Result::ok) {
+            lines.lock().unwrap().push(l);
+        }
+    });
+    (dump, capture)
+}
+
+/// Reset from a latched fault, start a straight line and arm; returns once moving.
+pub async fn rearm(gw: &Gateway) {
+    assert_eq!(post(gw, "/v1/reset").await.1["mode"], "disarmed");
+    post_json(
+        gw,
+        "/v1/trajectories",
+        r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#,
+    )
+    .await;
+    let (status, body) = post(gw, "/v1/arm").await;
+    assert_eq!(
+        (status, body["mode"].as_str()),
+        (200, Some("tracking")),
+        "re-arm after reset: {body}"
+    );
+    wait_for(gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
+}
