@@ -313,7 +313,10 @@ impl ControlLoop {
                 let result = self.supervisor.arm();
                 if let Ok(t) = result {
                     self.publish(Some(t));
+                    // A new run: nothing learnt, exceeded or pending carries over.
                     self.reset_estimates();
+                    self.watch.clear();
+                    self.stopping_for = None;
                     if let Err(f) = self.backend.arm() {
                         if f.fatal {
                             self.fault(Reason::Backend, Some(f.kind));

@@ -93,3 +93,26 @@ async fn a_panicking_control_thread_stops_the_rover_and_exits_non_zero() {
     assert!(logged("the control thread panicked"), "{:?}", log.lock().unwrap());
     assert!(logged("zero_torque_sent=true"), "{:?}", log.lock().unwrap());
 }
+
+/// The shipped unit file is what this test exercised: `Type=notify` with a watchdog, and
+/// `systemd-analyze verify` accepts it (with `ExecStart` on this build's binary).
+#[test]
+fn the_shipped_systemd_unit_is_valid_and_uses_the_notify_watchdog() {
+    let unit = std::fs::read_to_string(workspace().join("configs/ugv-gateway.service")).unwrap();
+    for line in ["Type=notify", "WatchdogSec=", "Restart=on-failure"] {
+        assert!(unit.lines().any(|l| l.starts_with(line)), "{line} missing");
+    }
+    // systemd-analyze wants a plain path (no spaces or braces, which temp_dir has).
+    let dir = std::env::temp_dir().join(format!("ugv-unit-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("ugv-gateway.service");
+    let here = unit.replace("/usr/local/bin/ugv-gateway", env!("CARGO_BIN_EXE_ugv-gateway"));
+    std::fs::write(&path, here).unwrap();
+    let out = std::process::Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(&path)
+        .output()
+        .expect("systemd-analyze (Debian's systemd package)");
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success() && said.trim().is_empty(), "systemd-analyze: {said}");
+}

@@ -71,17 +71,22 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }
 
-/// The `velocity-px4` profile: the gateway runs only the kinematic loop and streams
-/// (vd, ωd); the rover's own PI loop turns them into torque. The gateway commands no torque
-/// and estimates nothing, and the spiral is still tracked.
-#[tokio::test(flavor = "multi_thread")]
-async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
+/// A sim rover and a gateway driving it with the `velocity-px4` profile.
+fn velocity_px4_gateway(name: &str) -> (std::sync::Arc<rover::RoverHandle>, Gateway) {
     let port = free_udp_port();
     let (rover, _thread) = sim_rover(port);
     let config = mavlink_config(port, free_udp_port())
         .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
     assert!(config.contains("velocity-px4"));
-    let gw = Gateway::start_with_text("mavlink-velocity", &config);
+    (rover, Gateway::start_with_text(name, &config))
+}
+
+/// The `velocity-px4` profile: the gateway runs only the kinematic loop and streams
+/// (vd, ωd); the rover's own PI loop turns them into torque. The gateway commands no torque
+/// and estimates nothing, and the spiral is still tracked.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
+    let (rover, gw) = velocity_px4_gateway("mavlink-velocity");
     let s = track_spiral(&gw, Duration::from_secs(5), 15.0).await;
     let (xe, ye) = (f(&s, "xe_m"), f(&s, "ye_m"));
     println!("velocity-px4 spiral after 15 s: xe {:.2} mm, ye {:.2} mm", xe * 1e3, ye * 1e3);
@@ -97,11 +102,7 @@ async fn the_velocity_profile_tracks_with_the_kinematic_loop_alone() {
 /// latched `tracking_error` fault — not `finished` metres away.
 #[tokio::test(flavor = "multi_thread")]
 async fn an_autopilot_that_ignores_setpoints_ends_in_a_tracking_error_fault() {
-    let port = free_udp_port();
-    let (rover, _thread) = sim_rover(port);
-    let config = mavlink_config(port, free_udp_port())
-        .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
-    let gw = Gateway::start_with_text("mavlink-disobedient", &config);
+    let (rover, gw) = velocity_px4_gateway("mavlink-disobedient");
     let s = track_spiral(&gw, Duration::from_secs(5), 5.0).await;
     assert_eq!(s["mode"], "tracking", "{s}");
     rover.disobedient.store(true, std::sync::atomic::Ordering::Release);

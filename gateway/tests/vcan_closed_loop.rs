@@ -278,16 +278,10 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     // ENOBUFS: a qdisc that drops everything makes every send fail for 100 ms. The loop
     // keeps running, nothing is queued behind the failures: when the bus is back the
     // torque frames resume at one pair per tick (1 kHz here), not as a burst of stale commands.
-    let tc = |args: &str| {
-        let ok = Command::new("tc").args(args.split(' ')).status().unwrap().success();
-        assert!(ok, "tc {args}");
-    };
     let before = capture.lock().unwrap().len();
-    tc(&format!("qdisc replace dev {iface} root pfifo limit 0"));
+    sends_fail(&iface, true);
     std::thread::sleep(Duration::from_millis(100));
-    // Back to a queue that never drops (deleting the root qdisc would leave pfifo_fast
-    // sized by vcan's txqueuelen of 0, which drops frames sent at the same instant).
-    tc(&format!("qdisc replace dev {iface} root pfifo limit 1000"));
+    sends_fail(&iface, false);
     tokio::time::sleep(Duration::from_millis(300)).await;
     let s = state(&gw).await;
     assert_eq!(s["mode"], "tracking", "ENOBUFS is not a fault: {s}");

@@ -9,6 +9,7 @@ mod common;
 mod vcan_bus;
 
 use std::process::Command;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use common::*;
@@ -39,6 +40,40 @@ async fn drive(gw: &Gateway) {
     assert_eq!(post_json(gw, "/v1/trajectories", line).await.0, 201);
     arm_when_ready(gw, Duration::from_secs(10)).await;
     wait_for(gw, Duration::from_secs(20), "driving", |s| f(s, "v_mps") > 0.6).await;
+}
+
+/// candump on the bus, a plant started with `plant_args`, and a gateway driving a line over it.
+struct Rig {
+    gw: Gateway,
+    plant: Reaper,
+    capture: Arc<Mutex<Vec<String>>>,
+    _dump: Reaper,
+}
+
+impl Rig {
+    async fn driving(name: &str, plant_args: &[&str]) -> Rig {
+        Rig::driving_on(name, plant_args, &config(&env("UGV_VCAN"))).await
+    }
+
+    /// The same with the gateway on `config_text`.
+    async fn driving_on(name: &str, plant_args: &[&str], config_text: &str) -> Rig {
+        let iface = env("UGV_VCAN");
+        let (dump, capture) = candump(&iface);
+        let plant = plant(plant_args);
+        std::thread::sleep(Duration::from_millis(500));
+        let gw = Gateway::start_with_text(name, config_text);
+        drive(&gw).await;
+        Rig { gw, plant, capture, _dump: Reaper(dump) }
+    }
+
+    /// The capture from line `from` on, parsed.
+    fn frames_since(&self, from: usize) -> Vec<(f64, u16, Vec<u8>)> {
+        self.capture.lock().unwrap()[from..].iter().filter_map(|l| parse(l)).collect()
+    }
+
+    fn captured(&self) -> usize {
+        self.capture.lock().unwrap().len()
+    }
 }
 
 /// What the plant's ground truth says after the gateway died.
@@ -76,18 +111,11 @@ fn after_kill(lines: &[String]) -> AfterKill {
 /// SIGKILLs a gateway while the rover drives over a plant started with `plant_args`, and
 /// reads the 2.5 s after from the bus; the plant is returned still running.
 async fn kill_while_driving(plant_args: &[&str]) -> (AfterKill, Reaper) {
-    let iface = env("UGV_VCAN");
-    let (dump, capture) = candump(&iface);
-    let plant = plant(plant_args);
-    std::thread::sleep(Duration::from_millis(500));
-    let mut gw = Gateway::start_with_text("vcan-kill", &config(&iface));
-    drive(&gw).await;
+    let mut rig = Rig::driving("vcan-kill", plant_args).await;
     tokio::time::sleep(Duration::from_millis(500)).await;
-    gw.kill();
+    rig.gw.kill();
     tokio::time::sleep(Duration::from_millis(2500)).await;
-    let measured = after_kill(&capture.lock().unwrap());
-    drop(Reaper(dump));
-    (measured, plant)
+    (after_kill(&rig.capture.lock().unwrap()), rig.plant)
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -139,22 +167,18 @@ async fn a_killed_gateway_leaves_the_drives_to_their_watchdogs() {
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() {
     let iface = env("UGV_VCAN");
-    let (dump, capture) = candump(&iface);
-    let first = plant(&[]);
-    std::thread::sleep(Duration::from_millis(500));
-    let gw = Gateway::start_with_text("vcan-dropout", &config(&iface));
-    drive(&gw).await;
+    let mut rig = Rig::driving("vcan-dropout", &[]).await;
 
     // The plant restarts well within the 0.35 s feedback timeout: its axes come back idle.
-    let before = capture.lock().unwrap().len();
-    drop(first);
-    let second = plant(&[]);
-    let s = wait_for(&gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
+    let before = rig.captured();
+    rig.plant.0.kill().unwrap();
+    rig.plant = plant(&[]);
+    let gw = &rig.gw;
+    let s = wait_for(gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
     tokio::time::sleep(Duration::from_millis(300)).await;
     assert!(gw.logged("AxisIdle"), "classified as an axis that left closed loop");
-    let frames: Vec<_> =
-        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).collect();
+    let frames = rig.frames_since(before);
     let idle_heartbeat = frames
         .iter()
         .find(|(_, id, d)| (*id == 0x001 || *id == 0x021) && d[4] == 1)
@@ -175,10 +199,9 @@ async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() 
             assert!(Command::new("cansend").args([&iface, &frame]).status().unwrap().success());
         }
     }
-    let before = capture.lock().unwrap().len();
+    let before = rig.captured();
     tokio::time::sleep(Duration::from_millis(1000)).await;
-    let frames: Vec<_> =
-        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).collect();
+    let frames = rig.frames_since(before);
     let ours: Vec<f32> = frames
         .iter()
         .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
@@ -190,46 +213,41 @@ async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() 
     assert!(applied.clone().all(|(_, _, d)| f32_at(d, 0) == 0.0 && f32_at(d, 4) == 0.0));
     let speed = frames.iter().filter(|(_, id, _)| *id == 0x7F1).map(|(_, _, d)| f32_at(d, 4).abs());
     assert!(speed.fold(0.0, f64::max) < 0.05, "the rover moved while faulted");
-    assert_eq!(state(&gw).await["mode"], "fault", "still latched");
+    assert_eq!(state(gw).await["mode"], "fault", "still latched");
 
     // The operator resets and arms: tracking again.
-    rearm(&gw).await;
-    drop((Reaper(dump), second));
+    rearm(gw).await;
 }
 
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
     let iface = env("UGV_VCAN");
-    let (dump, capture) = candump(&iface);
-    let p = plant(&[]);
-    std::thread::sleep(Duration::from_millis(500));
-    let gw = Gateway::start_with_text("vcan-edge", &config(&iface));
-    drive(&gw).await;
+    let rig = Rig::driving("vcan-edge", &[]).await;
+    let gw = &rig.gw;
 
     // One encoder frame with a NaN velocity (node 1): rejected before odometry, counted, fatal.
     assert!(
         Command::new("cansend").args([&iface, "029#000000000000C07F"]).status().unwrap().success()
     );
-    let s = wait_for(&gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
+    let s = wait_for(gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
     assert!(f(&s, "x_m").is_finite() && f(&s, "v_mps").is_finite(), "{s}");
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("BadValue"), "classified as a bad value");
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_link_bad_values_total"), 1.0);
     // The source stopped sending them: reset, arm and track work again.
-    rearm(&gw).await;
+    rearm(gw).await;
     tokio::time::sleep(Duration::from_millis(1000)).await;
-    let s = state(&gw).await;
+    let s = state(gw).await;
     assert_eq!(s["mode"], "tracking", "{s}");
     assert!(f(&s, "xe_m").abs() < 0.05, "{s}");
 
     // POST /v1/estop reaches the drives: their own Estop, latched until reset.
-    let before = capture.lock().unwrap().len();
-    assert_eq!(post(&gw, "/v1/estop").await.1["mode"], "e_stopped");
+    let before = rig.captured();
+    assert_eq!(post(gw, "/v1/estop").await.1["mode"], "e_stopped");
     tokio::time::sleep(Duration::from_millis(300)).await;
-    let frames: Vec<_> =
-        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).collect();
+    let frames = rig.frames_since(before);
     let ids: Vec<u16> = frames.iter().map(|p| p.1).collect();
     assert!(ids.contains(&0x002) && ids.contains(&0x022), "our Estop to both drives");
     let latched = |id: u16| {
@@ -237,8 +255,8 @@ async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
         frames.iter().rev().find(|(_, i, _)| *i == id).is_some_and(|(_, _, d)| error(d) != 0)
     };
     assert!(latched(0x001) && latched(0x021), "both drives report the Estop error");
-    rearm(&gw).await;
-    drop((Reaper(dump), p, gw));
+    rearm(gw).await;
+    drop(rig);
 
     // Encoder estimates at 50 Hz: arming is refused, with the reason.
     let slow = plant(&["--encoder-hz", "50"]);
@@ -254,20 +272,42 @@ async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_tracking_error_fault() {
-    let iface = env("UGV_VCAN");
     // The right wheel blocks 8 s after the plant starts: by then the rover drives.
-    let p = plant(&["--stall-wheel", "right:8"]);
-    std::thread::sleep(Duration::from_millis(500));
-    let gw = Gateway::start_with_text("vcan-stall", &config(&iface));
-    drive(&gw).await;
-    let s = wait_for(&gw, Duration::from_secs(30), "the tracking-error fault", |s| {
-        s["mode"] == "fault"
-    })
-    .await;
+    let rig = Rig::driving("vcan-stall", &["--stall-wheel", "right:8"]).await;
+    let gw = &rig.gw;
+    let s =
+        wait_for(gw, Duration::from_secs(30), "the tracking-error fault", |s| s["mode"] == "fault")
+            .await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("reason=TrackingError"), "{s}");
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     assert!(metrics.contains("ugv_faults_total{reason=\"tracking_error\"} 1"), "{metrics}");
-    drop(p);
+}
+
+/// Our torque frames cannot reach the drives for 150 ms (every send fails, as if the gateway
+/// had stalled): their 0.1 s watchdogs expire, and what their heartbeats then say is a
+/// classified fault; reset and arm bring them back. The gateway's feedback and state
+/// timeouts are 1 s here: the drop silences the plant too, and with tc's own time under TCG
+/// and the 10 Hz heartbeat the gap reaches ~0.5 s.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn drives_whose_watchdogs_expired_are_a_classified_fault_that_reset_recovers() {
+    let iface = env("UGV_VCAN");
+    let text = config(&iface)
+        .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0")
+        .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0");
+    assert!(text.contains("feedback_timeout_s = 1.0") && text.contains("state_timeout_s = 1.0"));
+    let rig = Rig::driving_on("vcan-watchdog", &[], &text).await;
+    let gw = &rig.gw;
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    sends_fail(&iface, true);
+    std::thread::sleep(Duration::from_millis(150));
+    sends_fail(&iface, false);
+    let s =
+        wait_for(gw, Duration::from_secs(5), "the watchdog fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    assert!(gw.logged("fault=Some(WatchdogExpired)"), "classified as the drives' watchdog");
+    rearm(gw).await;
 }

@@ -117,3 +117,26 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
     assert_eq!(*last.lock().unwrap(), ugv_control::WheelTorques { right: 0.0, left: 0.0 });
     assert!(!armed.load(std::sync::atomic::Ordering::Acquire), "disarmed on the NaN");
 }
+
+/// The adaptive estimates restart from `initial_estimate` on every arm (and every fault):
+/// nothing learnt, or wound up, in one run carries into the next.
+#[test]
+fn the_estimates_restart_from_their_initial_value_at_every_arm() {
+    let mut rig = Rig::new();
+    rig.submit_line();
+    assert_eq!(rig.request(Request::Arm), Mode::Tracking);
+    let mut t = rig.tick();
+    for _ in 0..1500 {
+        t = rig.tick();
+    }
+    let learnt = t.output.estimate;
+    assert!(learnt.iter().all(|e| (e - 10.0).abs() > 1.0), "the estimates moved: {learnt:?}");
+    assert_eq!(rig.request(Request::Disarm), Mode::Disarmed);
+    // At rest (the disarmed simulator brakes), where the estimate's state-dependent part
+    // (eq. 13) is zero and it shows its integrator alone.
+    while rig.tick().state.v.abs() > 1e-4 {}
+    // Armed, holding its pose (the line's start is behind it now: it is not taken up again).
+    assert_eq!(rig.request(Request::Arm), Mode::Armed);
+    let fresh = rig.tick().output.estimate;
+    assert!(fresh.iter().all(|e| (e - 10.0).abs() < 0.1), "from the initial 10 N·m: {fresh:?}");
+}

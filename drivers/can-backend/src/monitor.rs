@@ -26,6 +26,10 @@ use crate::odometry::{self, Geometry};
 /// The slowest encoder-estimate rate the gateway arms with, Hz per axis.
 pub const MIN_ENCODER_HZ: f64 = 100.0;
 
+/// A mean interval this much above the required one still passes (bus and scheduling
+/// jitter around ODrive's default 10 ms encoder period).
+const RATE_SLACK: f64 = 1.2;
+
 /// Weight of the newest interval in the running rate estimates.
 const RATE_SMOOTHING: f64 = 0.1;
 
@@ -238,15 +242,16 @@ impl<P: DriveProtocol> Monitor<P> {
     }
 
     /// Whether the drives' feedback is good enough to arm on: both heard, heartbeats within
-    /// half the timeout, encoder estimates at [`MIN_ENCODER_HZ`] or faster.
+    /// half the timeout, encoder estimates at [`MIN_ENCODER_HZ`] or faster (each with 20 %
+    /// slack for jitter).
     pub fn readiness(&self, now: Instant) -> Result<(), FaultKind> {
         if let Some(f) = self.poll(now).filter(|f| f.kind == FaultKind::LinkLost) {
             return Err(f.kind);
         }
         let slower = |a: &Arrivals, most_s: f64| a.mean_interval_s.is_none_or(|m| m > most_s);
         let half = self.timeout.as_secs_f64() / 2.0;
-        if self.heartbeats.iter().any(|a| slower(a, half))
-            || self.encoders.iter().any(|a| slower(a, 1.0 / MIN_ENCODER_HZ))
+        if self.heartbeats.iter().any(|a| slower(a, half * RATE_SLACK))
+            || self.encoders.iter().any(|a| slower(a, RATE_SLACK / MIN_ENCODER_HZ))
         {
             return Err(FaultKind::FeedbackTooSlow);
         }

@@ -23,10 +23,12 @@ use mavlink::dialects::common::{
 };
 use mavlink::error::MessageReadError;
 use triple_buffer::{Input, Output, triple_buffer};
-use ugv_backend::{Actuation, Backend, Command, Fault, FaultKind, FaultSlot, StateSample};
+use ugv_backend::{
+    Actuation, Backend, Command, Fault, FaultKind, FaultSlot, LinkCounters, StateSample,
+};
 
 use crate::clock::VehicleClock;
-use crate::frames;
+use crate::frames::{self, FrameError};
 use crate::link::{Link, LinkSettings};
 use crate::profile::Setpoints;
 
@@ -67,6 +69,7 @@ struct Shared {
     heartbeat_us: AtomicU64,
     state_us: AtomicU64,
     malformed_us: AtomicU64,
+    bad_value_us: AtomicU64,
     /// The rover's HEARTBEAT: armed flag and custom mode.
     vehicle_armed: AtomicBool,
     custom_mode: AtomicU32,
@@ -75,6 +78,8 @@ struct Shared {
     commands: AtomicU64,
     /// Messages that did not decode; setpoints the link refused to send.
     malformed: AtomicU64,
+    /// States rejected as non-finite or implausible.
+    bad_values: AtomicU64,
     send_errors: AtomicU64,
     sent_setpoints: AtomicU64,
     states: AtomicU64,
@@ -247,6 +252,10 @@ fn receive(
                 let stamp = start + Duration::from_micros(clock.stamp(measured_us, now_us));
                 out.write(Some(StateSample { stamp, state }));
             }
+            Some((Err(FrameError::NotFinite | FrameError::Implausible), _)) => {
+                shared.bad_values.fetch_add(1, Ordering::Relaxed);
+                shared.bad_value_us.store(now_us, Ordering::Release);
+            }
             Some((Err(_), _)) => {
                 shared.malformed.fetch_add(1, Ordering::Relaxed);
                 shared.malformed_us.store(now_us, Ordering::Release);
@@ -398,10 +407,13 @@ impl Sender {
         };
         let lost = age(&self.shared.heartbeat_us) > self.s.heartbeat_timeout_s;
         let stale = age(&self.shared.state_us) > self.s.state_timeout_s;
+        let recent = |t: &AtomicU64| t.load(Ordering::Acquire) != 0 && age(t) < 1.0;
         let kind = if lost {
             Some(FaultKind::LinkLost)
         } else if stale {
             Some(FaultKind::StateTimeout)
+        } else if recent(&self.shared.bad_value_us) {
+            Some(FaultKind::BadValue)
         } else if self.shared.malformed_us.load(Ordering::Acquire) != 0
             && age(&self.shared.malformed_us) < 1.0
         {
@@ -409,8 +421,10 @@ impl Sender {
         } else {
             None
         };
-        let fatal = matches!(kind, Some(FaultKind::LinkLost | FaultKind::StateTimeout))
-            && self.shared.armed.load(Ordering::Acquire);
+        let fatal = matches!(
+            kind,
+            Some(FaultKind::LinkLost | FaultKind::StateTimeout | FaultKind::BadValue)
+        ) && self.shared.armed.load(Ordering::Acquire);
         match kind {
             Some(kind) if fatal => self.stop(kind, now),
             Some(kind) => {
@@ -520,6 +534,15 @@ impl Backend for MavlinkBackend {
 
     fn reset(&mut self) {
         self.shared.fault.clear();
+    }
+
+    fn counters(&self) -> LinkCounters {
+        let s = &self.shared;
+        LinkCounters {
+            malformed: s.malformed.load(Ordering::Relaxed),
+            bad_values: s.bad_values.load(Ordering::Relaxed),
+            dropped_commands: s.send_errors.load(Ordering::Relaxed),
+        }
     }
 }
 

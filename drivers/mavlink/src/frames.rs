@@ -25,7 +25,17 @@ pub enum FrameError {
     /// NaN or infinity in a field.
     #[error("a non-finite value in the vehicle state")]
     NotFinite,
+    /// A value no ground vehicle reports (beyond the `MAX_PLAUSIBLE_*` bounds).
+    #[error("a physically implausible value in the vehicle state")]
+    Implausible,
 }
+
+/// Fastest |v| an autopilot may report for a ground vehicle, m/s.
+pub const MAX_PLAUSIBLE_SPEED_MPS: f64 = 100.0;
+/// Fastest |ω|, rad/s.
+pub const MAX_PLAUSIBLE_YAW_RATE_RADPS: f64 = 100.0;
+/// Farthest |x|, |y| from the local origin, m.
+pub const MAX_PLAUSIBLE_POSITION_M: f64 = 1e7;
 
 /// Wraps an angle into (−π, π].
 pub fn wrap(angle: f64) -> f64 {
@@ -65,8 +75,18 @@ pub fn quaternion_from_yaw(yaw_ned: f64) -> [f32; 4] {
     [c as f32, 0.0, 0.0, s as f32]
 }
 
-fn finite(s: State) -> Result<State, FrameError> {
-    if s.is_finite() { Ok(s) } else { Err(FrameError::NotFinite) }
+/// `s` unless a field is non-finite or beyond what a ground vehicle can report.
+fn plausible(s: State) -> Result<State, FrameError> {
+    if !s.is_finite() {
+        Err(FrameError::NotFinite)
+    } else if s.v.abs() > MAX_PLAUSIBLE_SPEED_MPS
+        || s.omega.abs() > MAX_PLAUSIBLE_YAW_RATE_RADPS
+        || s.x.abs().max(s.y.abs()) > MAX_PLAUSIBLE_POSITION_M
+    {
+        Err(FrameError::Implausible)
+    } else {
+        Ok(s)
+    }
 }
 
 /// The core's state from ODOMETRY (#331). Pose in LOCAL_NED or LOCAL_FRD; velocity in the
@@ -87,7 +107,7 @@ pub fn state_from_odometry(o: &ODOMETRY_DATA) -> Result<State, FrameError> {
         child => return Err(FrameError::UnsupportedFrame { frame: o.frame_id, child }),
     };
     let (x, y) = enu_from_ned(f64::from(o.x), f64::from(o.y));
-    finite(State { x, y, theta: heading_from_yaw(yaw), v, omega: -f64::from(o.yawspeed) })
+    plausible(State { x, y, theta: heading_from_yaw(yaw), v, omega: -f64::from(o.yawspeed) })
 }
 
 /// The core's state from LOCAL_POSITION_NED (pose, NED velocity) and ATTITUDE (yaw, rates).
@@ -98,7 +118,7 @@ pub fn state_from_position_attitude(
     let yaw = f64::from(a.yaw);
     let (x, y) = enu_from_ned(f64::from(p.x), f64::from(p.y));
     let v = f64::from(p.vx) * yaw.cos() + f64::from(p.vy) * yaw.sin();
-    finite(State { x, y, theta: heading_from_yaw(yaw), v, omega: -f64::from(a.yawspeed) })
+    plausible(State { x, y, theta: heading_from_yaw(yaw), v, omega: -f64::from(a.yawspeed) })
 }
 
 /// ODOMETRY of a state: LOCAL_NED pose, BODY_FRD velocities, unknown covariances (NaN).
@@ -221,5 +241,11 @@ mod tests {
         let mut o = odometry_from_state(&State::default(), 0);
         o.x = f32::NAN;
         assert_eq!(state_from_odometry(&o), Err(FrameError::NotFinite));
+        let mut o = odometry_from_state(&State::default(), 0);
+        o.vx = 1e6;
+        assert_eq!(state_from_odometry(&o), Err(FrameError::Implausible));
+        let mut o = odometry_from_state(&State::default(), 0);
+        o.yawspeed = -150.0;
+        assert_eq!(state_from_odometry(&o), Err(FrameError::Implausible));
     }
 }

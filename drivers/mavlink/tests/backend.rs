@@ -353,6 +353,42 @@ fn garbage_truncated_frames_and_bad_frames_do_not_break_the_link() {
 }
 
 #[test]
+fn a_nan_state_is_rejected_counted_and_fatal_while_armed_and_arming_works_once_it_stops() {
+    let port = free_udp_port();
+    let (mut b, peer) = listening_with_peer(port);
+    peer.collect(Duration::from_millis(100));
+    let nan = || {
+        let mut o = odometry_from_state(&State { x: 1.0, ..State::default() }, 0);
+        o.vx = f32::NAN;
+        peer.link.send(&MavMessage::ODOMETRY(o)).unwrap();
+        peer.heartbeat();
+    };
+    // Disarmed: counted, transient, never in the state.
+    wait("the bad value", Duration::from_secs(2), || {
+        nan();
+        b.counters().bad_values >= 1
+    });
+    assert_eq!(b.fault(), Some(ugv_backend::Fault { kind: FaultKind::BadValue, fatal: false }));
+    assert!(b.latest_state().is_none_or(|s| s.state.is_finite()));
+    // Armed: fatal.
+    std::thread::sleep(Duration::from_millis(1100));
+    peer.collect(Duration::from_millis(50));
+    b.arm().unwrap();
+    peer.ack_arm();
+    wait("the fatal bad value", Duration::from_secs(2), || {
+        nan();
+        b.fault() == Some(ugv_backend::Fault { kind: FaultKind::BadValue, fatal: true })
+    });
+    assert!(b.latest_state().is_none_or(|s| s.state.is_finite()));
+    // The source stops sending them: reset, and arming works again.
+    b.disarm();
+    b.reset();
+    peer.collect(Duration::from_millis(1100));
+    assert_eq!(b.fault(), None);
+    assert!(b.arm().is_ok());
+}
+
+#[test]
 fn signed_links_accept_only_the_right_key() {
     let key = Signing { key: [7; 32], link_id: 1, allow_unsigned: false };
     let wrong = Signing { key: [8; 32], ..key.clone() };

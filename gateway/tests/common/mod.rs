@@ -257,7 +257,7 @@ pub async fn wait_for(
     gw: &Gateway,
     timeout: Duration,
     what: &str,
-    done: impl Fn(&Value) -> bool,
+    mut done: impl FnMut(&Value) -> bool,
 ) -> Value {
     let deadline = Instant::now() + timeout;
     loop {

@@ -48,6 +48,16 @@ impl Drop for Reaper {
     }
 }
 
+/// With `fail`, a qdisc that drops everything: every send on `iface` fails with ENOBUFS;
+/// without, back to a queue that never drops (deleting the root qdisc would leave
+/// pfifo_fast sized by vcan's txqueuelen of 0, which drops frames sent at the same instant).
+pub fn sends_fail(iface: &str, fail: bool) {
+    let limit = if fail { 0 } else { 1000 };
+    let args = format!("qdisc replace dev {iface} root pfifo limit {limit}");
+    let ok = Command::new("tc").args(args.split(' ')).status().unwrap().success();
+    assert!(ok, "tc {args}");
+}
+
 /// candump -L on `iface`, its lines collected as they come.
 pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
     let capture = Arc::new(Mutex::new(Vec::<String>::new()));

@@ -1,0 +1,147 @@
+//! The vehicle envelope and the tracking limits on the gateway binary over its embedded
+//! simulator: requests above the platform's limits are 422 naming the field and the cap, a
+//! queued path that starts far away never becomes active, and a rover pushed past its top
+//! speed ends in a controlled stop and a latched `envelope` fault. (The tracking limits are
+//! tested where a vehicle can be held back: a blocked wheel on vcan, an autopilot that
+//! ignores its setpoints over MAVLink.)
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+const NO_ZENOH: (&str, &str) = ("[zenoh]\nenabled = true", "[zenoh]\nenabled = false");
+
+#[tokio::test(flavor = "multi_thread")]
+async fn request_limits_above_the_envelope_are_refused_naming_field_and_cap() {
+    let gw = Gateway::start("envelope-422", &[NO_ZENOH]);
+    let path = |limits: &str| {
+        format!(
+            r#"{{"kind": "waypoints", "points": [{{"x_m": 0, "y_m": 0}}, {{"x_m": 3, "y_m": 0}}], "limits": {limits}}}"#
+        )
+    };
+    for (limits, field) in [
+        (r#"{"max_speed_mps": 1e308}"#, "limits.max_speed_mps"),
+        (r#"{"max_speed_mps": 100}"#, "limits.max_speed_mps"),
+        (r#"{"max_angular_rate_radps": 10}"#, "limits.max_angular_rate_radps"),
+        (r#"{"max_accel_mps2": 50}"#, "limits.max_accel_mps2"),
+    ] {
+        let (status, body) = post_json(&gw, "/v1/trajectories", &path(limits)).await;
+        assert_eq!((status, body["field"].as_str()), (422, Some(field)), "{limits}: {body}");
+        assert!(body["detail"].as_str().unwrap().contains("limits.envelope."), "{body}");
+    }
+    let fast = r#"{"kind": "primitive", "shape": "line", "speed_mps": 30, "duration_s": 5}"#;
+    let (status, body) = post_json(&gw, "/v1/trajectories", fast).await;
+    assert_eq!((status, body["field"].as_str()), (422, Some("speed_mps")), "{body}");
+    // At the caps themselves: accepted.
+    let (status, body) =
+        post_json(&gw, "/v1/trajectories", &path(r#"{"max_speed_mps": 2.0}"#)).await;
+    assert_eq!(status, 201, "{body}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_queued_path_that_starts_far_away_is_dropped_not_sprinted_to() {
+    let gw = Gateway::start("envelope-queue", &[NO_ZENOH]);
+    let first =
+        r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0}]}"#;
+    let far = r#"{"kind": "waypoints", "points": [{"x_m": 6.5, "y_m": 0}, {"x_m": 8, "y_m": 0}]}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", first).await.0, 201);
+    assert_eq!(post_json(&gw, "/v1/trajectories?mode=queue", far).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    let mut fastest = 0.0f64;
+    let s = wait_for(&gw, Duration::from_secs(20), "the end of the first path", |s| {
+        fastest = fastest.max(s["v_mps"].as_f64().unwrap_or(0.0).abs());
+        s["mode"] == "finished"
+    })
+    .await;
+    // Two more seconds: it holds where the first path ended.
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let later = state(&gw).await;
+    assert_eq!(later["mode"], "finished", "{later}");
+    assert_eq!((s["queued"].as_u64(), later["trajectory_id"].as_u64()), (Some(0), Some(0)));
+    assert!((f(&later, "x_m") - 1.5).abs() < 0.05, "{later}");
+    assert!(fastest < 1.05, "fastest {fastest} m/s on a 1 m/s path");
+    assert!(gw.logged("reason=StartTooFar"), "the drop is logged as a transition");
+}
+
+/// A line at 0.8 m/s on the embedded simulator whose true τd steps to `tau_d` per wheel
+/// at 3 s; the state once the gateway latched its fault, and whether a controlled stop (the
+/// reference braking) came first.
+async fn line_with_a_friction_step(name: &str, tau_d: &str) -> (Gateway, serde_json::Value, bool) {
+    let step = format!("step_tau_d_nm = [{tau_d}, {tau_d}]");
+    let gw = Gateway::start(
+        name,
+        &[
+            NO_ZENOH,
+            ("# step_time_s = 10.0", "step_time_s = 3.0"),
+            ("# step_tau_d_nm = [60.0, 60.0]", &step),
+        ],
+    );
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.8, "duration_s": 30}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    let mut stopping_seen = false;
+    let s = wait_for(&gw, Duration::from_secs(20), "the fault", |s| {
+        stopping_seen |= s["mode"] == "tracking" && f(s, "vr_mps") < 0.7 && f(s, "t_s") > 3.0;
+        s["mode"] == "fault"
+    })
+    .await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    let (status, body) = post(&gw, "/v1/arm").await;
+    assert_eq!(status, 409, "latched until reset: {body}");
+    (gw, s, stopping_seen)
+}
+
+async fn faults_by(gw: &Gateway, reason: &str) -> f64 {
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let line = format!("ugv_faults_total{{reason=\"{reason}\"}} ");
+    metrics.lines().find_map(|l| l.strip_prefix(&line)).unwrap().parse().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_rover_pushed_beyond_its_top_speed_ends_in_an_envelope_fault() {
+    // +500 N·m per wheel, five times the torque limit: a runaway the brakes of the
+    // controller cannot hold.
+    let (gw, s, stopping_seen) = line_with_a_friction_step("envelope-speed", "500.0").await;
+    assert!(stopping_seen, "a controlled stop came before the fault: {s}");
+    assert_eq!(faults_by(&gw, "envelope").await, 1.0);
+    assert_eq!(faults_by(&gw, "tracking_error").await, 0.0);
+}
+
+/// Every shipped path, tracked to its end on the embedded simulator, trips neither the
+/// envelope nor the tracking limits of the shipped config.
+#[tokio::test(flavor = "multi_thread")]
+async fn every_shipped_path_is_tracked_to_its_end_without_tripping_a_limit() {
+    let dir = workspace().join("configs/paths");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "json"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 3, "{files:?}");
+    let runs = files.iter().map(|file| async move {
+        let name = file.file_stem().unwrap().to_string_lossy().into_owned();
+        let gw = Gateway::start(&format!("shipped-{name}"), &[NO_ZENOH]);
+        let body = std::fs::read_to_string(file).unwrap();
+        let (status, info) = post_json(&gw, "/v1/trajectories", &body).await;
+        assert_eq!(status, 201, "{name}: {info}");
+        arm_when_ready(&gw, Duration::from_secs(5)).await;
+        let within = Duration::from_secs_f64(f(&info, "duration_s") + 20.0);
+        let s = wait_for(&gw, within, &format!("the end of {name}"), |s| {
+            assert!(s["mode"] != "fault", "{name} tripped a limit: {s}");
+            s["mode"] == "finished"
+        })
+        .await;
+        assert_eq!(faults_by(&gw, "envelope").await + faults_by(&gw, "tracking_error").await, 0.0);
+        println!(
+            "{name}: finished after {:.1} s, |xe| {:.1e} m",
+            f(&info, "duration_s"),
+            f(&s, "xe_m").abs()
+        );
+    });
+    futures::future::join_all(runs).await;
+}
