@@ -92,6 +92,7 @@ async fn main() {
         let post = |path: &str, body: &'static str| {
             http.post(format!("{}{path}", gw.base))
                 .header("content-type", "application/json")
+                .header("x-ugv-client", "bench")
                 .body(body)
                 .send()
         };

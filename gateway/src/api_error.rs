@@ -1,9 +1,12 @@
-//! Errors of the HTTP API: JSON `{error, detail, field}` with the right status.
+//! Errors on the wire: JSON `{error, detail, field}` (HTTP, Zenoh `errors`), and the HTTP
+//! status of each [`ServiceError`].
 
 use axum::Json;
 use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
+
+use crate::service::ServiceError;
 
 /// The body of every error response.
 #[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
@@ -43,5 +46,33 @@ impl ApiError {
 impl IntoResponse for ApiError {
     fn into_response(self) -> Response {
         (self.status, Json(self.body)).into_response()
+    }
+}
+
+/// The HTTP status of each refusal of the command service.
+fn status(e: &ServiceError) -> StatusCode {
+    match e {
+        ServiceError::InvalidRequest { .. }
+        | ServiceError::Unplannable { .. }
+        | ServiceError::PlanningBudget
+        | ServiceError::InvalidSetpoint(_) => StatusCode::UNPROCESSABLE_ENTITY,
+        ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
+        ServiceError::StartTooFar(_) | ServiceError::Refused(_) | ServiceError::QueueFull => {
+            StatusCode::CONFLICT
+        }
+        ServiceError::Busy(_) | ServiceError::Unresponsive => StatusCode::SERVICE_UNAVAILABLE,
+        ServiceError::NoTrajectory => StatusCode::NOT_FOUND,
+    }
+}
+
+impl From<&ServiceError> for ErrorBody {
+    fn from(e: &ServiceError) -> Self {
+        ErrorBody { error: e.code(), detail: e.to_string(), field: e.field().map(Into::into) }
+    }
+}
+
+impl From<ServiceError> for ApiError {
+    fn from(e: ServiceError) -> Self {
+        ApiError { status: status(&e), body: ErrorBody::from(&e) }
     }
 }

@@ -41,6 +41,19 @@ fn check(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     }
 }
 
+/// `value` must be finite, > 0 and at most `hi`.
+fn check_positive(field: &str, value: f64, hi: f64) -> Result<(), ConfigError> {
+    if value.is_finite() && value > 0.0 && value <= hi {
+        Ok(())
+    } else {
+        Err(ConfigError {
+            field: field.into(),
+            value: value.to_string(),
+            allowed: format!("in (0, {hi}]"),
+        })
+    }
+}
+
 /// The whole file.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -152,6 +165,15 @@ pub struct ZenohConfig {
     pub multicast_scouting: bool,
     /// Rate of `ugv/<id>/telemetry`, Hz.
     pub telemetry_rate_hz: f64,
+    /// A Zenoh configuration file (Zenoh's JSON5 format) the session starts from: TLS, mTLS,
+    /// user/password authentication, access-control rules. The fields above apply on top.
+    #[serde(default)]
+    pub config_file: Option<std::path::PathBuf>,
+    /// Accept Zenoh commands (`reference`, `teleop`, `cmd`) from anyone although
+    /// `http.token` is set (logged as a warning). Without it, a token needs a `config_file`
+    /// with authentication or access control.
+    #[serde(default)]
+    pub allow_unauthenticated_commands: bool,
 }
 
 /// HTTP API settings.
@@ -168,6 +190,15 @@ pub struct HttpConfig {
     /// Allow cross-origin requests from any origin (off by default).
     #[serde(default)]
     pub cors_any_origin: bool,
+    /// Host names the API answers to besides IP addresses and `localhost` (DNS rebinding).
+    #[serde(default)]
+    pub allowed_hosts: Vec<String>,
+    /// Browser origins (`http://host:port`) allowed to command the rover besides our own.
+    #[serde(default)]
+    pub allowed_origins: Vec<String>,
+    /// Serve a non-loopback address without a token (refused unless this is set).
+    #[serde(default)]
+    pub allow_unauthenticated_network: bool,
 }
 
 /// Control-loop settings.
@@ -399,6 +430,24 @@ impl Config {
         if self.http.token.as_deref().is_some_and(|t| t.len() < 16) {
             return Err(bad("http.token", "(hidden)".into(), "at least 16 characters"));
         }
+        let h = &self.http;
+        if !h.bind.ip().is_loopback() && h.token.is_none() && !h.allow_unauthenticated_network {
+            return Err(bad(
+                "http.bind",
+                h.bind.to_string(),
+                "a loopback address, unless http.token (or UGV_API_TOKEN) is set or \
+                 http.allow_unauthenticated_network = true",
+            ));
+        }
+        for (i, o) in h.allowed_origins.iter().enumerate() {
+            if !(o.starts_with("http://") || o.starts_with("https://")) || o.ends_with('/') {
+                return Err(bad(
+                    &format!("http.allowed_origins[{i}]"),
+                    format!("{o:?}"),
+                    "an origin such as http://dash.example:3000 (scheme, host, port; no path)",
+                ));
+            }
+        }
         check(
             "http.body_limit_bytes",
             self.http.body_limit_bytes as f64,
@@ -423,22 +472,22 @@ impl Config {
         check("limits.max_torque_slew_nm_per_s", l.max_torque_slew_nm_per_s, 1e-3, 1e7)?;
         check("limits.state_timeout_s", l.state_timeout_s, 1e-3, 10.0)?;
         check("limits.max_start_offset_m", l.max_start_offset_m, 0.0, 1e4)?;
-        l.teleop
-            .validate()
-            .map_err(|e| bad(&format!("limits.teleop.{}", e.field), String::new(), &e.detail))?;
         let e = &l.envelope;
         check("limits.envelope.max_speed_mps", e.max_speed_mps, 1e-3, 100.0)?;
         check("limits.envelope.max_yaw_rate_radps", e.max_yaw_rate_radps, 1e-3, 100.0)?;
         check("limits.envelope.max_accel_mps2", e.max_accel_mps2, 1e-3, 100.0)?;
         check("limits.envelope.grace_s", e.grace_s, 0.0, 10.0)?;
-        check("limits.teleop.max_speed_mps", l.teleop.max_speed_mps, 0.0, e.max_speed_mps)?;
-        check(
+        // Teleop within the envelope.
+        let tl = &l.teleop;
+        check_positive("limits.teleop.max_speed_mps", tl.max_speed_mps, e.max_speed_mps)?;
+        check_positive("limits.teleop.max_accel_mps2", tl.max_accel_mps2, e.max_accel_mps2)?;
+        check_positive(
             "limits.teleop.max_angular_rate_radps",
-            l.teleop.max_angular_rate_radps,
-            0.0,
+            tl.max_angular_rate_radps,
             e.max_yaw_rate_radps,
         )?;
-        check("limits.teleop.max_accel_mps2", l.teleop.max_accel_mps2, 0.0, e.max_accel_mps2)?;
+        check_positive("limits.teleop.max_angular_accel_radps2", tl.max_angular_accel_radps2, 1e3)?;
+        check_positive("limits.teleop.deadline_s", tl.deadline_s, 60.0)?;
         let t = &l.tracking;
         check("limits.tracking.max_position_error_m", t.max_position_error_m, 1e-3, 1e3)?;
         check("limits.tracking.max_heading_error_rad", t.max_heading_error_rad, 1e-3, 4.0)?;
@@ -448,6 +497,19 @@ impl Config {
             return Err(bad("zenoh.mode", format!("{:?}", z.mode), "one of peer, client, router"));
         }
         check("zenoh.telemetry_rate_hz", z.telemetry_rate_hz, 0.1, 1000.0)?;
+        if z.enabled
+            && self.http.token.is_some()
+            && z.config_file.is_none()
+            && !z.allow_unauthenticated_commands
+        {
+            return Err(bad(
+                "zenoh.allow_unauthenticated_commands",
+                "false".into(),
+                "true, or a zenoh.config_file with authentication or access control: with \
+                 http.token set, the Zenoh keys ugv/<id>/reference, teleop and cmd must not be \
+                 open to anyone",
+            ));
+        }
         for (i, e) in z.connect.iter().chain(&z.listen).enumerate() {
             if !e.contains('/') {
                 return Err(bad(

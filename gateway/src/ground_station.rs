@@ -23,8 +23,7 @@ use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
 
 use crate::config::GroundStationConfig;
-use crate::handoff::Request;
-use crate::http::{App, SubmitMode};
+use crate::service::{ModeCommand, Service, SubmitMode};
 use crate::supervisor::Mode;
 
 /// The mission being followed: its trajectory id and the mission seq of each path point.
@@ -39,7 +38,7 @@ struct Progress {
 
 struct GroundStation {
     link: Link,
-    app: Arc<App>,
+    app: Arc<Service>,
     server: Mutex<MissionServer>,
     progress: Mutex<Progress>,
     runtime: tokio::runtime::Handle,
@@ -52,7 +51,7 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 /// Opens the link and starts its two threads (they run for the life of the process).
 pub fn start(
     config: &GroundStationConfig,
-    app: Arc<App>,
+    app: Arc<Service>,
     runtime: tokio::runtime::Handle,
 ) -> std::io::Result<()> {
     let link = Link::open(&config.link.settings(), Duration::from_millis(20))?;
@@ -161,7 +160,7 @@ impl GroundStation {
             looped: false,
             start_from_current_pose: true,
         });
-        match self.runtime.block_on(self.app.submit_request(&request, SubmitMode::Replace)) {
+        match self.runtime.block_on(self.app.submit(&request, SubmitMode::Replace)) {
             Ok(info) => {
                 tracing::info!(
                     id = info.id,
@@ -180,7 +179,7 @@ impl GroundStation {
                 MavMissionResult::MAV_MISSION_ACCEPTED
             }
             Err(e) => {
-                tracing::warn!("ground station mission refused: {}", e.body.detail);
+                tracing::warn!("ground station mission refused: {e}");
                 MavMissionResult::MAV_MISSION_INVALID
             }
         }
@@ -189,12 +188,11 @@ impl GroundStation {
     fn command(&self, command: MavCmd, param1: f32) {
         let result = match command {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
-                let make: fn(_) -> Request =
-                    if param1 == 1.0 { Request::Arm } else { Request::Disarm };
-                match self.runtime.block_on(self.app.command(make)) {
+                let command = if param1 == 1.0 { ModeCommand::Arm } else { ModeCommand::Disarm };
+                match self.runtime.block_on(self.app.command(command)) {
                     Ok(_) => MavResult::MAV_RESULT_ACCEPTED,
                     Err(e) => {
-                        tracing::warn!("ground station arm/disarm refused: {}", e.body.detail);
+                        tracing::warn!("ground station arm/disarm refused: {e}");
                         MavResult::MAV_RESULT_DENIED
                     }
                 }

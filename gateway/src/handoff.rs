@@ -17,14 +17,21 @@ use crate::supervisor::{Mode, Refusal, Transition};
 /// The reply to a mode request: the new mode, or why it was refused.
 pub type Reply = oneshot::Sender<Result<Mode, Refusal>>;
 
+/// Why the control loop did not take a trajectory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    /// A latched mode (Fault, EStopped) takes none until reset.
+    Mode(Refusal),
+    /// The queue behind the active trajectory is full.
+    QueueFull,
+}
+
 /// A request to the control thread.
 pub enum Request {
     /// Enable the drives.
     Arm(Reply),
     /// Disable the drives.
     Disarm(Reply),
-    /// Latched emergency stop.
-    EStop(Reply),
     /// Clear a latched Fault or EStopped.
     Reset(Reply),
     /// A planned trajectory: replace the current one, or follow it when `queue`.
@@ -35,6 +42,8 @@ pub enum Request {
         plan: Arc<Plan>,
         /// Queue after the current trajectory instead of replacing it.
         queue: bool,
+        /// The tick that took it, or why it was not taken.
+        reply: oneshot::Sender<Result<u64, Rejection>>,
     },
     /// Controlled stop of the current trajectory (brake to rest within the teleop limits).
     Stop,
@@ -115,6 +124,10 @@ pub struct Shared {
     pub retired: ArrayQueue<Arc<Plan>>,
     /// Cleared to stop the control thread (it zeroes torque and disarms first).
     pub running: AtomicBool,
+    /// E-stops asked for, and handled by the control thread: a path beside the inbox that
+    /// no request can delay.
+    estops_requested: AtomicU64,
+    estops_handled: AtomicU64,
     /// When the control thread last finished a tick, ns after `epoch` (0: never).
     heartbeat_ns: AtomicU64,
     /// A heartbeat older than this means a stalled control thread, ns.
@@ -137,10 +150,33 @@ impl Shared {
             transitions: ArrayQueue::new(256),
             retired: ArrayQueue::new(64),
             running: AtomicBool::new(true),
+            estops_requested: AtomicU64::new(0),
+            estops_handled: AtomicU64::new(0),
             heartbeat_ns: AtomicU64::new(0),
             stalled_after_ns: AtomicU64::new(0),
             epoch: Instant::now(),
         })
+    }
+
+    /// Asks for an e-stop; returns its number, for [`Shared::estop_done`].
+    pub fn request_estop(&self) -> u64 {
+        self.estops_requested.fetch_add(1, Ordering::AcqRel) + 1
+    }
+
+    /// Whether e-stop number `n` has been handled.
+    pub fn estop_done(&self, n: u64) -> bool {
+        self.estops_handled.load(Ordering::Acquire) >= n
+    }
+
+    /// For the control thread: the newest e-stop number when one is not handled yet.
+    pub fn pending_estop(&self) -> Option<u64> {
+        let asked = self.estops_requested.load(Ordering::Acquire);
+        (asked > self.estops_handled.load(Ordering::Acquire)).then_some(asked)
+    }
+
+    /// For the control thread: e-stops up to number `n` are handled (torque is zero).
+    pub fn estops_handled(&self, n: u64) {
+        self.estops_handled.fetch_max(n, Ordering::AcqRel);
     }
 
     /// The control thread's heartbeat: a tick finished at `now`.

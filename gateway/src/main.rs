@@ -11,6 +11,7 @@ use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
 use ugv_gateway::handoff::Shared;
+use ugv_gateway::service::Service;
 use ugv_gateway::{http, runtime, telemetry};
 use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
 use ugv_planner::Bounds;
@@ -92,13 +93,13 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         tracing::info!(priority = p, "control thread on SCHED_FIFO");
     }
     let hub = telemetry::spawn(shared.clone());
-    let app = http::App::new(
+    let service = Service::new(
         shared.clone(),
         hub,
-        config.http.token.clone(),
         Bounds { envelope: l.planner_envelope(), ..Bounds::default() },
         l.max_start_offset_m,
     );
+    let app = http::App::new(service.clone(), config.http.token.clone());
     let zenoh = if config.zenoh.enabled {
         let public = ugv_gateway::zenoh_link::PublicConfig {
             robot_id: &config.robot_id,
@@ -109,7 +110,7 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         let link = ugv_gateway::zenoh_link::start(
             &config.zenoh,
             &config.robot_id,
-            app.clone(),
+            service.clone(),
             serde_json::to_string(&public)?,
             config.http.body_limit_bytes,
         )
@@ -120,7 +121,7 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         None
     };
     if let Some(gcs) = &config.ground_station {
-        ugv_gateway::ground_station::start(gcs, app.clone(), tokio::runtime::Handle::current())
+        ugv_gateway::ground_station::start(gcs, service.clone(), tokio::runtime::Handle::current())
             .with_context(|| format!("opening the ground-station link {}", gcs.link.address))?;
         tracing::info!("ground-station link on {}", gcs.link.address);
     }
@@ -137,7 +138,16 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         config.robot_id,
         if zenoh.is_some() { "" } else { " (Zenoh disabled)" }
     );
-    let router = http::router(app, config.http.body_limit_bytes, config.http.cors_any_origin);
+    let h = &config.http;
+    if !h.bind.ip().is_loopback() && h.token.is_none() {
+        tracing::warn!(bind = %h.bind, "serving the network without a token (http.allow_unauthenticated_network)");
+    }
+    let guard = ugv_gateway::http_guard::Guard {
+        hosts: h.allowed_hosts.clone(),
+        origins: h.allowed_origins.clone(),
+        any_origin: h.cors_any_origin,
+    };
+    let router = http::router(app, h.body_limit_bytes, guard);
     ugv_gateway::systemd::ready();
     ugv_gateway::systemd::spawn_watchdog(shared.clone())
         .context("starting the systemd watchdog")?;

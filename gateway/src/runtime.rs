@@ -21,7 +21,7 @@ use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
 use crate::envelope::{TrackingErrors, Watch, WatchLimits};
-use crate::handoff::{JITTER_BUCKETS_S, Request, Shared, Telemetry, TickStats};
+use crate::handoff::{JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
 use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
 
 /// Most trajectories waiting behind the active one.
@@ -371,16 +371,6 @@ impl ControlLoop {
                 self.publish(result.ok());
                 let _ = reply.send(result.map(|t| t.to));
             }
-            Request::EStop(reply) => {
-                let t = self.supervisor.estop();
-                // The drives' own e-stop too, where they have one (latched until reset).
-                self.limiter.zero();
-                self.backend.command(Command::STOP);
-                self.backend.estop();
-                self.release_source();
-                self.publish(Some(t));
-                let _ = reply.send(Ok(t.to));
-            }
             Request::Reset(reply) => {
                 let result = self.supervisor.reset();
                 if result.is_ok() {
@@ -391,9 +381,26 @@ impl ControlLoop {
                 self.publish(result.ok());
                 let _ = reply.send(result.map(|t| t.to));
             }
-            Request::Submit { id, plan, queue } => {
+            Request::Submit { id, plan, queue, reply } => {
+                let mode = self.supervisor.mode();
                 let busy = matches!(self.source, Source::Plan { .. } | Source::Teleop(_));
-                if queue && busy && self.queue.len() < QUEUE_CAPACITY {
+                let rejection = if matches!(mode, Mode::Fault | Mode::EStopped) {
+                    Some(Rejection::Mode(crate::supervisor::Refusal {
+                        action: "accept a trajectory",
+                        mode,
+                        hint: ": POST /v1/reset first",
+                    }))
+                } else {
+                    (queue && busy && self.queue.len() >= QUEUE_CAPACITY)
+                        .then_some(Rejection::QueueFull)
+                };
+                if let Some(r) = rejection {
+                    self.retire(plan);
+                    let _ = reply.send(Err(r));
+                    return;
+                }
+                let _ = reply.send(Ok(self.stats.ticks));
+                if queue && busy {
                     self.queue.push_back((id, plan));
                 } else {
                     self.release_source();
@@ -405,6 +412,17 @@ impl ControlLoop {
             }
             Request::Stop => self.begin_stop(),
         }
+    }
+
+    /// The latched e-stop: zero torque now, the drives' own e-stop where they have one
+    /// (latched until reset), the trajectory and queue dropped.
+    fn estop(&mut self) {
+        let t = self.supervisor.estop();
+        self.limiter.zero();
+        self.backend.command(Command::STOP);
+        self.backend.estop();
+        self.release_source();
+        self.publish(Some(t));
     }
 
     fn begin_stop(&mut self) {
@@ -531,6 +549,12 @@ impl ControlLoop {
                 .position(|&b| jitter <= b)
                 .unwrap_or(JITTER_BUCKETS_S.len() - 1);
             self.stats.jitter_histogram[bucket] += 1;
+        }
+
+        // An e-stop first, before anything else this tick can do.
+        if let Some(n) = self.shared.pending_estop() {
+            self.estop();
+            self.shared.estops_handled(n);
         }
 
         // State: fresh, finite, from a healthy back end.

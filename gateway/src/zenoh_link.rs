@@ -20,8 +20,7 @@ use zenoh::qos::CongestionControl;
 
 use crate::api_error::ErrorBody;
 use crate::config::ZenohConfig;
-use crate::handoff::Request;
-use crate::http::{App, SubmitMode};
+use crate::service::{ModeCommand, Service, SubmitMode, parse_trajectory};
 use crate::telemetry::StateReport;
 
 /// A command on `ugv/<id>/cmd` in its JSON form.
@@ -51,11 +50,27 @@ impl ZenohLink {
 pub async fn start(
     cfg: &ZenohConfig,
     robot_id: &str,
-    app: Arc<App>,
+    app: Arc<Service>,
     config_json: String,
     body_limit: usize,
 ) -> anyhow::Result<ZenohLink> {
-    let mut zc = zenoh::Config::default();
+    let mut zc = match &cfg.config_file {
+        Some(path) => zenoh::Config::from_file(path)
+            .map_err(|e| anyhow!("zenoh.config_file {}: {e}", path.display()))?,
+        None => zenoh::Config::default(),
+    };
+    if cfg.config_file.is_some() && !cfg.allow_unauthenticated_commands && !guarded(&zc) {
+        return Err(anyhow!(
+            "zenoh.config_file enables neither access_control nor transport/auth/usrpwd: the \
+             command keys under ugv/{robot_id}/ would be open to anyone (set \
+             zenoh.allow_unauthenticated_commands = true to accept that)"
+        ));
+    }
+    if cfg.allow_unauthenticated_commands {
+        tracing::warn!(
+            "Zenoh commands are accepted from anyone (zenoh.allow_unauthenticated_commands)"
+        );
+    }
     let set = |zc: &mut zenoh::Config, key: &str, value: String| {
         zc.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
     };
@@ -65,6 +80,22 @@ pub async fn start(
     set(&mut zc, "scouting/multicast/enabled", cfg.multicast_scouting.to_string())?;
     let session = zenoh::open(zc).await.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
     let prefix = format!("ugv/{robot_id}");
+    // One gateway per robot id: another one's liveliness token refuses this start.
+    let holders = session
+        .liveliness()
+        .get(format!("{prefix}/alive"))
+        .timeout(Duration::from_millis(500))
+        .await
+        .map_err(|e| anyhow!("asking Zenoh for ugv/{robot_id}/alive: {e}"))?;
+    if let Ok(reply) = holders.recv_async().await
+        && reply.result().is_ok()
+    {
+        let _ = session.close().await;
+        return Err(anyhow!(
+            "another gateway already holds robot_id = {robot_id:?} on this Zenoh network \
+             (its liveliness token ugv/{robot_id}/alive answered): give each rover its own id"
+        ));
+    }
     let mut tasks = Vec::new();
 
     let errors = session
@@ -107,13 +138,13 @@ pub async fn start(
                         detail: e.to_string(),
                         field: None,
                     })
-                    .and_then(|v| crate::http::trajectory_request(v).map_err(|e| e.body));
+                    .and_then(|v| parse_trajectory(v).map_err(|e| ErrorBody::from(&e)));
                 let result = match parsed {
                     Ok(req) => app
-                        .submit_request(&req, SubmitMode::Replace)
+                        .submit(&req, SubmitMode::Replace)
                         .await
                         .map(|_| ())
-                        .map_err(|e| e.body),
+                        .map_err(|e| ErrorBody::from(&e)),
                     Err(e) => Err(e),
                 };
                 if let Err(body) = result {
@@ -136,7 +167,7 @@ pub async fn start(
                         detail: e.to_string(),
                         field: None,
                     })
-                    .and_then(|sp| app.teleop(sp));
+                    .and_then(|sp| app.teleop(sp).map_err(|e| ErrorBody::from(&e)));
                 if let Err(body) = result {
                     report(body).await;
                 }
@@ -153,16 +184,21 @@ pub async fn start(
             while let Ok(sample) = sub.recv_async().await {
                 let text = String::from_utf8_lossy(&sample.payload().to_bytes()).trim().to_string();
                 let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
-                let make: Option<fn(crate::handoff::Reply) -> Request> = match word.as_str() {
-                    "arm" => Some(Request::Arm),
-                    "disarm" => Some(Request::Disarm),
-                    "estop" => Some(Request::EStop),
-                    "reset" => Some(Request::Reset),
+                let command = match word.as_str() {
+                    "arm" => Some(Some(ModeCommand::Arm)),
+                    "disarm" => Some(Some(ModeCommand::Disarm)),
+                    "reset" => Some(Some(ModeCommand::Reset)),
+                    "estop" => Some(None),
                     _ => None,
                 };
-                let result = match make {
-                    Some(make) => app.command(make).await.map(|_| ()).map_err(|e| e.body),
-                    None => Err(ErrorBody {
+                let result = match command {
+                    Some(Some(c)) => app.command(c).await.map(|_| ()),
+                    Some(None) => app.estop().await.map(|_| ()),
+                    None => Ok(()),
+                };
+                let result = match (command, result) {
+                    (Some(_), r) => r.map_err(|e| ErrorBody::from(&e)),
+                    (None, _) => Err(ErrorBody {
                         error: "unknown_command",
                         detail: format!("{word:?}: expected arm, disarm, estop or reset"),
                         field: Some("cmd".into()),
@@ -249,6 +285,14 @@ pub async fn start(
         std::future::pending::<()>().await;
     }));
     Ok(ZenohLink { session, tasks })
+}
+
+/// Whether a Zenoh configuration guards its keys: access control, or user/password
+/// authentication of every peer.
+fn guarded(zc: &zenoh::Config) -> bool {
+    let json = |key: &str| zc.get_json(key).unwrap_or_default();
+    json("access_control/enabled") == "true"
+        || !matches!(json("transport/auth/usrpwd/user").as_str(), "" | "null")
 }
 
 /// What `ugv/<id>/config` answers: the configuration, without secrets.

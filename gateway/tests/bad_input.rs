@@ -131,7 +131,10 @@ async fn a_configured_token_guards_every_mutating_endpoint() {
     let token = "correct-horse-battery-staple";
     let gw = Gateway::start(
         "token",
-        &[("# token = \"at-least-16-characters\"", &format!("token = \"{token}\""))],
+        &[
+            ("# token = \"at-least-16-characters\"", &format!("token = \"{token}\"")),
+            ("[zenoh]\nenabled = true", "[zenoh]\nenabled = false"),
+        ],
     );
     let line = r#"{"kind": "primitive", "shape": "line", "duration_s": 5}"#;
     for (path, body) in [

@@ -51,7 +51,26 @@ fn bad_configs_name_field_value_and_range() {
         (("k4 = 30.0", "k4 = -30.0"), "control.gains.k4 = -30"),
         (("mass_kg = 15.0", "mass_kg = 0.0"), "vehicle.mass_kg = 0"),
         (("state_timeout_s = 0.1", "state_timeout_s = 100.0"), "limits.state_timeout_s = 100"),
-        (("deadline_s = 0.5", "deadline_s = 0.0"), "limits.teleop.deadline_s"),
+        (
+            ("deadline_s = 0.5", "deadline_s = 0.0"),
+            "limits.teleop.deadline_s = 0 is out of range: must be in (0, 60]",
+        ),
+        (
+            ("max_angular_rate_radps = 1.5", "max_angular_rate_radps = 3.5"),
+            "limits.teleop.max_angular_rate_radps = 3.5 is out of range: must be in (0, 3]",
+        ),
+        (
+            ("max_yaw_rate_radps = 3.0", "max_yaw_rate_radps = 0.0"),
+            "limits.envelope.max_yaw_rate_radps = 0 is out of range: must be in [0.001, 100]",
+        ),
+        (
+            ("max_position_error_m = 1.0", "max_position_error_m = inf"),
+            "limits.tracking.max_position_error_m = inf is out of range: must be in [0.001, 1000]",
+        ),
+        (
+            ("bind = \"127.0.0.1:8080\"", "bind = \"0.0.0.0:8080\""),
+            "http.bind = 0.0.0.0:8080 is out of range: must be a loopback address",
+        ),
         (
             ("max_wheel_torque_nm = 100.0", "max_wheel_torque_nm = 100.0\nmax_power_w = 5"),
             "unknown field `max_power_w`",
@@ -69,9 +88,21 @@ fn bad_configs_name_field_value_and_range() {
         let (ok, out) = check(&config_text(&[(from, to)]), None);
         assert!(!ok, "{to:?} accepted");
         assert!(out.contains(needle), "{to:?}: expected {needle:?} in\n{out}");
+        // Each range message says it once: field = value, then the range.
+        assert!(out.matches("is out of range").count() <= 1, "{to:?}: garbled: {out}");
+        assert!(!out.contains(" =  "), "{to:?}: a message without its value: {out}");
     }
+    // With a token, the Zenoh command keys may not stay open to anyone.
+    let (ok, out) = check(&config_text(&[]), Some("a-long-enough-secret-token"));
+    assert!(!ok && out.contains("zenoh.allow_unauthenticated_commands = false"), "{out}");
+    let open = config_text(&[(
+        "telemetry_rate_hz = 50.0",
+        "telemetry_rate_hz = 50.0\nallow_unauthenticated_commands = true",
+    )]);
+    let (ok, out) = check(&open, Some("a-long-enough-secret-token"));
+    assert!(ok, "{out}");
     let (ok, out) = check(&config_text(&[]), Some("short"));
     assert!(!ok && out.contains("http.token"), "a short UGV_API_TOKEN is rejected: {out}");
-    let (ok, _) = check(&config_text(&[]), Some("a-long-enough-secret-token"));
+    let (ok, _) = check(&open, Some("a-long-enough-secret-token"));
     assert!(ok);
 }

@@ -30,14 +30,7 @@ async fn a_spiral_posted_over_http_is_tracked_to_under_a_millimetre() {
     })
     .await;
     assert_eq!(s["mode"], "tracking");
-    let current: serde_json::Value = client()
-        .get(gw.url("/v1/trajectories/current"))
-        .send()
-        .await
-        .unwrap()
-        .json()
-        .await
-        .unwrap();
+    let current: serde_json::Value = get_json(&gw, "/v1/trajectories/current").await;
     assert_eq!(current["id"], body_id(&s));
     assert!(current["elapsed_s"].as_f64().unwrap() > 3.0);
 }

@@ -125,7 +125,10 @@ async fn every_shipped_path_is_tracked_to_its_end_without_tripping_a_limit() {
     assert!(files.len() >= 3, "{files:?}");
     let runs = files.iter().map(|file| async move {
         let name = file.file_stem().unwrap().to_string_lossy().into_owned();
-        let gw = Gateway::start(&format!("shipped-{name}"), &[NO_ZENOH]);
+        // Three gateways at once on two cores: a looser state timeout than the shipped
+        // 0.1 s, since a stale state is not what this test is about.
+        let loose = ("state_timeout_s = 0.1", "state_timeout_s = 0.5");
+        let gw = Gateway::start(&format!("shipped-{name}"), &[NO_ZENOH, loose]);
         let body = std::fs::read_to_string(file).unwrap();
         let (status, info) = post_json(&gw, "/v1/trajectories", &body).await;
         assert_eq!(status, 201, "{name}: {info}");

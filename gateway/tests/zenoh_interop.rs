@@ -70,3 +70,29 @@ fn the_python_client_sees_two_gateways_and_drives_them() {
     assert_eq!(r["alive"], serde_json::json!(["ugv/rover1/alive", "ugv/rover2/alive"]));
     drop((a, b));
 }
+
+/// A second gateway with the same robot id on the same Zenoh network does not start: one
+/// `arm` must never arm two rovers.
+#[test]
+fn a_duplicate_robot_id_is_refused_at_start() {
+    let pa = free_port();
+    let listen = "listen = [\"tcp/127.0.0.1:7447\"]";
+    let _first =
+        Gateway::start("zenoh-first", &[(listen, &format!("listen = [\"tcp/127.0.0.1:{pa}\"]"))]);
+    let text = config_text(&[
+        (listen, "listen = []"),
+        ("connect = []", &format!("connect = [\"tcp/127.0.0.1:{pa}\"]")),
+    ]);
+    let dir = temp_dir("zenoh-second");
+    let path = dir.join("gateway.toml");
+    std::fs::write(&path, text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+        .arg("--config")
+        .arg(&path)
+        .env_remove("UGV_API_TOKEN")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the second rover1 started");
+    assert!(said.contains("another gateway already holds robot_id = \"rover1\""), "{said}");
+}

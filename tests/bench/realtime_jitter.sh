@@ -17,7 +17,7 @@ trap 'kill $gw 2>/dev/null; rm -f "$cfg"' EXIT
 sleep 1.5
 curl -sf -X POST localhost:18080/v1/trajectories -H 'content-type: application/json' \
     -d '{"kind":"primitive","shape":"spiral","reading":"S3","duration_s":60}' > /dev/null
-curl -sf -X POST localhost:18080/v1/arm > /dev/null
+curl -sf -X POST -H "X-UGV-Client: bench" localhost:18080/v1/arm > /dev/null
 for _ in 1 2 3; do timeout 20 sh -c 'yes > /dev/null' & done
 sleep 20
 echo "control thread: ${1:-none}"

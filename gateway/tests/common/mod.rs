@@ -198,12 +198,25 @@ pub fn python() -> PathBuf {
         .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"))
 }
 
+/// An HTTP client as a script would be one: it says so with `X-UGV-Client` (the browser
+/// door lets a mutating request through with that header or a JSON content type).
 pub fn client() -> reqwest::Client {
-    reqwest::Client::builder().timeout(Duration::from_secs(10)).build().expect("client")
+    let mut headers = reqwest::header::HeaderMap::new();
+    headers.insert("x-ugv-client", reqwest::header::HeaderValue::from_static("ugv-tests"));
+    reqwest::Client::builder()
+        .timeout(Duration::from_secs(10))
+        .default_headers(headers)
+        .build()
+        .expect("client")
 }
 
 pub async fn state(gw: &Gateway) -> Value {
-    client().get(gw.url("/v1/state")).send().await.expect("GET state").json().await.expect("JSON")
+    get_json(gw, "/v1/state").await
+}
+
+/// GET `path`, its body as JSON.
+pub async fn get_json(gw: &Gateway, path: &str) -> Value {
+    client().get(gw.url(path)).send().await.expect("GET").json().await.expect("JSON")
 }
 
 pub async fn post_json(gw: &Gateway, path: &str, body: &str) -> (u16, Value) {

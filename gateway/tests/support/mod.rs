@@ -94,11 +94,8 @@ impl Rig {
         });
         let plan = ugv_planner::plan(&req, Some(ugv_control::State::default()), &Bounds::default())
             .unwrap();
-        assert!(
-            self.shared
-                .inbox
-                .push(Request::Submit { id: 1, plan: Arc::new(plan), queue: false })
-                .is_ok()
-        );
+        let (reply, _answer) = oneshot::channel();
+        let submit = Request::Submit { id: 1, plan: Arc::new(plan), queue: false, reply };
+        assert!(self.shared.inbox.push(submit).is_ok());
     }
 }

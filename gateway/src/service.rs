@@ -1,0 +1,427 @@
+//! The command service: the one place where trajectories are submitted, queued and stopped
+//! and the mode is commanded (arm, disarm, reset, e-stop), whether the request came over
+//! HTTP, Zenoh or the MAVLink ground station. Those are thin adapters that turn a
+//! [`ServiceError`] into their own wire form; none imports another.
+//!
+//! - Planning runs on Tokio's blocking pool, at most [`PLANNERS`] at a time, each within
+//!   [`PLAN_BUDGET`]: the async workers never plan, so nothing waits behind a long path.
+//! - The e-stop takes no queue: it raises a counter the control thread reads first thing in
+//!   every tick ([`Shared::request_estop`]), so a full inbox or a busy planner cannot delay it.
+//! - The control thread confirms each submission (a full queue or a latched mode refuses it,
+//!   changing nothing), and the answer waits for the telemetry of that tick, so the next
+//!   read of the state or of the current trajectory already shows it.
+//! - Records are kept only for trajectories that can still be active or queued.
+
+use std::collections::BTreeMap;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use serde::{Deserialize, Serialize};
+use tokio::sync::{Mutex, Semaphore, oneshot};
+use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
+
+use crate::handoff::{Rejection, Reply, Request, Shared, TeleopMessage};
+use crate::runtime::QUEUE_CAPACITY;
+use crate::supervisor::{Mode, Refusal};
+use crate::telemetry::Hub;
+
+/// Requests planned at once; more wait. One, so that on a two-core computer a core stays
+/// free for the control thread and the API whatever is being planned.
+pub const PLANNERS: usize = 1;
+
+/// The longest a request may wait for a planner, and then the longest its planning may take.
+pub const PLAN_BUDGET: Duration = Duration::from_secs(5);
+
+/// The longest the control loop may take to answer a request.
+const ANSWER_WITHIN: Duration = Duration::from_secs(2);
+
+/// Why the service refused a request.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ServiceError {
+    /// The request does not match the schema.
+    #[error("{detail}")]
+    InvalidRequest {
+        /// The field at fault, when there is one.
+        field: Option<String>,
+        /// What is wrong.
+        detail: String,
+    },
+    /// The planner cannot make a reference of it.
+    #[error("{field}: {detail}")]
+    Unplannable {
+        /// The field at fault.
+        field: String,
+        /// What is wrong.
+        detail: String,
+    },
+    /// More points, metres or seconds than a request may have.
+    #[error("{field}: {detail}")]
+    TooLarge {
+        /// The field at fault.
+        field: String,
+        /// What is too large, and the bound.
+        detail: String,
+    },
+    /// Planning did not finish within [`PLAN_BUDGET`].
+    #[error("planning took longer than its budget of {} s: send fewer points", PLAN_BUDGET.as_secs())]
+    PlanningBudget,
+    /// The trajectory starts too far from the rover.
+    #[error("{0}")]
+    StartTooFar(String),
+    /// The current mode does not allow it.
+    #[error("{0}")]
+    Refused(Refusal),
+    /// The queue behind the active trajectory is full.
+    #[error("the trajectory queue is full ({QUEUE_CAPACITY} waiting): nothing was changed")]
+    QueueFull,
+    /// Every planner, or the control loop's inbox, is taken: retry.
+    #[error("{0}")]
+    Busy(&'static str),
+    /// The control loop did not answer in time.
+    #[error("the control loop did not answer within {} s", ANSWER_WITHIN.as_secs())]
+    Unresponsive,
+    /// No trajectory is active.
+    #[error("no trajectory is active")]
+    NoTrajectory,
+    /// A teleop setpoint that is not a pair of finite numbers.
+    #[error("{0}")]
+    InvalidSetpoint(String),
+}
+
+impl ServiceError {
+    /// A stable machine-readable code.
+    pub fn code(&self) -> &'static str {
+        match self {
+            ServiceError::InvalidRequest { .. } => "invalid_request",
+            ServiceError::Unplannable { .. } => "unplannable",
+            ServiceError::TooLarge { .. } => "too_large",
+            ServiceError::PlanningBudget => "planning_budget_exceeded",
+            ServiceError::StartTooFar(_) => "start_too_far",
+            ServiceError::Refused(_) => "refused",
+            ServiceError::QueueFull => "queue_full",
+            ServiceError::Busy(_) => "busy",
+            ServiceError::Unresponsive => "control_loop_unresponsive",
+            ServiceError::NoTrajectory => "no_trajectory",
+            ServiceError::InvalidSetpoint(_) => "invalid_setpoint",
+        }
+    }
+
+    /// The field at fault, when there is one.
+    pub fn field(&self) -> Option<&str> {
+        match self {
+            ServiceError::InvalidRequest { field, .. } => field.as_deref(),
+            ServiceError::Unplannable { field, .. } | ServiceError::TooLarge { field, .. } => {
+                Some(field).filter(|f| !f.is_empty()).map(String::as_str)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// What the API says of an accepted trajectory.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct TrajectoryInfo {
+    /// Id, increasing from 1.
+    pub id: u64,
+    /// Request kind (`waypoints`, `timed_poses`, `primitive`, `unicycle`).
+    pub kind: &'static str,
+    /// Planned duration, s (a loop: to the end of its first periodic lap).
+    pub duration_s: f64,
+    /// Planned length, m (a loop: one lap).
+    pub length_m: f64,
+    /// Whether it was queued behind the active one.
+    pub queued: bool,
+}
+
+/// The active trajectory's progress.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct CurrentTrajectory {
+    /// The trajectory.
+    #[serde(flatten)]
+    pub info: TrajectoryInfo,
+    /// Seconds since it started (0 until armed).
+    pub elapsed_s: f64,
+    /// Index of the waypoint being approached.
+    pub waypoint_index: usize,
+    /// Trajectories queued behind it.
+    pub queue_length: usize,
+}
+
+/// How a new trajectory relates to the active one.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum SubmitMode {
+    /// Replace it now.
+    #[default]
+    Replace,
+    /// Follow it.
+    Queue,
+}
+
+/// A mode command that goes through the control loop's inbox (the e-stop does not).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ModeCommand {
+    /// Enable the drives.
+    Arm,
+    /// Disable the drives.
+    Disarm,
+    /// Clear a latched fault or e-stop.
+    Reset,
+}
+
+/// The service.
+pub struct Service {
+    /// The control thread's queues.
+    pub shared: Arc<Shared>,
+    /// Telemetry fan-out.
+    pub hub: Hub,
+    bounds: Bounds,
+    max_start_offset_m: f64,
+    next_id: AtomicU64,
+    planners: Arc<Semaphore>,
+    /// Records of the newest trajectories (the only ones that can be active or queued).
+    records: Mutex<BTreeMap<u64, TrajectoryInfo>>,
+}
+
+/// `value` as a `T`, or the field that does not fit.
+fn from_value<T: serde::de::DeserializeOwned>(value: serde_json::Value) -> Result<T, ServiceError> {
+    serde_path_to_error::deserialize(value).map_err(|e| {
+        let path = e.path().to_string();
+        let field = (path != ".").then_some(path);
+        ServiceError::InvalidRequest { field, detail: e.into_inner().to_string() }
+    })
+}
+
+fn kind_name(r: &TrajectoryRequest) -> &'static str {
+    match r {
+        TrajectoryRequest::Waypoints(_) => "waypoints",
+        TrajectoryRequest::TimedPoses(_) => "timed_poses",
+        TrajectoryRequest::Primitive(_) => "primitive",
+        TrajectoryRequest::Unicycle(_) => "unicycle",
+    }
+}
+
+/// A trajectory request from JSON: the variant is chosen by `kind` first, so that a schema
+/// error can name its field (serde loses the path inside internally tagged enums).
+pub fn parse_trajectory(mut value: serde_json::Value) -> Result<TrajectoryRequest, ServiceError> {
+    let invalid = |field: Option<&str>, detail: String| ServiceError::InvalidRequest {
+        field: field.map(Into::into),
+        detail,
+    };
+    let object =
+        value.as_object_mut().ok_or_else(|| invalid(None, "expected a JSON object".into()))?;
+    let kind = object
+        .remove("kind")
+        .ok_or_else(|| invalid(Some("kind"), "missing field `kind`".into()))?;
+    Ok(match kind.as_str() {
+        Some("waypoints") => TrajectoryRequest::Waypoints(from_value(value)?),
+        Some("timed_poses") => TrajectoryRequest::TimedPoses(from_value(value)?),
+        Some("primitive") => TrajectoryRequest::Primitive(from_value(value)?),
+        Some("unicycle") => TrajectoryRequest::Unicycle(from_value(value)?),
+        _ => {
+            let detail = format!(
+                "kind = {kind}: expected one of waypoints, timed_poses, primitive, unicycle"
+            );
+            return Err(invalid(Some("kind"), detail));
+        }
+    })
+}
+
+impl Service {
+    /// The service over the control thread's `shared` queues and the telemetry `hub`.
+    pub fn new(
+        shared: Arc<Shared>,
+        hub: Hub,
+        bounds: Bounds,
+        max_start_offset_m: f64,
+    ) -> Arc<Self> {
+        Arc::new(Service {
+            shared,
+            hub,
+            bounds,
+            max_start_offset_m,
+            next_id: AtomicU64::new(1),
+            planners: Arc::new(Semaphore::new(PLANNERS)),
+            records: Mutex::new(BTreeMap::new()),
+        })
+    }
+
+    fn enqueue(&self, r: Request) -> Result<(), ServiceError> {
+        self.shared
+            .inbox
+            .push(r)
+            .map_err(|_| ServiceError::Busy("the control loop's inbox is full; retry"))
+    }
+
+    /// `request` planned off the async workers, within the planner budget.
+    async fn plan(
+        &self,
+        request: &TrajectoryRequest,
+        rover: Option<ugv_control::State>,
+    ) -> Result<Plan, ServiceError> {
+        let permit = tokio::time::timeout(PLAN_BUDGET, self.planners.clone().acquire_owned())
+            .await
+            .ok()
+            .and_then(Result::ok)
+            .ok_or(ServiceError::Busy("every planner is busy; retry"))?;
+        let (request, bounds) = (request.clone(), self.bounds);
+        let job = tokio::task::spawn_blocking(move || {
+            let _permit = permit;
+            ugv_planner::plan(&request, rover, &bounds)
+        });
+        let planned = tokio::time::timeout(PLAN_BUDGET, job)
+            .await
+            .map_err(|_| ServiceError::PlanningBudget)?
+            .map_err(|_| ServiceError::Busy("the planner failed; retry"))?;
+        planned.map_err(|e| match e.kind {
+            ErrorKind::TooLong => ServiceError::TooLarge { field: e.field, detail: e.detail },
+            _ => ServiceError::Unplannable { field: e.field, detail: e.detail },
+        })
+    }
+
+    /// Plans `request` from the rover's pose and hands it to the control loop: the one path
+    /// of every trajectory, whether it came over HTTP, Zenoh or MAVLink.
+    pub async fn submit(
+        &self,
+        request: &TrajectoryRequest,
+        mode: SubmitMode,
+    ) -> Result<TrajectoryInfo, ServiceError> {
+        // Just after start the first tick may not be published yet: wait for it (bounded).
+        let mut first = self.hub.latest.clone();
+        let _ = tokio::time::timeout(ANSWER_WITHIN, first.wait_for(Option::is_some)).await;
+        let latest = *self.hub.latest.borrow();
+        // A replacing path takes over at the rover's speed; a queued one starts later, at rest.
+        let rover =
+            latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| match mode {
+                SubmitMode::Replace => t.state,
+                SubmitMode::Queue => ugv_control::State { v: 0.0, omega: 0.0, ..t.state },
+            });
+        let plan = self.plan(request, rover).await?;
+        let start = plan.start_pose();
+        if let Some(r) = rover
+            && mode == SubmitMode::Replace
+        {
+            let offset = (start.x - r.x).hypot(start.y - r.y);
+            if offset > self.max_start_offset_m {
+                return Err(ServiceError::StartTooFar(format!(
+                    "the trajectory starts {offset:.3} m from the rover, more than limits.max_start_offset_m = {} m: \
+                     start it at the rover or use \"start_from_current_pose\": true",
+                    self.max_start_offset_m
+                )));
+            }
+        }
+        let id = self.next_id.fetch_add(1, Ordering::Relaxed);
+        let info = TrajectoryInfo {
+            id,
+            kind: kind_name(request),
+            duration_s: plan.duration(),
+            length_m: plan.length_m(),
+            queued: mode == SubmitMode::Queue,
+        };
+        let (reply, answer) = oneshot::channel();
+        let queue = mode == SubmitMode::Queue;
+        self.enqueue(Request::Submit { id, plan: Arc::new(plan), queue, reply })?;
+        let tick = match tokio::time::timeout(ANSWER_WITHIN, answer).await {
+            Ok(Ok(Ok(tick))) => tick,
+            Ok(Ok(Err(Rejection::Mode(refusal)))) => return Err(ServiceError::Refused(refusal)),
+            Ok(Ok(Err(Rejection::QueueFull))) => return Err(ServiceError::QueueFull),
+            _ => return Err(ServiceError::Unresponsive),
+        };
+        {
+            let mut records = self.records.lock().await;
+            records.insert(id, info.clone());
+            // Only the active one, the queue and one in flight can still be asked for.
+            while records.len() > QUEUE_CAPACITY + 2 {
+                records.pop_first();
+            }
+        }
+        self.published(tick).await;
+        tracing::info!(
+            id,
+            kind = info.kind,
+            duration_s = info.duration_s,
+            length_m = info.length_m,
+            "trajectory accepted"
+        );
+        Ok(info)
+    }
+
+    /// Waits until the telemetry of control tick `tick` is published (bounded).
+    async fn published(&self, tick: u64) {
+        let mut latest = self.hub.latest.clone();
+        let shown = latest.wait_for(|t| t.is_some_and(|t| t.seq >= tick));
+        let _ = tokio::time::timeout(ANSWER_WITHIN, shown).await;
+    }
+
+    /// The active trajectory.
+    pub async fn current(&self) -> Result<CurrentTrajectory, ServiceError> {
+        let t = (*self.hub.latest.borrow())
+            .filter(|t| t.trajectory_id != 0)
+            .ok_or(ServiceError::NoTrajectory)?;
+        let info = self
+            .records
+            .lock()
+            .await
+            .get(&t.trajectory_id)
+            .cloned()
+            .ok_or(ServiceError::NoTrajectory)?;
+        Ok(CurrentTrajectory {
+            info,
+            elapsed_s: t.trajectory_elapsed_s,
+            waypoint_index: t.waypoint_index,
+            queue_length: t.queued,
+        })
+    }
+
+    /// A controlled stop of the current trajectory (or teleop stream); the mode then.
+    pub fn stop(&self) -> Result<Mode, ServiceError> {
+        let t = (*self.hub.latest.borrow()).ok_or(ServiceError::NoTrajectory)?;
+        if t.trajectory_id == 0 && t.mode != Mode::Tracking {
+            return Err(ServiceError::NoTrajectory);
+        }
+        self.enqueue(Request::Stop)?;
+        Ok(t.mode)
+    }
+
+    /// A mode command and the control loop's answer.
+    pub async fn command(&self, command: ModeCommand) -> Result<Mode, ServiceError> {
+        let (tx, rx) = oneshot::channel();
+        let make: fn(Reply) -> Request = match command {
+            ModeCommand::Arm => Request::Arm,
+            ModeCommand::Disarm => Request::Disarm,
+            ModeCommand::Reset => Request::Reset,
+        };
+        self.enqueue(make(tx))?;
+        match tokio::time::timeout(ANSWER_WITHIN, rx).await {
+            Ok(Ok(Ok(mode))) => Ok(mode),
+            Ok(Ok(Err(refusal))) => Err(ServiceError::Refused(refusal)),
+            _ => Err(ServiceError::Unresponsive),
+        }
+    }
+
+    /// The latched e-stop, by the path no request can delay; answered once the control
+    /// thread has zeroed the torque.
+    pub async fn estop(&self) -> Result<Mode, ServiceError> {
+        let n = self.shared.request_estop();
+        let deadline = Instant::now() + ANSWER_WITHIN;
+        while !self.shared.estop_done(n) {
+            if Instant::now() > deadline {
+                return Err(ServiceError::Unresponsive);
+            }
+            tokio::time::sleep(Duration::from_micros(500)).await;
+        }
+        Ok(Mode::EStopped)
+    }
+
+    /// Hands a teleop setpoint to the control loop; non-finite values are refused.
+    pub fn teleop(&self, sp: TeleopSetpoint) -> Result<(), ServiceError> {
+        if !(sp.v_mps.is_finite() && sp.omega_radps.is_finite()) {
+            return Err(ServiceError::InvalidSetpoint(
+                "v_mps and omega_radps must be finite".into(),
+            ));
+        }
+        let _ = self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
+        Ok(())
+    }
+}

@@ -1,0 +1,203 @@
+//! Every door locked and never jammed, on the gateway binary over its embedded simulator:
+//! a web page on another origin cannot command the rover (form POST, WebSocket, DNS
+//! rebinding), the e-stop answers while planners are busy with long paths, and the service
+//! refuses what it cannot do (a full queue, a trajectory while e-stopped) without changing
+//! anything.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::time::{Duration, Instant};
+
+use common::*;
+
+const NO_ZENOH: (&str, &str) = ("[zenoh]\nenabled = true", "[zenoh]\nenabled = false");
+
+/// A client as a browser page would be: no `X-UGV-Client`, and whatever Origin it is given.
+fn browser() -> reqwest::Client {
+    reqwest::Client::builder().timeout(Duration::from_secs(10)).build().unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_cross_origin_form_post_and_websocket_are_refused() {
+    let gw = Gateway::start("doors-origin", &[NO_ZENOH]);
+    let form = |path: &str, origin: Option<&str>| {
+        let mut r = browser()
+            .post(gw.url(path))
+            .header("content-type", "application/x-www-form-urlencoded")
+            .body("a=1");
+        if let Some(o) = origin {
+            r = r.header("origin", o);
+        }
+        r.send()
+    };
+    for path in ["/v1/reset", "/v1/arm", "/v1/disarm"] {
+        let r = form(path, Some("http://evil.example")).await.unwrap();
+        assert_eq!(r.status().as_u16(), 403, "{path}");
+        let body: serde_json::Value = r.json().await.unwrap();
+        assert_eq!(body["error"], "forbidden_origin", "{body}");
+        // Without an Origin (an old browser, a no-cors fetch), the form's type still fails.
+        let r = form(path, None).await.unwrap();
+        assert_eq!(r.status().as_u16(), 415, "{path}");
+    }
+    assert_eq!(state(&gw).await["mode"], "disarmed", "nothing reached the control loop");
+
+    // A WebSocket from a foreign page is refused at the handshake; our own page gets one.
+    let ws = |origin: &str| {
+        use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+        let mut request =
+            gw.url("/v1/teleop").replace("http://", "ws://").into_client_request().unwrap();
+        request.headers_mut().insert("origin", origin.parse().unwrap());
+        tokio_tungstenite::connect_async(request)
+    };
+    let refused = ws("http://evil.example").await;
+    assert!(refused.is_err(), "a cross-origin WebSocket was accepted");
+    let own = gw.base.clone();
+    assert!(ws(&own).await.is_ok(), "the same-origin WebSocket was refused");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_dns_rebinding_host_is_refused() {
+    let gw = Gateway::start("doors-host", &[NO_ZENOH]);
+    let port = gw.base.rsplit(':').next().unwrap().to_string();
+    let get = |host: String| browser().get(gw.url("/v1/state")).header("host", host).send();
+    let r = get(format!("evil.example:{port}")).await.unwrap();
+    assert_eq!(r.status().as_u16(), 421);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["error"], "unknown_host", "{body}");
+    assert_eq!(get(format!("localhost:{port}")).await.unwrap().status().as_u16(), 200);
+    assert_eq!(get(format!("127.0.0.1:{port}")).await.unwrap().status().as_u16(), 200);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn binding_the_network_without_a_token_is_refused_unless_the_config_says_so() {
+    let check = |text: &str| {
+        let dir = temp_dir("doors-bind");
+        let path = dir.join("gateway.toml");
+        std::fs::write(&path, text).unwrap();
+        std::process::Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+            .arg("--check-config")
+            .arg(&path)
+            .env_remove("UGV_API_TOKEN")
+            .output()
+            .unwrap()
+    };
+    let open = config_text(&[("bind = \"127.0.0.1:8080\"", "bind = \"0.0.0.0:8080\""), NO_ZENOH]);
+    let out = check(&open);
+    assert!(!out.status.success());
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(said.contains("http.bind") && said.contains("allow_unauthenticated_network"), "{said}");
+    let allowed = open.replace("[http]\n", "[http]\nallow_unauthenticated_network = true\n");
+    assert!(
+        check(&allowed).status.success(),
+        "{}",
+        String::from_utf8_lossy(&check(&allowed).stderr)
+    );
+    let with_token = open.replace(
+        "# token = \"at-least-16-characters\"",
+        "token = \"correct-horse-battery-staple\"",
+    );
+    assert!(check(&with_token).status.success());
+}
+
+/// A loop through `n` points on a circle of 20 m: seconds of planning.
+fn long_path(n: usize) -> String {
+    let points: Vec<String> = (0..n)
+        .map(|k| {
+            let a = std::f64::consts::TAU * k as f64 / n as f64;
+            format!(r#"{{"x_m": {:.4}, "y_m": {:.4}}}"#, 20.0 * a.cos(), 20.0 * a.sin())
+        })
+        .collect();
+    format!(r#"{{"kind": "waypoints", "points": [{}]}}"#, points.join(","))
+}
+
+/// Prints (a benchmark; asserts only that every e-stop is answered) the e-stop latency while
+/// four clients keep the planners busy with 10 000-point paths.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_estop_answers_while_four_clients_plan_long_paths() {
+    let gw = Gateway::start("doors-estop", &[NO_ZENOH]);
+    let body = long_path(10_000);
+    let done = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let planning: Vec<_> = (0..4)
+        .map(|_| {
+            let (url, body, done) = (gw.url("/v1/trajectories"), body.clone(), done.clone());
+            tokio::spawn(async move {
+                let mut answers = Vec::new();
+                while !done.load(std::sync::atomic::Ordering::Acquire) {
+                    let r = client()
+                        .post(&url)
+                        .header("content-type", "application/json")
+                        .body(body.clone())
+                        .timeout(Duration::from_secs(60))
+                        .send()
+                        .await
+                        .unwrap();
+                    answers.push(r.status().as_u16());
+                }
+                answers
+            })
+        })
+        .collect();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    let mut took = Vec::new();
+    for _ in 0..100 {
+        let t = Instant::now();
+        let (status, body) = post(&gw, "/v1/estop").await;
+        took.push(t.elapsed().as_secs_f64() * 1e3);
+        assert_eq!((status, body["mode"].as_str()), (200, Some("e_stopped")), "{body}");
+        tokio::time::sleep(Duration::from_millis(10)).await;
+    }
+    let health = client().get(gw.url("/healthz")).send().await.unwrap();
+    assert_eq!(health.status().as_u16(), 200, "the loop and the API stay live");
+    done.store(true, std::sync::atomic::Ordering::Release);
+    let mut answers = Vec::new();
+    for p in planning {
+        answers.extend(p.await.unwrap());
+    }
+    took.sort_by(f64::total_cmp);
+    let pct = |p: f64| took[((took.len() - 1) as f64 * p).round() as usize];
+    println!(
+        "doors: e-stop while 4 clients plan 10 000-point paths ({} plans answered meanwhile): p50 {:.1} ms, p99 {:.1} ms, max {:.1} ms over {} e-stops",
+        answers.len(),
+        pct(0.5),
+        pct(0.99),
+        pct(1.0),
+        took.len()
+    );
+    // Planned and refused (e-stopped: 409; the start is 20 m away: 409), or over a budget.
+    assert!(answers.iter().all(|s| [409, 413, 422].contains(s)), "{answers:?}");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_service_refuses_what_it_cannot_do_and_changes_nothing() {
+    let gw = Gateway::start("doors-service", &[NO_ZENOH]);
+    let line = |s: f64| {
+        format!(r#"{{"kind": "primitive", "shape": "line", "speed_mps": {s}, "duration_s": 60}}"#)
+    };
+    wait_for(&gw, Duration::from_secs(5), "the first ticks", |s| s["ticks"].as_f64() > Some(10.0))
+        .await;
+    // A 201 is visible to the very next read, every time.
+    for k in 0..30 {
+        let (status, info) = post_json(&gw, "/v1/trajectories", &line(0.5)).await;
+        assert_eq!(status, 201, "{info}");
+        let current: serde_json::Value = get_json(&gw, "/v1/trajectories/current").await;
+        assert_eq!(current["id"], info["id"], "try {k}: the GET after the 201 showed {current}");
+    }
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    // Sixteen may wait; the seventeenth is 409 and changes nothing.
+    for _ in 0..16 {
+        assert_eq!(post_json(&gw, "/v1/trajectories?mode=queue", &line(0.5)).await.0, 201);
+    }
+    let before = state(&gw).await;
+    let (status, body) = post_json(&gw, "/v1/trajectories?mode=queue", &line(0.5)).await;
+    assert_eq!((status, body["error"].as_str()), (409, Some("queue_full")), "{body}");
+    let after = state(&gw).await;
+    assert_eq!(after["queued"], 16);
+    assert_eq!(after["trajectory_id"], before["trajectory_id"], "the active one stays");
+    // While e-stopped a trajectory is refused, not accepted and dropped at reset.
+    assert_eq!(post(&gw, "/v1/estop").await.0, 200);
+    let (status, body) = post_json(&gw, "/v1/trajectories", &line(0.5)).await;
+    assert_eq!((status, body["error"].as_str()), (409, Some("refused")), "{body}");
+    assert!(body["detail"].as_str().unwrap().contains("reset"), "{body}");
+}
