@@ -6,6 +6,10 @@
 //! circle: tick-period jitter (p50/p99 from the gateway's histogram, and max), overruns,
 //! HTTP trajectory POST latency (p50/p99, sequential) and throughput (8 concurrent
 //! clients), Zenoh telemetry at 500 Hz (received vs sent, gaps), and the gateway's RSS.
+//!
+//! `bench rss [N]` only POSTs N trajectories (default 100 000) and prints the gateway's RSS
+//! after the first thousand and at the end: the service keeps records of the newest ones
+//! only. `UGV_GATEWAY_BIN` runs another build of the gateway (a debug one, say).
 
 #![allow(clippy::unwrap_used)] // a benchmark tool: a panic is its error report
 
@@ -45,13 +49,15 @@ fn start(rate_hz: u32) -> Gateway {
         );
     let config = std::env::temp_dir().join(format!("ugv-bench-{rate_hz}.toml"));
     std::fs::write(&config, text).unwrap();
-    let mut child = Command::new("target/release/ugv-gateway")
+    let bin =
+        std::env::var("UGV_GATEWAY_BIN").unwrap_or_else(|_| "target/release/ugv-gateway".into());
+    let mut child = Command::new(&bin)
         .arg("--config")
         .arg(&config)
         .env("RUST_LOG", "warn,ugv_gateway=info")
         .stdout(Stdio::piped())
         .spawn()
-        .expect("target/release/ugv-gateway (cargo build --release -p ugv-gateway)");
+        .unwrap_or_else(|e| panic!("{bin} (cargo build --release -p ugv-gateway): {e}"));
     let stdout = child.stdout.take().unwrap();
     let mut lines = BufReader::new(stdout).lines();
     let addr = loop {
@@ -84,9 +90,42 @@ const PATH: &str = r#"{"kind": "waypoints", "start_from_current_pose": true, "po
   {"x_m": 1, "y_m": 0}, {"x_m": 2, "y_m": 1}, {"x_m": 3, "y_m": 0}, {"x_m": 4, "y_m": 1}, {"x_m": 5, "y_m": 0},
   {"x_m": 6, "y_m": 1}, {"x_m": 7, "y_m": 0}, {"x_m": 8, "y_m": 1}, {"x_m": 9, "y_m": 0}, {"x_m": 10, "y_m": 1}]}"#;
 
+/// RSS after the first thousand POSTs and after `n`.
+async fn rss_over_posts(http: &reqwest::Client, n: usize) {
+    let gw = start(500);
+    let line = r#"{"kind": "waypoints", "start_from_current_pose": true, "points": [{"x_m": 0.5, "y_m": 0}, {"x_m": 1, "y_m": 0.2}]}"#;
+    let mut warm = 0;
+    let t = Instant::now();
+    for k in 1..=n {
+        let r = http
+            .post(format!("{}/v1/trajectories", gw.base))
+            .header("content-type", "application/json")
+            .body(line)
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 201, "POST {k}");
+        if k == 1000 {
+            warm = rss_kib(gw.child.id());
+        }
+    }
+    let end = rss_kib(gw.child.id());
+    println!(
+        "RSS over {n} POSTs ({:.0} s): {warm} KiB after 1 000, {end} KiB at the end ({:+} KiB)",
+        t.elapsed().as_secs_f64(),
+        end as i64 - warm as i64
+    );
+}
+
 #[tokio::main(flavor = "multi_thread")]
 async fn main() {
     let http = reqwest::Client::new();
+    let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("rss") {
+        let n = args.get(2).map_or(100_000, |n| n.parse().expect("N: a number of POSTs"));
+        rss_over_posts(&http, n).await;
+        return;
+    }
     for rate in [500, 1000] {
         let gw = start(rate);
         let post = |path: &str, body: &'static str| {

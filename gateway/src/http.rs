@@ -90,6 +90,8 @@ pub fn router(app: Arc<App>, body_limit: usize, guard: Guard) -> Router {
         .route("/metrics", get(metrics))
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
+        .fallback(not_found)
+        .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(body_limit))
         .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::http_guard::guard))
         .with_state(app);
@@ -244,11 +246,11 @@ async fn telemetry(
     let Query(q) =
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     let rate = q.rate_hz.unwrap_or(50.0);
-    if !(rate.is_finite() && rate > 0.0 && rate <= 5000.0) {
+    if !(rate.is_finite() && (0.01..=5000.0).contains(&rate)) {
         return Err(ApiError::new(
             StatusCode::BAD_REQUEST,
             "bad_query",
-            format!("rate_hz = {rate}: must be in (0, 5000]"),
+            format!("rate_hz = {rate}: must be in [0.01, 5000]"),
         )
         .with_field("rate_hz"));
     }
@@ -321,6 +323,18 @@ async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
         metrics_text(latest.as_ref(), &app.service.hub.faults),
+    )
+}
+
+async fn not_found(uri: axum::http::Uri) -> ApiError {
+    ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no endpoint {}", uri.path()))
+}
+
+async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {
+    ApiError::new(
+        StatusCode::METHOD_NOT_ALLOWED,
+        "method_not_allowed",
+        format!("{method} is not allowed on {}", uri.path()),
     )
 }
 

@@ -173,6 +173,17 @@ async fn a_configured_token_guards_every_mutating_endpoint() {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn metrics_health_and_openapi() {
+    let gw404 =
+        Gateway::start("json-404", &[("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")]);
+    let r = client().get(gw404.url("/v1/nowhere")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 404);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["error"], "not_found", "{body}");
+    let r = client().put(gw404.url("/v1/arm")).send().await.unwrap();
+    assert_eq!(r.status().as_u16(), 405);
+    let body: serde_json::Value = r.json().await.unwrap();
+    assert_eq!(body["error"], "method_not_allowed", "{body}");
+    drop(gw404);
     let gw = Gateway::start("metrics", &[]);
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;
     let text = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();

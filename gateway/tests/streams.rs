@@ -70,6 +70,12 @@ async fn telemetry_streams_at_the_requested_rate() {
     let first = text.lines().find_map(|l| l.strip_prefix("data: ")).unwrap();
     let s: serde_json::Value = serde_json::from_str(first).unwrap();
     assert_eq!(s["mode"], "disarmed");
-    let bad = client().get(gw.url("/v1/telemetry?rate_hz=0")).send().await.unwrap();
-    assert_eq!(bad.status().as_u16(), 400);
+    for rate in ["0", "1e-30", "1e9", "nan"] {
+        let bad =
+            client().get(gw.url(&format!("/v1/telemetry?rate_hz={rate}"))).send().await.unwrap();
+        assert_eq!(bad.status().as_u16(), 400, "rate_hz={rate}");
+        let body: serde_json::Value = bad.json().await.unwrap();
+        assert_eq!(body["field"], "rate_hz", "{body}");
+    }
+    assert_eq!(client().get(gw.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
 }
