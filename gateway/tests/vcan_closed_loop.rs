@@ -171,8 +171,11 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("DriveError"), "the fault is classified as a drive error");
-    let after: Vec<u16> =
-        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).map(|p| p.1).collect();
+    let after: Vec<u16> = frames_with(&capture, before, &[0x002, 0x022], Duration::from_secs(3))
+        .await
+        .iter()
+        .map(|p| p.1)
+        .collect();
     assert!(after.contains(&0x002) && after.contains(&0x022), "our Estop to both axes");
 
     // Error frames (the error mask accepts them all): a controller warning is transient and

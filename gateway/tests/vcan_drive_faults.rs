@@ -76,6 +76,15 @@ impl Rig {
     }
 }
 
+/// The vcan config with 1 s feedback and state timeouts, for tests that silence the bus.
+fn loose_timeouts(iface: &str) -> String {
+    let text = config(iface)
+        .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0")
+        .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0");
+    assert!(text.contains("feedback_timeout_s = 1.0") && text.contains("state_timeout_s = 1.0"));
+    text
+}
+
 /// What the plant's ground truth says after the gateway died.
 struct AfterKill {
     /// From our last torque frame to the first truth frame with both torques zero, s.
@@ -167,9 +176,11 @@ async fn a_killed_gateway_leaves_the_drives_to_their_watchdogs() {
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() {
     let iface = env("UGV_VCAN");
-    let mut rig = Rig::driving("vcan-dropout", &[]).await;
+    // Feedback and state timeouts of 1 s: a plant restart under TCG (a new process) once
+    // took longer than the shipped 0.35 s, which made it a lost link instead.
+    let mut rig = Rig::driving_on("vcan-dropout", &[], &loose_timeouts(&iface)).await;
 
-    // The plant restarts well within the 0.35 s feedback timeout: its axes come back idle.
+    // The plant restarts within the feedback timeout: its axes come back idle.
     let before = rig.captured();
     rig.plant.0.kill().unwrap();
     rig.plant = plant(&[]);
@@ -246,10 +257,14 @@ async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
     // POST /v1/estop reaches the drives: their own Estop, latched until reset.
     let before = rig.captured();
     assert_eq!(post(gw, "/v1/estop").await.1["mode"], "e_stopped");
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let frames = rig.frames_since(before);
-    let ids: Vec<u16> = frames.iter().map(|p| p.1).collect();
+    // Our Estops, then a heartbeat of each drive after them.
+    let estops = frames_with(&rig.capture, before, &[0x002, 0x022], Duration::from_secs(3)).await;
+    let ids: Vec<u16> = estops.iter().map(|p| p.1).collect();
     assert!(ids.contains(&0x002) && ids.contains(&0x022), "our Estop to both drives");
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let frames =
+        frames_with(&rig.capture, before + estops.len(), &[0x001, 0x021], Duration::from_secs(3))
+            .await;
     let latched = |id: u16| {
         let error = |d: &[u8]| u32::from_le_bytes([d[0], d[1], d[2], d[3]]);
         frames.iter().rev().find(|(_, i, _)| *i == id).is_some_and(|(_, _, d)| error(d) != 0)
@@ -294,11 +309,7 @@ async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_tracking_error_fault() 
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn drives_whose_watchdogs_expired_are_a_classified_fault_that_reset_recovers() {
     let iface = env("UGV_VCAN");
-    let text = config(&iface)
-        .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0")
-        .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0");
-    assert!(text.contains("feedback_timeout_s = 1.0") && text.contains("state_timeout_s = 1.0"));
-    let rig = Rig::driving_on("vcan-watchdog", &[], &text).await;
+    let rig = Rig::driving_on("vcan-watchdog", &[], &loose_timeouts(&iface)).await;
     let gw = &rig.gw;
     tokio::time::sleep(Duration::from_millis(500)).await;
     sends_fail(&iface, true);

@@ -89,3 +89,23 @@ pub async fn rearm(gw: &Gateway) {
     );
     wait_for(gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
 }
+
+/// The frames captured from line `from` on, once they include every id of `ids` (candump's
+/// piped output lags the bus under TCG load) or `timeout` has passed.
+pub async fn frames_with(
+    capture: &Mutex<Vec<String>>,
+    from: usize,
+    ids: &[u16],
+    timeout: Duration,
+) -> Vec<(f64, u16, Vec<u8>)> {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        let frames: Vec<_> =
+            capture.lock().unwrap()[from..].iter().filter_map(|l| parse(l)).collect();
+        let all = ids.iter().all(|id| frames.iter().any(|f| f.1 == *id));
+        if all || std::time::Instant::now() > deadline {
+            return frames;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
