@@ -390,6 +390,13 @@ impl ControlLoop {
                         mode,
                         hint: ": POST /v1/reset first",
                     }))
+                } else if self.stopping_for.is_some() {
+                    // A limit was exceeded: nothing may cancel the stop and its fault.
+                    Some(Rejection::Mode(crate::supervisor::Refusal {
+                        action: "accept a trajectory",
+                        mode,
+                        hint: ": a limit was exceeded and the rover is stopping to a fault",
+                    }))
                 } else {
                     (queue && busy && self.queue.len() >= QUEUE_CAPACITY)
                         .then_some(Rejection::QueueFull)
@@ -410,6 +417,8 @@ impl ControlLoop {
                     self.publish(t);
                 }
             }
+            // Already stopping for an exceeded limit: that stop and its fault stand.
+            Request::Stop if self.stopping_for.is_some() => {}
             Request::Stop => self.begin_stop(),
         }
     }
@@ -516,7 +525,7 @@ impl ControlLoop {
 
     fn take_teleop(&mut self, now: Instant) {
         while let Some(msg) = self.shared.teleop.pop() {
-            if !self.supervisor.mode().driving() {
+            if !self.supervisor.mode().driving() || self.stopping_for.is_some() {
                 continue;
             }
             let at = seconds(msg.at, self.start);

@@ -223,18 +223,21 @@ impl<P: DriveProtocol> Monitor<P> {
         Outcome { state: Some(StateSample { stamp, state: self.state }), ..Outcome::default() }
     }
 
+    /// Heartbeats or encoder estimates of either axis older than the timeout.
+    fn stale(&self, now: Instant) -> bool {
+        let (start, timeout) = (self.start, self.timeout);
+        self.heartbeats.iter().chain(&self.encoders).any(|a| a.stale(now, start, timeout))
+    }
+
     /// The link's health at `now`: a lost link (fatal while armed), or axes that did not
     /// enter closed loop within the timeout of an arm. None when healthy.
     pub fn poll(&self, now: Instant) -> Option<Fault> {
-        let (start, timeout) = (self.start, self.timeout);
-        let stale =
-            self.heartbeats.iter().chain(&self.encoders).any(|a| a.stale(now, start, timeout));
         let armed = self.armed_at.is_some();
-        if stale {
+        if self.stale(now) {
             return Some(Fault { kind: FaultKind::LinkLost, fatal: armed });
         }
         match self.armed_at {
-            Some(at) if !self.driving() && now.saturating_duration_since(at) > timeout => {
+            Some(at) if !self.driving() && now.saturating_duration_since(at) > self.timeout => {
                 Self::fatal(FaultKind::AxisIdle)
             }
             _ => None,
@@ -245,8 +248,8 @@ impl<P: DriveProtocol> Monitor<P> {
     /// half the timeout, encoder estimates at [`MIN_ENCODER_HZ`] or faster (each with 20 %
     /// slack for jitter).
     pub fn readiness(&self, now: Instant) -> Result<(), FaultKind> {
-        if let Some(f) = self.poll(now).filter(|f| f.kind == FaultKind::LinkLost) {
-            return Err(f.kind);
+        if self.stale(now) {
+            return Err(FaultKind::LinkLost);
         }
         let slower = |a: &Arrivals, most_s: f64| a.mean_interval_s.is_none_or(|m| m > most_s);
         let half = self.timeout.as_secs_f64() / 2.0;
