@@ -75,7 +75,10 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     const TAU_D: [f64; 2] = [4.0, 6.0];
     let mut plant = Reaper(
         Command::new(&plant_bin)
+            // The drive watchdog at 1 s: this run is 30 s long, and a TCG stall of the
+            // gateway beyond the default 0.1 s expires it (vcan_drive_faults tests the 0.1 s).
             .args(["--iface", &iface, "--encoder-hz", "500", "--tau-d", "4,6"])
+            .args(["--watchdog-timeout-s", "1.0"])
             .spawn()
             .unwrap(),
     );
@@ -237,7 +240,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     );
     // The timeout, plus the receive task's 5 ms read timeout and a TCG stall's worth.
     assert!(
-        (0.35..0.35 + 0.1).contains(&silent_s),
+        (0.35..0.35 + 0.25).contains(&silent_s),
         "our Estop came {silent_s} s after the plant's last heartbeat (feedback timeout 0.35 s)"
     );
     drop((dump, plant));

@@ -130,7 +130,11 @@ log="$work/console.log"
 timeout 600 qemu-system-x86_64 -accel tcg,thread=multi -smp 2 -m 2048 -nographic -no-reboot \
   -kernel "$vmlinuz" -initrd "$work/initramfs.cpio.gz" \
   -append "console=ttyS0 quiet panic=-1 rdinit=/init" > "$log" 2>&1 || true
-sed -n '/^running\|^test \|UGV-VCAN\|panicked\|assert\|^flood:\|^vcan:\|timed out/p' "$log" | tr -d '\r'
+# The tests' own lines, and each failure's message (the two lines after "panicked at").
+tr -d '\r' < "$log" | awk '/panicked at/ { print; for (i = 0; i < 2 && (getline l) > 0; i++) print l; next }
+  /^running|^test |UGV-VCAN|assert|^flood:|^vcan:|timed out/'
 rc=$(tr -d '\r' < "$log" | sed -n 's/^UGV-VCAN-EXIT \([0-9]*\)$/\1/p' | tail -1)
 [ -n "$rc" ] || { echo "vcan: the VM did not report an exit status; console log: $log" >&2; tail -20 "$log" >&2; exit 1; }
+# Repeated last, where a truncated CI log still shows them.
+[ "$rc" = 0 ] || tr -d '\r' < "$log" | awk '/panicked at/ { getline l; print "vcan: FAILED at " $NF " " l }'
 exit "$rc"
