@@ -199,6 +199,34 @@ pub struct HttpConfig {
     /// Serve a non-loopback address without a token (refused unless this is set).
     #[serde(default)]
     pub allow_unauthenticated_network: bool,
+    /// Open connections served the whole API.
+    #[serde(default = "default_max_connections")]
+    pub max_connections: usize,
+    /// Connections past `max_connections` on which only `POST /v1/estop` is served.
+    #[serde(default = "default_reserved_connections")]
+    pub reserved_connections: usize,
+    /// Time a client gets to send a request's head; also the longest idle keep-alive, s.
+    #[serde(default = "default_header_timeout_s")]
+    pub header_timeout_s: f64,
+    /// Time a client gets to send a request's body, s.
+    #[serde(default = "default_body_timeout_s")]
+    pub body_timeout_s: f64,
+}
+
+fn default_max_connections() -> usize {
+    256
+}
+
+fn default_reserved_connections() -> usize {
+    16
+}
+
+fn default_header_timeout_s() -> f64 {
+    10.0
+}
+
+fn default_body_timeout_s() -> f64 {
+    10.0
 }
 
 /// Control-loop settings.
@@ -454,6 +482,10 @@ impl Config {
             1024.0,
             64.0 * 1024.0 * 1024.0,
         )?;
+        check("http.max_connections", h.max_connections as f64, 1.0, 10_000.0)?;
+        check("http.reserved_connections", h.reserved_connections as f64, 1.0, 1000.0)?;
+        check("http.header_timeout_s", h.header_timeout_s, 0.1, 600.0)?;
+        check("http.body_timeout_s", h.body_timeout_s, 0.1, 600.0)?;
         check("control.rate_hz", self.control.rate_hz, 10.0, 5000.0)?;
         if let Some(p) = self.control.realtime_priority {
             check("control.realtime_priority", f64::from(p), 1.0, 99.0)?;

@@ -20,6 +20,7 @@ use tokio_stream::wrappers::BroadcastStream;
 use ugv_planner::{TeleopSetpoint, TrajectoryRequest};
 
 use crate::api_error::{ApiError, ErrorBody};
+use crate::decimation::Decimator;
 use crate::http_guard::Guard;
 use crate::service::{
     CurrentTrajectory, ModeCommand, Service, SubmitMode, TrajectoryInfo, parse_trajectory,
@@ -62,7 +63,8 @@ pub struct SubmitQuery {
 #[derive(Debug, Clone, Copy, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 pub struct TelemetryQuery {
-    /// Events per second, at most the control rate (default 50).
+    /// State events per second of control ticks (default 50): the ticks whose number
+    /// crosses a multiple of `control rate / rate_hz`, every tick at the control rate or above.
     pub rate_hz: Option<f64>,
 }
 
@@ -74,10 +76,10 @@ pub struct TeleopQuery {
     pub token: Option<String>,
 }
 
-/// The API's routes, behind the browser door (`guard`).
-pub fn router(app: Arc<App>, body_limit: usize, guard: Guard) -> Router {
-    let cors_any_origin = guard.any_origin;
-    let router = Router::new()
+/// The API's routes, behind the browser door (`guard`); request bodies are limited in size
+/// and in the time to send them.
+pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
+    let routes = Router::new()
         .route("/v1/trajectories", post(submit))
         .route("/v1/trajectories/current", get(current).delete(stop))
         .route("/v1/arm", post(arm))
@@ -90,9 +92,37 @@ pub fn router(app: Arc<App>, body_limit: usize, guard: Guard) -> Router {
         .route("/metrics", get(metrics))
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
-        .fallback(not_found)
+        .fallback(not_found);
+    behind_the_door(routes, app, limits, guard)
+}
+
+/// What a connection past `http.max_connections` is served: the e-stop, and a 503 for
+/// anything else.
+pub fn estop_only_router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
+    let routes = Router::new().route("/v1/estop", post(estop)).fallback(at_capacity);
+    behind_the_door(routes, app, limits, guard)
+}
+
+/// The size of a request body, and the time to send it.
+#[derive(Debug, Clone, Copy)]
+pub struct BodyLimits {
+    /// Largest body, bytes.
+    pub bytes: usize,
+    /// Time to send it.
+    pub timeout: Duration,
+}
+
+fn behind_the_door(
+    routes: Router<Arc<App>>,
+    app: Arc<App>,
+    limits: BodyLimits,
+    guard: Guard,
+) -> Router {
+    let cors_any_origin = guard.any_origin;
+    let router = routes
         .method_not_allowed_fallback(method_not_allowed)
-        .layer(DefaultBodyLimit::max(body_limit))
+        .layer(DefaultBodyLimit::max(limits.bytes))
+        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(limits.timeout))
         .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::http_guard::guard))
         .with_state(app);
     if cors_any_origin { router.layer(tower_http::cors::CorsLayer::permissive()) } else { router }
@@ -254,18 +284,10 @@ async fn telemetry(
         )
         .with_field("rate_hz"));
     }
-    let spacing = Duration::from_secs_f64(1.0 / rate);
-    let mut last: Option<Instant> = None;
+    let mut decimator = Decimator::new(rate, app.service.hub.control_hz);
     let ticks =
         BroadcastStream::new(app.service.hub.ticks.subscribe()).filter_map(move |t| {
-            let keep = t.ok().filter(|_| {
-                let now = Instant::now();
-                let due = last.is_none_or(|l| now.duration_since(l) >= spacing);
-                if due {
-                    last = Some(now);
-                }
-                due
-            });
+            let keep = t.ok().filter(|t| decimator.keep(t.seq));
             futures::future::ready(keep.and_then(|t| {
                 Event::default().event("state").json_data(StateReport::from(&t)).ok()
             }))
@@ -328,6 +350,14 @@ async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
 
 async fn not_found(uri: axum::http::Uri) -> ApiError {
     ApiError::new(StatusCode::NOT_FOUND, "not_found", format!("no endpoint {}", uri.path()))
+}
+
+async fn at_capacity() -> ApiError {
+    ApiError::new(
+        StatusCode::SERVICE_UNAVAILABLE,
+        "at_capacity",
+        "all connections are in use (http.max_connections): only POST /v1/estop is served",
+    )
 }
 
 async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) -> ApiError {

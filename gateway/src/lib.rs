@@ -5,11 +5,13 @@
 
 pub mod api_error;
 pub mod config;
+pub mod decimation;
 pub mod envelope;
 pub mod ground_station;
 pub mod handoff;
 pub mod http;
 pub mod http_guard;
+pub mod http_server;
 pub mod runtime;
 pub mod service;
 pub mod supervisor;

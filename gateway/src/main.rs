@@ -3,6 +3,7 @@
 
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
+use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
@@ -92,7 +93,7 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         })?;
         tracing::info!(priority = p, "control thread on SCHED_FIFO");
     }
-    let hub = telemetry::spawn(shared.clone());
+    let hub = telemetry::spawn(shared.clone(), config.control.rate_hz);
     let service = Service::new(
         shared.clone(),
         hub,
@@ -147,7 +148,17 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         origins: h.allowed_origins.clone(),
         any_origin: h.cors_any_origin,
     };
-    let router = http::router(app, h.body_limit_bytes, guard);
+    let body = http::BodyLimits {
+        bytes: h.body_limit_bytes,
+        timeout: Duration::from_secs_f64(h.body_timeout_s),
+    };
+    let api = http::router(app.clone(), body, guard.clone());
+    let reserve = http::estop_only_router(app, body, guard);
+    let limits = ugv_gateway::http_server::ConnectionLimits {
+        max_connections: h.max_connections,
+        reserved_connections: h.reserved_connections,
+        header_timeout: Duration::from_secs_f64(h.header_timeout_s),
+    };
     ugv_gateway::systemd::ready();
     ugv_gateway::systemd::spawn_watchdog(shared.clone())
         .context("starting the systemd watchdog")?;
@@ -164,7 +175,7 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
             _ = ended_early.wait_for(Option::is_some) => {},
         }
     };
-    axum::serve(listener, router).with_graceful_shutdown(shutdown).await?;
+    ugv_gateway::http_server::serve(listener, api, reserve, limits, shutdown).await;
     ugv_gateway::systemd::stopping();
     let died = ended.borrow().is_some();
     tracing::info!("shutting down: zero torque, disarm");

@@ -673,6 +673,8 @@ impl ControlLoop {
         };
         command.unwrap_or_else(|| {
             self.fault(Reason::NotFinite, None);
+            // Nothing non-finite reaches telemetry: this tick commanded nothing.
+            self.output = Output::default();
             self.limiter.zero();
             Command::STOP
         })

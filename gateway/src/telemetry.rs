@@ -127,6 +127,8 @@ pub struct FaultCounts {
 /// What the drain task offers the rest of the gateway.
 #[derive(Clone)]
 pub struct Hub {
+    /// The control loop's tick rate, Hz (what subscribers decimate from).
+    pub control_hz: f64,
     /// The newest tick.
     pub latest: watch::Receiver<Option<Telemetry>>,
     /// Every tick.
@@ -138,12 +140,13 @@ pub struct Hub {
 }
 
 /// Starts the drain task.
-pub fn spawn(shared: Arc<Shared>) -> Hub {
+pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
     let (latest_tx, latest) = watch::channel(None);
     let (ticks, _) = broadcast::channel(1024);
     let (transitions, _) = broadcast::channel(256);
     let faults = Arc::new(FaultCounts::default());
     let hub = Hub {
+        control_hz,
         latest,
         ticks: ticks.clone(),
         transitions: transitions.clone(),

@@ -106,3 +106,93 @@ fn bad_configs_name_field_value_and_range() {
     let (ok, _) = check(&open, Some("a-long-enough-secret-token"));
     assert!(ok);
 }
+
+/// Every range check in `Config::validate`, one value outside it each, in the shipped config
+/// that has the field: the message is `field = value is out of range: must be …`, once.
+#[test]
+fn every_range_message_reads_field_value_then_range() {
+    use toml::Value::{Float, Integer};
+    let cases: &[(&str, &str, toml::Value)] = &[
+        ("sim", "http.body_limit_bytes", Integer(10)),
+        ("sim", "http.max_connections", Integer(0)),
+        ("sim", "http.reserved_connections", Integer(0)),
+        ("sim", "http.header_timeout_s", Float(0.0)),
+        ("sim", "http.body_timeout_s", Float(1e9)),
+        ("sim", "control.rate_hz", Float(1e9)),
+        ("sim", "control.realtime_priority", Integer(0)),
+        ("sim", "control.gains.k1", Float(-1.0)),
+        ("sim", "vehicle.mass_kg", Float(-1.0)),
+        ("sim", "limits.max_wheel_torque_nm", Float(1e9)),
+        ("sim", "limits.max_torque_slew_nm_per_s", Float(0.0)),
+        ("sim", "limits.state_timeout_s", Float(1e9)),
+        ("sim", "limits.max_start_offset_m", Float(-1.0)),
+        ("sim", "limits.envelope.max_speed_mps", Float(1e9)),
+        ("sim", "limits.envelope.max_yaw_rate_radps", Float(1e9)),
+        ("sim", "limits.envelope.max_accel_mps2", Float(1e9)),
+        ("sim", "limits.envelope.grace_s", Float(1e9)),
+        ("sim", "limits.teleop.max_speed_mps", Float(1e9)),
+        ("sim", "limits.teleop.max_accel_mps2", Float(0.0)),
+        ("sim", "limits.teleop.max_angular_rate_radps", Float(1e9)),
+        ("sim", "limits.teleop.max_angular_accel_radps2", Float(-1.0)),
+        ("sim", "limits.teleop.deadline_s", Float(0.0)),
+        ("sim", "limits.tracking.max_position_error_m", Float(1e9)),
+        ("sim", "limits.tracking.max_heading_error_rad", Float(1e9)),
+        ("sim", "limits.tracking.grace_s", Float(1e9)),
+        ("sim", "zenoh.telemetry_rate_hz", Float(1e9)),
+        ("sim", "backend.rate_hz", Float(1.0)),
+        ("sim", "backend.tau_d_nm", toml::Value::Array(vec![Float(0.0), Float(1e9)])),
+        ("sim", "backend.x_m", Float(1e9)),
+        ("sim", "backend.y_m", Float(1e9)),
+        ("sim", "backend.theta_rad", Float(1e9)),
+        ("sim", "backend.brake_time_constant_s", Float(1e9)),
+        ("sim", "backend.step_time_s", Float(-1.0)),
+        ("vcan", "backend.right_node", Integer(64)),
+        ("vcan", "backend.gear_ratio", Float(1e9)),
+        ("vcan", "backend.max_motor_torque_nm", Float(1e9)),
+        ("vcan", "backend.feedback_timeout_s", Float(1e9)),
+        ("mavlink", "backend.target_system", Integer(0)),
+        ("mavlink", "backend.max_wheel_torque_nm", Float(1e9)),
+        ("mavlink", "backend.cruise_speed_mps", Float(1e9)),
+        ("mavlink", "backend.heartbeat_timeout_s", Float(1.0)),
+        ("mavlink", "backend.state_timeout_s", Float(1e9)),
+        ("mavlink", "backend.ack_timeout_s", Float(1e9)),
+        ("mavlink", "backend.command_retries", Integer(21)),
+        ("mavlink", "backend.keepalive_hz", Float(1.0)),
+        ("mavlink", "backend.link.system_id", Integer(0)),
+        ("mavlink", "ground_station.item_timeout_s", Float(1e9)),
+        ("mavlink", "ground_station.retries", Integer(101)),
+        ("mavlink", "ground_station.telemetry_hz", Float(1e9)),
+        ("mavlink", "ground_station.link.system_id", Integer(0)),
+    ];
+    for (file, path, value) in cases {
+        let text =
+            std::fs::read_to_string(workspace().join(format!("configs/{file}.toml"))).unwrap();
+        let mut doc: toml::Value = toml::from_str(&text).unwrap();
+        let (parents, key) = path.rsplit_once('.').unwrap();
+        let mut table = &mut doc;
+        for p in parents.split('.') {
+            table = table.get_mut(p).unwrap_or_else(|| panic!("{file}: no [{parents}]"));
+        }
+        table.as_table_mut().unwrap().insert(key.to_string(), value.clone());
+        let config: ugv_gateway::config::Config = doc.try_into().unwrap();
+        let message = config.validate().expect_err(path).to_string();
+        let field = message.split(" = ").next().unwrap();
+        assert!(field.starts_with(path), "{path} = {value}: the message names {field}: {message}");
+        assert_eq!(message.matches("is out of range: must be ").count(), 1, "{message}");
+        let given = message.split(" = ").nth(1).unwrap().split(" is out of range").next().unwrap();
+        assert!(!given.trim().is_empty(), "{path}: the message lacks the value: {message}");
+    }
+    // The ground station's home comes as a pair, each in range.
+    let text = std::fs::read_to_string(workspace().join("configs/mavlink.toml")).unwrap();
+    for (lat, lon, needle) in [
+        ("95.0", "8.0", "ground_station.home_lat_deg = 95 is out of range: must be in [-85, 85]"),
+        ("47.0", "181.0", "ground_station.home_lon_deg = 181 is out of range"),
+    ] {
+        let edited = text
+            .replace("# home_lat_deg = 47.3977", &format!("home_lat_deg = {lat}"))
+            .replace("# home_lon_deg = 8.5456", &format!("home_lon_deg = {lon}"));
+        let config: ugv_gateway::config::Config = toml::from_str(&edited).unwrap();
+        let message = config.validate().unwrap_err().to_string();
+        assert!(message.contains(needle), "{message}");
+    }
+}

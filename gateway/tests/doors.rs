@@ -201,3 +201,98 @@ async fn the_service_refuses_what_it_cannot_do_and_changes_nothing() {
     assert_eq!((status, body["error"].as_str()), (409, Some("refused")), "{body}");
     assert!(body["detail"].as_str().unwrap().contains("reset"), "{body}");
 }
+
+/// A raw HTTP/1.1 connection to the gateway, for what a well-behaved client never does.
+struct Raw(tokio::net::TcpStream);
+
+impl Raw {
+    async fn connect(gw: &Gateway) -> Raw {
+        Raw(tokio::net::TcpStream::connect(gw.base.trim_start_matches("http://")).await.unwrap())
+    }
+
+    async fn send(&mut self, text: &str) {
+        use tokio::io::AsyncWriteExt;
+        self.0.write_all(text.replace('\n', "\r\n").as_bytes()).await.unwrap();
+    }
+
+    /// What arrives within `within`, until the server closes (or the time is up).
+    async fn read(&mut self, within: Duration) -> (String, bool) {
+        use tokio::io::AsyncReadExt;
+        let (mut got, mut buf) = (Vec::new(), [0u8; 4096]);
+        let deadline = tokio::time::Instant::now() + within;
+        loop {
+            match tokio::time::timeout_at(deadline, self.0.read(&mut buf)).await {
+                Ok(Ok(0)) | Ok(Err(_)) => return (String::from_utf8_lossy(&got).into(), true),
+                Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+                Err(_) => return (String::from_utf8_lossy(&got).into(), false),
+            }
+        }
+    }
+}
+
+fn request(method: &str, path: &str) -> String {
+    format!("{method} {path} HTTP/1.1\nhost: 127.0.0.1\nx-ugv-client: test\ncontent-length: 0\n\n")
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn at_the_connection_limit_the_estop_still_answers_and_slow_clients_are_cut_off() {
+    let limits = "body_limit_bytes = 1048576\nmax_connections = 4\nreserved_connections = 2\n\
+                  header_timeout_s = 3.0\nbody_timeout_s = 1.0";
+    let gw =
+        Gateway::start("doors-connections", &[NO_ZENOH, ("body_limit_bytes = 1048576", limits)]);
+    wait_for(&gw, Duration::from_secs(5), "the first ticks", |s| s["ticks"].as_f64() > Some(10.0))
+        .await;
+    // Four telemetry streams hold every connection of the API.
+    let mut streams = Vec::new();
+    for _ in 0..4 {
+        let mut c = Raw::connect(&gw).await;
+        c.send(&request("GET", "/v1/telemetry?rate_hz=1")).await;
+        let (head, closed) = c.read(Duration::from_millis(1500)).await;
+        assert!(head.starts_with("HTTP/1.1 200") && !closed, "{head}");
+        streams.push(c);
+    }
+    // Past the limit: anything but the e-stop is a 503 in words, one request per connection.
+    let mut c = Raw::connect(&gw).await;
+    c.send(&request("GET", "/v1/state")).await;
+    let (answer, closed) = c.read(Duration::from_secs(5)).await;
+    assert!(answer.starts_with("HTTP/1.1 503") && answer.contains("at_capacity"), "{answer}");
+    assert!(closed, "a reserved connection serves one request");
+    // The e-stop gets through.
+    let mut c = Raw::connect(&gw).await;
+    c.send(&request("POST", "/v1/estop")).await;
+    let (answer, _) = c.read(Duration::from_secs(5)).await;
+    assert!(answer.starts_with("HTTP/1.1 200") && answer.contains("e_stopped"), "{answer}");
+    // Both reserved connections held by silent clients: the next is closed unanswered.
+    let (mut idle_a, mut idle_b) = (Raw::connect(&gw).await, Raw::connect(&gw).await);
+    tokio::time::sleep(Duration::from_millis(100)).await;
+    let mut c = Raw::connect(&gw).await;
+    let (answer, closed) = c.read(Duration::from_secs(2)).await;
+    assert!(closed && answer.is_empty(), "past the reserve: {answer:?}");
+    // A client that sends no request head is cut off after header_timeout_s.
+    let t = Instant::now();
+    let (answer, closed) = idle_a.read(Duration::from_secs(20)).await;
+    println!(
+        "doors: a silent connection closed after {:.2} s (header_timeout_s 3)",
+        t.elapsed().as_secs_f64()
+    );
+    assert!(closed && answer.is_empty(), "{answer:?}");
+    assert!(idle_b.read(Duration::from_secs(20)).await.1);
+
+    // Streams closed, the API is back; a keep-alive connection left idle is closed too.
+    drop(streams);
+    let mut c = Raw::connect(&gw).await;
+    c.send(&request("GET", "/healthz")).await;
+    let (answer, closed) = c.read(Duration::from_secs(20)).await;
+    assert!(answer.starts_with("HTTP/1.1 200") && closed, "idle keep-alive: {answer:?} {closed}");
+
+    // A body that never finishes is cut off after body_timeout_s with the documented JSON.
+    let mut c = Raw::connect(&gw).await;
+    c.send(
+        "POST /v1/trajectories HTTP/1.1\nhost: 127.0.0.1\ncontent-type: application/json\n\
+         content-length: 100\n\n{\"kind\":",
+    )
+    .await;
+    let (answer, _) = c.read(Duration::from_secs(10)).await;
+    assert!(answer.starts_with("HTTP/1.1 4") && answer.contains("\"error\""), "{answer}");
+    println!("doors: an unfinished body: {}", answer.lines().next().unwrap_or(""));
+}

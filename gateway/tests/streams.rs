@@ -79,3 +79,46 @@ async fn telemetry_streams_at_the_requested_rate() {
     }
     assert_eq!(client().get(gw.url("/healthz")).send().await.unwrap().status().as_u16(), 200);
 }
+
+/// SSE at 50, 200 and 500 Hz of the 500 Hz loop: each tick at most once, spaced as the
+/// decimation says (no repeats, no lost ticks), the rate within 2 % in tick time; the
+/// wall-clock rate is printed.
+#[tokio::test(flavor = "multi_thread")]
+async fn telemetry_keeps_the_rate_tick_for_tick_up_to_the_loop_rate() {
+    let gw =
+        Gateway::start("sse-rates", &[("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")]);
+    for rate in [50.0_f64, 200.0, 500.0] {
+        let url = gw.url(&format!("/v1/telemetry?rate_hz={rate}"));
+        let mut body = client().get(url).send().await.unwrap().bytes_stream();
+        let (start, mut text) = (Instant::now(), String::new());
+        while start.elapsed() < Duration::from_secs(3) {
+            if let Ok(Some(Ok(chunk))) =
+                tokio::time::timeout(Duration::from_millis(200), body.next()).await
+            {
+                text.push_str(&String::from_utf8_lossy(&chunk));
+            }
+        }
+        let wall = start.elapsed().as_secs_f64();
+        let seqs: Vec<u64> = text
+            .split("event: state\n")
+            .skip(1)
+            .filter_map(|e| e.lines().find_map(|l| l.strip_prefix("data: ")))
+            .filter_map(|d| serde_json::from_str::<serde_json::Value>(d).ok())
+            .map(|s| s["seq"].as_u64().unwrap())
+            .collect();
+        let every = 500.0 / rate;
+        // From the second event: the first is the tick current at subscription.
+        let seqs = &seqs[1..];
+        let gaps: Vec<u64> = seqs.windows(2).map(|w| w[1] - w[0]).collect();
+        let (lo, hi) = (every.floor() as u64, every.ceil() as u64);
+        assert!(gaps.iter().all(|g| (lo..=hi).contains(g)), "{rate} Hz: gaps {gaps:?}");
+        let span_s = (seqs[seqs.len() - 1] - seqs[0]) as f64 / 500.0;
+        let in_ticks = (seqs.len() - 1) as f64 / span_s;
+        println!(
+            "sse: asked {rate} Hz: {} events, {in_ticks:.1} per second of ticks, {:.1} per wall second",
+            seqs.len(),
+            seqs.len() as f64 / wall
+        );
+        assert!((in_ticks / rate - 1.0).abs() < 0.02, "{rate} Hz asked, {in_ticks} delivered");
+    }
+}
