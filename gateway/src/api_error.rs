@@ -15,8 +15,7 @@ pub struct ErrorBody {
     pub error: &'static str,
     /// What was wrong, for a person.
     pub detail: String,
-    /// The offending field (`points[3].x_m`), when there is one.
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// The offending field (`points[3].x_m`), or null.
     pub field: Option<String>,
 }
 

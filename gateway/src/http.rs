@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use axum::body::Bytes;
 use axum::extract::rejection::BytesRejection;
+use axum::extract::ws::rejection::WebSocketUpgradeRejection;
 use axum::extract::ws::{Message, WebSocket, WebSocketUpgrade};
 use axum::extract::{DefaultBodyLimit, Query, State};
 use axum::http::{HeaderMap, StatusCode, header};
@@ -53,6 +54,7 @@ pub struct ModeReply {
 /// `POST /v1/trajectories` options.
 #[derive(Debug, Clone, Copy, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct SubmitQuery {
     /// `replace` (default) the active trajectory, or `queue` it behind.
     #[serde(default)]
@@ -62,15 +64,18 @@ pub struct SubmitQuery {
 /// `GET /v1/telemetry` options.
 #[derive(Debug, Clone, Copy, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct TelemetryQuery {
     /// State events per second of control ticks (default 50): the ticks whose number
     /// crosses a multiple of `control rate / rate_hz`, every tick at the control rate or above.
+    #[param(minimum = 0.01, maximum = 5000.0)]
     pub rate_hz: Option<f64>,
 }
 
 /// `GET /v1/teleop` options (browsers cannot set headers on a WebSocket).
 #[derive(Debug, Clone, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
+#[into_params(parameter_in = Query)]
 pub struct TeleopQuery {
     /// The bearer token, when not sent as a header.
     pub token: Option<String>,
@@ -179,9 +184,8 @@ fn json_body(
 
 /// Accept a trajectory: plan it and hand it to the control loop.
 #[utoipa::path(post, path = "/v1/trajectories", request_body = TrajectoryRequest, params(SubmitQuery),
-    responses((status = 201, body = TrajectoryInfo), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody),
-              (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody),
-              (status = 422, body = ErrorBody)))]
+    security(("bearer" = [])),
+    responses((status = 201, body = TrajectoryInfo), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn submit(
     State(app): State<Arc<App>>,
     query: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
@@ -198,14 +202,14 @@ async fn submit(
 
 /// The active trajectory.
 #[utoipa::path(get, path = "/v1/trajectories/current",
-    responses((status = 200, body = CurrentTrajectory), (status = 404, body = ErrorBody)))]
+    responses((status = 200, body = CurrentTrajectory), (status = 404, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn current(State(app): State<Arc<App>>) -> Result<Json<CurrentTrajectory>, ApiError> {
     Ok(Json(app.service.current().await?))
 }
 
 /// Controlled stop: brake to rest within the teleop limits and hold.
-#[utoipa::path(delete, path = "/v1/trajectories/current",
-    responses((status = 202, body = ModeReply), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody)))]
+#[utoipa::path(delete, path = "/v1/trajectories/current", security(("bearer" = [])),
+    responses((status = 202, body = ModeReply), (status = 401, body = ErrorBody), (status = 404, body = ErrorBody), (status = 409, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn stop(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
@@ -224,13 +228,15 @@ async fn mode_request(
 }
 
 /// Enable the drives (from Disarmed).
-#[utoipa::path(post, path = "/v1/arm", responses((status = 200, body = ModeReply), (status = 409, body = ErrorBody)))]
+#[utoipa::path(post, path = "/v1/arm", security(("bearer" = [])),
+    responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn arm(State(app): State<Arc<App>>, headers: HeaderMap) -> Result<Json<ModeReply>, ApiError> {
     mode_request(&app, &headers, ModeCommand::Arm).await
 }
 
 /// Disable the drives.
-#[utoipa::path(post, path = "/v1/disarm", responses((status = 200, body = ModeReply), (status = 409, body = ErrorBody)))]
+#[utoipa::path(post, path = "/v1/disarm", security(("bearer" = [])),
+    responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn disarm(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
@@ -240,7 +246,8 @@ async fn disarm(
 
 /// Latched emergency stop: zero torque at the next tick, by a path no other request can
 /// delay (it does not queue behind them).
-#[utoipa::path(post, path = "/v1/estop", responses((status = 200, body = ModeReply)))]
+#[utoipa::path(post, path = "/v1/estop", security(("bearer" = [])),
+    responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn estop(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
@@ -250,7 +257,8 @@ async fn estop(
 }
 
 /// Clear a latched fault or e-stop (to Disarmed).
-#[utoipa::path(post, path = "/v1/reset", responses((status = 200, body = ModeReply), (status = 409, body = ErrorBody)))]
+#[utoipa::path(post, path = "/v1/reset", security(("bearer" = [])),
+    responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn reset(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
@@ -268,7 +276,8 @@ async fn state(State(app): State<Arc<App>>) -> Result<Json<StateReport>, ApiErro
 }
 
 /// Server-Sent Events: `state` events at `rate_hz`, `transition` events on every mode change.
-#[utoipa::path(get, path = "/v1/telemetry", params(TelemetryQuery), responses((status = 200, description = "text/event-stream")))]
+#[utoipa::path(get, path = "/v1/telemetry", params(TelemetryQuery),
+    responses((status = 200, content_type = "text/event-stream", description = "`state` events (StateReport) and `transition` events"), (status = 400, body = ErrorBody)))]
 async fn telemetry(
     State(app): State<Arc<App>>,
     query: Result<Query<TelemetryQuery>, axum::extract::rejection::QueryRejection>,
@@ -303,16 +312,18 @@ async fn telemetry(
 }
 
 /// WebSocket taking the live (v, ω) setpoint stream as JSON text frames.
-#[utoipa::path(get, path = "/v1/teleop", params(TeleopQuery), responses((status = 101, description = "WebSocket")))]
+#[utoipa::path(get, path = "/v1/teleop", params(TeleopQuery), security(("bearer" = [])),
+    responses((status = 101, description = "WebSocket of TeleopSetpoint text frames"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody)))]
 async fn teleop(
     State(app): State<Arc<App>>,
     headers: HeaderMap,
     query: Result<Query<TeleopQuery>, axum::extract::rejection::QueryRejection>,
-    ws: WebSocketUpgrade,
+    ws: Result<WebSocketUpgrade, WebSocketUpgradeRejection>,
 ) -> Result<Response, ApiError> {
     let Query(q) =
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     authorize(&app, &headers, q.token.as_deref())?;
+    let ws = ws.map_err(|e| ApiError::new(e.status(), "not_a_websocket", e.body_text()))?;
     Ok(ws.on_upgrade(move |socket| teleop_session(app, socket)))
 }
 
@@ -339,7 +350,8 @@ async fn teleop_session(app: Arc<App>, mut socket: WebSocket) {
 }
 
 /// Prometheus text format: mode, tick period, jitter histogram, overruns, faults, errors.
-#[utoipa::path(get, path = "/metrics", responses((status = 200, description = "text/plain; version=0.0.4")))]
+#[utoipa::path(get, path = "/metrics",
+    responses((status = 200, content_type = "text/plain; version=0.0.4", description = "Prometheus text format")))]
 async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     let latest = *app.service.hub.latest.borrow();
     (
@@ -396,12 +408,14 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         CurrentTrajectory,
         ModeReply,
         StateReport,
-        Mode
+        Mode,
+        SubmitMode
     ))
 )]
 struct ApiDoc;
 
 /// The OpenAPI document of this API, generated from its types.
-async fn openapi() -> impl IntoResponse {
-    Json(<ApiDoc as utoipa::OpenApi>::openapi())
+async fn openapi(State(app): State<Arc<App>>) -> impl IntoResponse {
+    let generated = <ApiDoc as utoipa::OpenApi>::openapi();
+    Json(crate::openapi::document(&generated, app.token.is_some()))
 }

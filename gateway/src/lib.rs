@@ -12,6 +12,7 @@ pub mod handoff;
 pub mod http;
 pub mod http_guard;
 pub mod http_server;
+pub mod openapi;
 pub mod runtime;
 pub mod service;
 pub mod supervisor;

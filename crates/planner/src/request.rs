@@ -180,6 +180,7 @@ pub struct Primitive {
     #[cfg_attr(feature = "openapi", schema(value_type = Option<String>, example = "S3"))]
     pub reading: Option<SpiralReading>,
     /// How long it runs, s; the reference then stops where it is.
+    #[cfg_attr(feature = "openapi", schema(exclusive_minimum = 0.0, maximum = 3600.0))]
     pub duration_s: f64,
     /// Start pose; the rover's current pose when absent.
     #[serde(default, skip_serializing_if = "Option::is_none")]
