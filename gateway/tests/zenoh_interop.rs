@@ -96,3 +96,61 @@ fn a_duplicate_robot_id_is_refused_at_start() {
     assert!(!out.status.success(), "the second rover1 started");
     assert!(said.contains("another gateway already holds robot_id = \"rover1\""), "{said}");
 }
+
+/// `zenoh.config_file` = the shipped `configs/zenoh-acl.json5` (its paths pointed at a test
+/// certificate and test users), with `http.token` set: the link is TLS; a peer without
+/// credentials cannot join; a `dashboard` user reads telemetry but its `arm` never arrives;
+/// an `operator` arms.
+#[test]
+fn access_control_over_tls_lets_a_dashboard_watch_and_only_an_operator_arm() {
+    let dir = temp_dir("zenoh-acl");
+    let made = Command::new(python())
+        .arg(workspace().join("tests/zenoh/test_certs.py"))
+        .arg(&dir)
+        .status()
+        .unwrap();
+    assert!(made.success(), "test certificates");
+    let users = dir.join("users.txt");
+    std::fs::write(&users, "operator:operator-test-secret\ndashboard:dashboard-test-secret\n")
+        .unwrap();
+    let shipped = std::fs::read_to_string(workspace().join("configs/zenoh-acl.json5")).unwrap();
+    let zenoh_config = shipped
+        .replace("/etc/ugv-gateway/zenoh-users.txt", users.to_str().unwrap())
+        .replace("/etc/ugv-gateway/zenoh-key.pem", dir.join("key.pem").to_str().unwrap())
+        .replace("/etc/ugv-gateway/zenoh-cert.pem", dir.join("cert.pem").to_str().unwrap());
+    assert_ne!(zenoh_config, shipped);
+    let zenoh_file = dir.join("zenoh.json5");
+    std::fs::write(&zenoh_file, zenoh_config).unwrap();
+    let port = free_port();
+    let endpoint = format!("tls/localhost:{port}");
+    let gw = Gateway::start(
+        "zenoh-acl-gw",
+        &[
+            ("listen = [\"tcp/127.0.0.1:7447\"]", &format!("listen = [\"{endpoint}\"]")),
+            (
+                "telemetry_rate_hz = 50.0",
+                &format!(
+                    "telemetry_rate_hz = 50.0\nconfig_file = {:?}",
+                    zenoh_file.to_str().unwrap()
+                ),
+            ),
+            ("# token = \"at-least-16-characters\"", "token = \"correct-horse-battery-staple\""),
+        ],
+    );
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/acl_peer.py"))
+        .arg(&endpoint)
+        .arg(dir.join("ca.pem"))
+        .arg("rover1")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "acl_peer.py failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("zenoh acl over TLS: {r}");
+    assert_eq!(r["anonymous"]["telemetry"], 0, "a peer without credentials joined: {r}");
+    assert!(r["dashboard"]["telemetry"].as_u64().unwrap() > 20, "the dashboard reads: {r}");
+    assert_eq!(r["dashboard"]["mode_after"], "disarmed", "the dashboard's arm arrived: {r}");
+    assert_eq!(r["operator"]["mode_before"], "disarmed", "{r}");
+    assert_eq!(r["operator"]["mode_after"], "armed", "the operator's arm: {r}");
+    drop(gw);
+}
