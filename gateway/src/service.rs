@@ -159,6 +159,10 @@ pub enum SubmitMode {
     Queue,
 }
 
+/// Inbox slots only a disarm or a controlled stop may take: a flood of other requests
+/// cannot refuse them.
+const SAFETY_RESERVE: usize = 16;
+
 /// A mode command that goes through the control loop's inbox (the e-stop does not).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum ModeCommand {
@@ -248,10 +252,12 @@ impl Service {
     }
 
     fn enqueue(&self, r: Request) -> Result<(), ServiceError> {
-        self.shared
-            .inbox
-            .push(r)
-            .map_err(|_| ServiceError::Busy("the control loop's inbox is full; retry"))
+        let inbox = &self.shared.inbox;
+        let safety = matches!(r, Request::Disarm(_) | Request::Stop);
+        if !safety && inbox.len() + SAFETY_RESERVE >= inbox.capacity() {
+            return Err(ServiceError::Busy("the control loop's inbox is full; retry"));
+        }
+        inbox.push(r).map_err(|_| ServiceError::Busy("the control loop's inbox is full; retry"))
     }
 
     /// `request` planned off the async workers, within the planner budget.
@@ -423,5 +429,30 @@ impl Service {
         }
         let _ = self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_flood_of_requests_leaves_room_for_disarm_and_stop() {
+        let shared = Shared::new();
+        let hub = crate::telemetry::spawn(shared.clone(), 500.0);
+        let service = Service::new(shared.clone(), hub, Bounds::default(), 0.5);
+        // No control thread drains the inbox: arms fill it up to the reserve.
+        let mut arms = 0;
+        while service.enqueue(Request::Arm(oneshot::channel().0)).is_ok() {
+            arms += 1;
+        }
+        let capacity = shared.inbox.capacity();
+        assert_eq!(arms, capacity - SAFETY_RESERVE);
+        assert!(service.enqueue(Request::Reset(oneshot::channel().0)).is_err());
+        for k in 0..SAFETY_RESERVE {
+            let r = if k % 2 == 0 { Request::Stop } else { Request::Disarm(oneshot::channel().0) };
+            assert!(service.enqueue(r).is_ok(), "safety request {k} refused");
+        }
+        assert!(service.enqueue(Request::Stop).is_err(), "the inbox is bounded");
     }
 }

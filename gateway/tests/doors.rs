@@ -278,11 +278,19 @@ async fn at_the_connection_limit_the_estop_still_answers_and_slow_clients_are_cu
     assert!(closed && answer.is_empty(), "{answer:?}");
     assert!(idle_b.read(Duration::from_secs(20)).await.1);
 
-    // Streams closed, the API is back; a keep-alive connection left idle is closed too.
+    // Streams closed, the API is back (once the server's next write finds each stream gone,
+    // within a second at 1 Hz); a keep-alive connection left idle is closed too.
     drop(streams);
-    let mut c = Raw::connect(&gw).await;
-    c.send(&request("GET", "/healthz")).await;
-    let (answer, closed) = c.read(Duration::from_secs(20)).await;
+    let deadline = Instant::now() + Duration::from_secs(20);
+    let (answer, closed) = loop {
+        let mut c = Raw::connect(&gw).await;
+        c.send(&request("GET", "/healthz")).await;
+        let (answer, closed) = c.read(Duration::from_secs(20)).await;
+        if !answer.contains("at_capacity") || Instant::now() > deadline {
+            break (answer, closed);
+        }
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    };
     assert!(answer.starts_with("HTTP/1.1 200") && closed, "idle keep-alive: {answer:?} {closed}");
 
     // A body that never finishes is cut off after body_timeout_s with the documented JSON.
