@@ -2,23 +2,28 @@
 //! gateway as a GROUND_ROVER. An uploaded mission (the mission protocol of
 //! `ugv_mavlink::mission`) becomes a waypoint path for the trajectory planner, started from
 //! the rover's current pose, through the same path as an HTTP POST; MISSION_CLEAR_ALL is a
-//! controlled stop; MISSION_SET_CURRENT restarts from that item; COMMAND_LONG
-//! MAV_CMD_COMPONENT_ARM_DISARM arms and disarms. Progress goes back as MISSION_CURRENT
-//! (on change and at 1 Hz) and MISSION_ITEM_REACHED, the rover's state as
+//! controlled stop; MISSION_SET_CURRENT, MAV_CMD_DO_SET_MISSION_CURRENT and
+//! MAV_CMD_MISSION_START restart from an item (always answered: a restart that cannot be made
+//! keeps the current item and says why in a STATUSTEXT); COMMAND_LONG
+//! MAV_CMD_COMPONENT_ARM_DISARM arms and disarms. Refused missions and skipped items are
+//! explained in STATUSTEXT. Progress goes back as MISSION_CURRENT (with the mission's size and
+//! state, on change and at 1 Hz) and MISSION_ITEM_REACHED, the rover's state as
 //! LOCAL_POSITION_NED, ATTITUDE and ODOMETRY at `telemetry_hz`, with a 1 Hz HEARTBEAT.
 //!
 //! Two threads share the link: one receives (and answers), one sends the periodic streams.
 
+use std::sync::atomic::{AtomicU16, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
-    COMMAND_ACK_DATA, HEARTBEAT_DATA, MISSION_CURRENT_DATA, MISSION_ITEM_REACHED_DATA,
-    MavAutopilot, MavCmd, MavMessage, MavMissionResult, MavModeFlag, MavResult, MavState, MavType,
+    COMMAND_ACK_DATA, COMMAND_LONG_DATA, HEARTBEAT_DATA, MISSION_ITEM_REACHED_DATA, MavAutopilot,
+    MavCmd, MavMessage, MavMissionResult, MavModeFlag, MavResult, MavSeverity, MavState, MavType,
+    MissionState, STATUSTEXT_DATA,
 };
 use ugv_mavlink::Link;
 use ugv_mavlink::frames;
-use ugv_mavlink::mission::{Event, Home, MissionPoint, MissionServer, MissionSettings};
+use ugv_mavlink::mission::{Event, Home, MissionPlan, MissionServer, MissionSettings};
 use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
 
@@ -42,6 +47,8 @@ struct GroundStation {
     server: Mutex<MissionServer>,
     progress: Mutex<Progress>,
     runtime: tokio::runtime::Handle,
+    /// The id of the next STATUSTEXT (its chunks share it).
+    next_text_id: AtomicU16,
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -63,6 +70,7 @@ pub fn start(
         item_timeout: Duration::from_secs_f64(config.item_timeout_s),
         retries: config.retries,
         home,
+        ids: (config.link.system_id, config.link.component_id),
     });
     let shared = Arc::new(GroundStation {
         link,
@@ -70,6 +78,7 @@ pub fn start(
         server: Mutex::new(server),
         progress: Mutex::new(Progress::default()),
         runtime,
+        next_text_id: AtomicU16::new(1),
     });
     let period = Duration::from_secs_f64(1.0 / config.telemetry_hz);
     let rx = shared.clone();
@@ -105,8 +114,11 @@ impl GroundStation {
             };
             let peer = (header.system_id as u8, header.component_id);
             if let MavMessage::COMMAND_LONG(c) = &msg {
-                if c.target_system == self.link.system_id() {
-                    self.command(c.command, c.param1);
+                let own = (self.link.system_id(), self.link.component_id());
+                if c.target_system == own.0
+                    && (c.target_component == 0 || c.target_component == own.1)
+                {
+                    self.command(peer, c);
                 }
                 continue;
             }
@@ -115,23 +127,37 @@ impl GroundStation {
                 self.send(reply);
             }
             match outcome.event {
-                Some(Event::Uploaded(points)) => {
-                    let result = self.follow(&points);
+                Some(Event::Uploaded(plan)) => {
+                    for (seq, command) in &plan.skipped {
+                        self.say(
+                            MavSeverity::MAV_SEVERITY_INFO,
+                            &format!("item {seq} skipped: {command:?}"),
+                        );
+                    }
+                    let result = match self.follow(&plan) {
+                        Ok(()) => MavMissionResult::MAV_MISSION_ACCEPTED,
+                        Err(why) => {
+                            self.say(
+                                MavSeverity::MAV_SEVERITY_WARNING,
+                                &format!("mission refused: {why}"),
+                            );
+                            MavMissionResult::MAV_MISSION_INVALID
+                        }
+                    };
                     let ack = lock(&self.server).ack(result);
                     if let Some(ack) = ack {
                         self.send(&ack);
                     }
                 }
+                Some(Event::Refused(refusal)) => {
+                    tracing::warn!("ground station mission refused: {}", refusal.detail);
+                    self.say(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("mission refused: {}", refusal.detail),
+                    );
+                }
                 Some(Event::SetCurrent(seq)) => {
-                    let points = lock(&self.server).points_from(seq);
-                    match points {
-                        Ok(points) => {
-                            self.follow(&points);
-                        }
-                        Err(e) => {
-                            tracing::warn!("ground station: MISSION_SET_CURRENT {seq}: {e:?}")
-                        }
-                    }
+                    let _ = self.restart(seq);
                 }
                 Some(Event::Cleared) => {
                     *lock(&self.progress) = Progress::default();
@@ -143,18 +169,81 @@ impl GroundStation {
         }
     }
 
-    /// Plans `points` from the rover's pose and makes them the current trajectory.
-    fn follow(&self, points: &[MissionPoint]) -> MavMissionResult {
+    /// STATUSTEXT for the operator: a text longer than one message's 50 bytes goes in
+    /// chunks that share an id (MAVLink 2; QGroundControl and MAVProxy join them).
+    fn say(&self, severity: MavSeverity, text: &str) {
+        let id = self.next_text_id.fetch_add(1, Ordering::Relaxed).max(1);
+        let mut chunks = Vec::new();
+        let mut rest = text;
+        loop {
+            let cut = rest
+                .char_indices()
+                .map(|(i, c)| i + c.len_utf8())
+                .take_while(|e| *e <= 50)
+                .last()
+                .unwrap_or(0);
+            chunks.push(&rest[..cut]);
+            rest = &rest[cut..];
+            // A chunk that fills all 50 bytes says "more follows": end with a shorter one.
+            if cut < 50 {
+                break;
+            }
+        }
+        for (k, chunk) in chunks.iter().enumerate() {
+            self.send(&MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity,
+                text: (*chunk).into(),
+                id,
+                chunk_seq: k as u8,
+            }));
+        }
+    }
+
+    /// Follows the accepted mission from item `seq`, answering MISSION_CURRENT either way:
+    /// the new item, or (a restart that cannot be made, said in a STATUSTEXT) the old one.
+    fn restart(&self, seq: u16) -> Result<(), String> {
+        let plan = lock(&self.server).points_from(seq).map_err(|r| r.detail);
+        let result = plan.and_then(|p| self.follow(&p));
+        if let Err(why) = &result {
+            tracing::warn!("ground station: restart at item {seq} refused: {why}");
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("restart at {seq} refused: {why}"),
+            );
+            let p = lock(&self.progress);
+            let current = p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).copied();
+            let state = if p.trajectory_id.is_some() {
+                MissionState::MISSION_STATE_ACTIVE
+            } else {
+                MissionState::MISSION_STATE_NOT_STARTED
+            };
+            drop(p);
+            let msg = lock(&self.server).current(current.unwrap_or(0), state);
+            self.send(&msg);
+        }
+        result
+    }
+
+    /// Plans `plan` from the rover's pose and makes it the current trajectory.
+    fn follow(&self, plan: &MissionPlan) -> Result<(), String> {
+        let points = &plan.points;
+        let mut waypoints: Vec<Waypoint> = points
+            .iter()
+            .map(|p| Waypoint { x_m: p.x_m, y_m: p.y_m, heading_rad: None, speed_mps: p.speed_mps })
+            .collect();
+        // A speed change before the first waypoint: from where the rover stands.
+        if let (Some(speed), Some(t)) = (plan.start_speed_mps, *self.app.hub.latest.borrow()) {
+            let here = Waypoint {
+                x_m: t.state.x,
+                y_m: t.state.y,
+                heading_rad: None,
+                speed_mps: Some(speed),
+            };
+            waypoints.insert(0, here);
+        }
+        let waypoints_len = waypoints.len();
         let request = TrajectoryRequest::Waypoints(WaypointPath {
-            points: points
-                .iter()
-                .map(|p| Waypoint {
-                    x_m: p.x_m,
-                    y_m: p.y_m,
-                    heading_rad: None,
-                    speed_mps: p.speed_mps,
-                })
-                .collect(),
+            points: waypoints,
             limits: Default::default(),
             stop_at_end: true,
             looped: false,
@@ -173,20 +262,40 @@ impl GroundStation {
                     next: 0,
                     finished: false,
                 };
-                self.send(&MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
-                    seq: points[0].seq,
-                }));
-                MavMissionResult::MAV_MISSION_ACCEPTED
+                let current =
+                    lock(&self.server).current(points[0].seq, MissionState::MISSION_STATE_ACTIVE);
+                self.send(&current);
+                Ok(())
             }
             Err(e) => {
                 tracing::warn!("ground station mission refused: {e}");
-                MavMissionResult::MAV_MISSION_INVALID
+                // The planner names `points[k]`: the operator knows mission items.
+                let offset = waypoints_len - points.len();
+                let item = e
+                    .field()
+                    .and_then(|f| {
+                        f.strip_prefix("points[")?.split(']').next()?.parse::<usize>().ok()
+                    })
+                    .and_then(|k| points.get(k.checked_sub(offset)?));
+                Err(match item {
+                    Some(p) => format!("item {}: {e}", p.seq),
+                    None => e.to_string(),
+                })
             }
         }
     }
 
-    fn command(&self, command: MavCmd, param1: f32) {
+    fn command(&self, peer: (u8, u8), c: &COMMAND_LONG_DATA) {
+        let (command, param1) = (c.command, c.param1);
         let result = match command {
+            // param1: the item (MISSION_START: the first item; 0 is the start).
+            MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT | MavCmd::MAV_CMD_MISSION_START => {
+                let seq = if param1.is_finite() && param1 >= 0.0 { param1 as u16 } else { 0 };
+                match self.restart(seq) {
+                    Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
+                    Err(_) => MavResult::MAV_RESULT_DENIED,
+                }
+            }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let command = if param1 == 1.0 { ModeCommand::Arm } else { ModeCommand::Disarm };
                 match self.runtime.block_on(self.app.command(command)) {
@@ -199,7 +308,13 @@ impl GroundStation {
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
-        self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command, result }));
+        self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command,
+            result,
+            target_system: peer.0,
+            target_component: peer.1,
+            ..COMMAND_ACK_DATA::DEFAULT
+        }));
     }
 
     fn stream(&self, period: Duration) {
@@ -228,8 +343,9 @@ impl GroundStation {
                 let current = self.progress(t.trajectory_id, t.waypoint_index, t.mode);
                 if current.is_some() && current != last_current {
                     last_current = current;
-                    if let Some(seq) = current {
-                        self.send(&MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA { seq }));
+                    if let Some((seq, state)) = current {
+                        let msg = lock(&self.server).current(seq, state);
+                        self.send(&msg);
                     }
                 }
             }
@@ -240,8 +356,14 @@ impl GroundStation {
         }
     }
 
-    /// Reports items reached since the last call; the current item's seq.
-    fn progress(&self, trajectory_id: u64, index: usize, mode: Mode) -> Option<u16> {
+    /// Reports items reached since the last call; the current item's seq and the mission's
+    /// state.
+    fn progress(
+        &self,
+        trajectory_id: u64,
+        index: usize,
+        mode: Mode,
+    ) -> Option<(u16, MissionState)> {
         let mut p = lock(&self.progress);
         let id = p.trajectory_id?;
         let reached = if trajectory_id == id {
@@ -259,7 +381,12 @@ impl GroundStation {
             }));
         }
         p.next = p.next.max(reached);
-        p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).copied()
+        let state = if p.finished {
+            MissionState::MISSION_STATE_COMPLETE
+        } else {
+            MissionState::MISSION_STATE_ACTIVE
+        };
+        p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).map(|s| (*s, state))
     }
 }
 

@@ -119,3 +119,42 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
     assert_eq!(r["badsig"], 0, "{r}");
     assert!(r["goodsig"].as_u64().unwrap() > 10, "pymavlink verified our signatures: {r}");
 }
+
+/// The mission protocol's edges with pymavlink (`tests/mavlink/gcs_edges.py`): legacy float
+/// items in the frame ground stations use by default, fence/rally and messages for other
+/// systems that leave the mission alone, refusals and restarts that say why.
+#[tokio::test(flavor = "multi_thread")]
+async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusals() {
+    let gcs_port = free_udp_port();
+    let ground_station = format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 10.0\n\
+         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    );
+    let gw = Gateway::start_with_text("pymavlink-edges", &(config_text(&[]) + &ground_station));
+    let r = summary(python_peer("gcs_edges.py", &[format!("--link=udpout:127.0.0.1:{gcs_port}")]));
+    println!("pymavlink edges: {r}");
+    let texts: Vec<String> = serde_json::from_value(r["texts"].clone()).unwrap();
+    let said = |needle: &str| texts.iter().any(|t| t.contains(needle));
+    assert_eq!(r["legacy_ack"], 0, "a float MISSION_ITEM upload in frame 3 is accepted: {r}");
+    assert!(said("item 2 skipped"), "the camera item is skipped and said: {texts:?}");
+    assert_eq!(r["current"][1], 4, "MISSION_CURRENT.total: {r}");
+    assert_eq!(r["current"][2], 3, "MISSION_STATE_ACTIVE: {r}");
+    assert_eq!(r["download"], serde_json::json!([3, 47.0, 8.0001]), "{r}");
+    assert_eq!(r["other_system_answer"], false, "a clear for system 42 is not ours: {r}");
+    assert_eq!(r["count_after_other_system"], 4);
+    // MAV_MISSION_UNSUPPORTED (3) for fence (1) and rally (2); the mission stays.
+    assert_eq!(r["fence_rally"], serde_json::json!([[3, 1], [3, 2], [3, 1]]), "{r}");
+    assert_eq!(r["count_after_fence_rally"], 4);
+    assert_eq!(r["land_ack"], 3, "NAV_LAND: MAV_MISSION_UNSUPPORTED: {r}");
+    assert!(said("mission refused: item 0: MAV_CMD_NAV_LAND"), "{texts:?}");
+    assert_eq!(r["off_earth_ack"], 10, "MAV_MISSION_INVALID_PARAM5_X: {r}");
+    assert!(said("item 0: lat 95, lon 8 is not on Earth"), "joined from chunks: {texts:?}");
+    assert_eq!(r["count_after_refusals"], 4, "a refused upload keeps the mission: {r}");
+    assert!(r["set_current_past_end"].is_u64(), "MISSION_SET_CURRENT 9 is answered: {r}");
+    assert!(said("restart at 9 refused"), "{texts:?}");
+    assert_eq!(r["do_set_current"], serde_json::json!([224, 0]), "{r}");
+    assert_eq!(r["mission_start"], serde_json::json!([300, 0]), "{r}");
+    assert_eq!(state(&gw).await["mode"], "disarmed", "nothing armed the rover: {r}");
+}

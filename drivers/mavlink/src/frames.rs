@@ -140,6 +140,7 @@ pub fn odometry_from_state(s: &State, time_usec: u64) -> ODOMETRY_DATA {
         velocity_covariance: [f32::NAN; 21],
         frame_id: MavFrame::MAV_FRAME_LOCAL_NED,
         child_frame_id: MavFrame::MAV_FRAME_BODY_FRD,
+        ..ODOMETRY_DATA::DEFAULT
     }
 }
 

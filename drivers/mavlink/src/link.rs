@@ -128,6 +128,11 @@ impl Link {
     pub fn system_id(&self) -> u8 {
         self.header.system_id as u8
     }
+
+    /// Our component id.
+    pub fn component_id(&self) -> u8 {
+        self.header.component_id
+    }
 }
 
 #[cfg(test)]

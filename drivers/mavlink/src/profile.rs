@@ -134,6 +134,7 @@ impl Setpoints {
                     target_system,
                     target_component,
                     type_mask: thrust_mask(),
+                    ..SET_ATTITUDE_TARGET_DATA::DEFAULT
                 })
             }
         }

@@ -128,6 +128,7 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                             let _ = link.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                                 command: c.command,
                                 result: MavResult::MAV_RESULT_ACCEPTED,
+                                ..COMMAND_ACK_DATA::DEFAULT
                             }));
                         }
                     } else if let MavMessage::COMMAND_LONG(c) = &msg
@@ -150,6 +151,7 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                             let _ = link.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                                 command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
                                 result,
+                                ..COMMAND_ACK_DATA::DEFAULT
                             }));
                         }
                     }

@@ -228,6 +228,7 @@ impl Peer {
         let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
             command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
             result: MavResult::MAV_RESULT_ACCEPTED,
+            ..COMMAND_ACK_DATA::DEFAULT
         });
         self.link.send(&ack).unwrap();
     }

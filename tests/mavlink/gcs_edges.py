@@ -1,0 +1,125 @@
+"""The mission protocol's edges as ground stations meet them, with pymavlink against the
+gateway's ground-station link (home at 47.0, 8.0). Used by gateway/tests/mavlink_interop.rs:
+
+    gcs_edges.py --link udpout:127.0.0.1:PORT
+
+- a legacy float MISSION_ITEM upload in MAV_FRAME_GLOBAL_RELATIVE_ALT (what MAVProxy and QGC
+  send by default) with a DO_CHANGE_SPEED and a camera item (accepted, skipped, said);
+- MISSION_CURRENT with the mission's size and state; a legacy download in the same frame;
+- a MISSION_CLEAR_ALL addressed to system 42, fence and rally uploads and clears: the mission
+  stays; a mission with a NAV_LAND or a latitude of 95° is refused with the reason;
+- MISSION_SET_CURRENT past the end is answered with the unchanged MISSION_CURRENT and a
+  STATUSTEXT; DO_SET_MISSION_CURRENT and MISSION_START are acknowledged.
+
+Prints a JSON summary."""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+L = mavutil.mavlink
+FENCE, RALLY = L.MAV_MISSION_TYPE_FENCE, L.MAV_MISSION_TYPE_RALLY
+
+
+def main() -> int:
+    p = argparse.ArgumentParser()
+    p.add_argument("--link", required=True)
+    a = p.parse_args()
+    m = mavutil.mavlink_connection(a.link, source_system=255, source_component=190, dialect="common")
+    texts = []
+
+    def recv(types, timeout=3.0):
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = m.recv_match(blocking=True, timeout=0.1)
+            if msg is None:
+                continue
+            if msg.get_type() == "STATUSTEXT":
+                # MAVLink 2 chunks: one text per id, in chunk_seq order.
+                if msg.id and texts and texts[-1][0] == msg.id:
+                    texts[-1][1] += msg.text
+                else:
+                    texts.append([msg.id, msg.text])
+            if msg.get_type() in types:
+                return msg
+        return None
+
+    hb = None
+    while hb is None:
+        m.mav.heartbeat_send(L.MAV_TYPE_GCS, L.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+        hb = recv(["HEARTBEAT"], 1.0)
+
+    def upload(items, legacy=True):
+        """items: (frame, command, param2, x, y) — x, y in degrees or metres."""
+        m.mav.mission_count_send(1, 1, len(items))
+        while True:
+            msg = recv(["MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK"])
+            if msg is None or msg.get_type() == "MISSION_ACK":
+                return msg.type if msg else None
+            frame, command, param2, x, y = items[msg.seq]
+            if legacy:
+                m.mav.mission_item_send(1, 1, msg.seq, frame, command, 0, 1, 0, param2, 0, 0, x, y, 5.0)
+            else:
+                m.mav.mission_item_int_send(1, 1, msg.seq, frame, command, 0, 1, 0, param2, 0, 0,
+                                            int(x * 1e7), int(y * 1e7), 5.0)
+
+    def count():
+        m.mav.mission_request_list_send(1, 1)
+        c = recv(["MISSION_COUNT"])
+        return c.count if c else None
+
+    out = {}
+    rel = L.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    mission = [
+        (L.MAV_FRAME_MISSION, L.MAV_CMD_DO_CHANGE_SPEED, 0.5, 0, 0),
+        (rel, L.MAV_CMD_NAV_WAYPOINT, 0, 47.0, 8.00005),  # 3.8 m east of home
+        (L.MAV_FRAME_MISSION, L.MAV_CMD_DO_DIGICAM_CONTROL, 0, 0, 0),
+        (rel, L.MAV_CMD_NAV_WAYPOINT, 0, 47.0, 8.0001),
+    ]
+    out["legacy_ack"] = upload(mission)
+    cur = recv(["MISSION_CURRENT"])
+    out["current"] = [cur.seq, cur.total, cur.mission_state] if cur else None
+    m.mav.mission_request_send(1, 1, 3)
+    item = recv(["MISSION_ITEM"])
+    out["download"] = [item.frame, round(item.x, 6), round(item.y, 6)] if item else None
+    m.mav.mission_ack_send(1, 1, L.MAV_MISSION_ACCEPTED)
+
+    m.mav.mission_clear_all_send(42, 0)
+    out["other_system_answer"] = recv(["MISSION_ACK"], 1.0) is not None
+    out["count_after_other_system"] = count()
+
+    m.mav.mission_count_send(1, 1, 3, FENCE)
+    fence = recv(["MISSION_ACK"])
+    m.mav.mission_clear_all_send(1, 1, RALLY)
+    rally = recv(["MISSION_ACK"])
+    m.mav.mission_count_send(1, 1, 0, FENCE)
+    fence_empty = recv(["MISSION_ACK"])
+    out["fence_rally"] = [[x.type, x.mission_type] if x else None for x in (fence, rally, fence_empty)]
+    out["count_after_fence_rally"] = count()
+
+    out["land_ack"] = upload([(rel, L.MAV_CMD_NAV_LAND, 0, 47.0, 8.0)], legacy=False)
+    out["off_earth_ack"] = upload([(L.MAV_FRAME_GLOBAL, L.MAV_CMD_NAV_WAYPOINT, 0, 95.0, 8.0)], legacy=False)
+    out["count_after_refusals"] = count()
+
+    m.mav.mission_set_current_send(1, 1, 9)
+    cur = recv(["MISSION_CURRENT"])
+    out["set_current_past_end"] = cur.seq if cur else None
+    m.mav.command_long_send(1, 1, L.MAV_CMD_DO_SET_MISSION_CURRENT, 0, 3, 0, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["do_set_current"] = [ack.command, ack.result] if ack else None
+    m.mav.command_long_send(1, 1, L.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["mission_start"] = [ack.command, ack.result] if ack else None
+    recv(["HEARTBEAT"], 1.0)
+    out["texts"] = [t for _, t in texts]
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
