@@ -24,18 +24,23 @@ use mavlink::dialects::common::{
 use ugv_mavlink::Link;
 use ugv_mavlink::frames;
 use ugv_mavlink::mission::{Event, Home, MissionPlan, MissionServer, MissionSettings};
+use ugv_mavlink::streams::{IntervalError, Schedule};
 use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
 
 use crate::config::GroundStationConfig;
+use crate::gcs_telemetry;
+use crate::handoff::Telemetry;
 use crate::service::{ModeCommand, Service, SubmitMode};
-use crate::supervisor::Mode;
+use crate::supervisor::{Mode, Transition};
 
 /// The mission being followed: its trajectory id and the mission seq of each path point.
 #[derive(Debug, Default)]
 struct Progress {
     trajectory_id: Option<u64>,
     seqs: Vec<u16>,
+    /// Where each of them is (ENU, m).
+    at: Vec<(f64, f64)>,
     /// The index (into `seqs`) being approached; all before it were reported reached.
     next: usize,
     finished: bool,
@@ -49,6 +54,48 @@ struct GroundStation {
     runtime: tokio::runtime::Handle,
     /// The id of the next STATUSTEXT (its chunks share it).
     next_text_id: AtomicU16,
+    /// Periodic messages (SET_MESSAGE_INTERVAL changes them).
+    schedule: Mutex<Schedule>,
+    home: Option<Home>,
+    started: Instant,
+}
+
+// Message ids of what we stream or send on request.
+const HEARTBEAT: u32 = 0;
+const SYS_STATUS: u32 = 1;
+const ATTITUDE: u32 = 30;
+const LOCAL_POSITION_NED: u32 = 32;
+const GLOBAL_POSITION_INT: u32 = 33;
+const GPS_GLOBAL_ORIGIN: u32 = 49;
+const NAV_CONTROLLER_OUTPUT: u32 = 62;
+const AUTOPILOT_VERSION: u32 = 148;
+const HOME_POSITION: u32 = 242;
+const EXTENDED_SYS_STATE: u32 = 245;
+const ODOMETRY: u32 = 331;
+
+/// The streams and their default intervals: position and guidance at `telemetry_hz`, status
+/// at 1 Hz, home every 5 s (with a home), AUTOPILOT_VERSION on request, as ArduPilot does.
+fn schedule(period: Duration, home: bool, now: Instant) -> Schedule {
+    let second = Some(Duration::from_secs(1));
+    let mut streams = vec![
+        (HEARTBEAT, second),
+        (SYS_STATUS, second),
+        (EXTENDED_SYS_STATE, second),
+        (LOCAL_POSITION_NED, Some(period)),
+        (ATTITUDE, Some(period)),
+        (ODOMETRY, Some(period)),
+        (NAV_CONTROLLER_OUTPUT, Some(period)),
+        (AUTOPILOT_VERSION, None),
+    ];
+    if home {
+        let five = Some(Duration::from_secs(5));
+        streams.extend([
+            (GLOBAL_POSITION_INT, Some(period)),
+            (HOME_POSITION, five),
+            (GPS_GLOBAL_ORIGIN, five),
+        ]);
+    }
+    Schedule::new(&streams, now)
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -79,11 +126,18 @@ pub fn start(
         progress: Mutex::new(Progress::default()),
         runtime,
         next_text_id: AtomicU16::new(1),
+        schedule: Mutex::new(schedule(
+            Duration::from_secs_f64(1.0 / config.telemetry_hz),
+            home.is_some(),
+            Instant::now(),
+        )),
+        home,
+        started: Instant::now(),
     });
-    let period = Duration::from_secs_f64(1.0 / config.telemetry_hz);
     let rx = shared.clone();
     std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
-    std::thread::Builder::new().name("gcs-tx".into()).spawn(move || shared.stream(period))?;
+    let transitions = shared.app.hub.transitions.subscribe();
+    std::thread::Builder::new().name("gcs-tx".into()).spawn(move || shared.stream(transitions))?;
     Ok(())
 }
 
@@ -113,7 +167,24 @@ impl GroundStation {
                 }
             };
             let peer = (header.system_id as u8, header.component_id);
-            if let MavMessage::COMMAND_LONG(c) = &msg {
+            let long = match &msg {
+                MavMessage::COMMAND_LONG(c) => Some(c.clone()),
+                MavMessage::COMMAND_INT(c) => Some(COMMAND_LONG_DATA {
+                    param1: c.param1,
+                    param2: c.param2,
+                    param3: c.param3,
+                    param4: c.param4,
+                    param5: c.x as f32,
+                    param6: c.y as f32,
+                    param7: c.z,
+                    command: c.command,
+                    target_system: c.target_system,
+                    target_component: c.target_component,
+                    confirmation: 0,
+                }),
+                _ => None,
+            };
+            if let Some(c) = &long {
                 let own = (self.link.system_id(), self.link.component_id());
                 if c.target_system == own.0
                     && (c.target_component == 0 || c.target_component == own.1)
@@ -259,6 +330,7 @@ impl GroundStation {
                 *lock(&self.progress) = Progress {
                     trajectory_id: Some(info.id),
                     seqs: points.iter().map(|p| p.seq).collect(),
+                    at: points.iter().map(|p| (p.x_m, p.y_m)).collect(),
                     next: 0,
                     finished: false,
                 };
@@ -285,6 +357,8 @@ impl GroundStation {
         }
     }
 
+    // MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES is superseded, but ground stations send it.
+    #[allow(deprecated)]
     fn command(&self, peer: (u8, u8), c: &COMMAND_LONG_DATA) {
         let (command, param1) = (c.command, c.param1);
         let result = match command {
@@ -294,6 +368,32 @@ impl GroundStation {
                 match self.restart(seq) {
                     Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
                     Err(_) => MavResult::MAV_RESULT_DENIED,
+                }
+            }
+            MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
+                let now = Instant::now();
+                match lock(&self.schedule).set_interval(param1 as u32, c.param2, now) {
+                    Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
+                    Err(IntervalError::Unknown) => MavResult::MAV_RESULT_UNSUPPORTED,
+                    Err(IntervalError::Invalid) => MavResult::MAV_RESULT_DENIED,
+                }
+            }
+            MavCmd::MAV_CMD_REQUEST_MESSAGE | MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let id = if command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
+                    param1 as u32
+                } else {
+                    AUTOPILOT_VERSION
+                };
+                let latest = *self.app.hub.latest.borrow();
+                match self.message(id, latest.as_ref(), Instant::now()) {
+                    Some(msg) => {
+                        self.send(&msg);
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
+                    None if lock(&self.schedule).knows(id) => {
+                        MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                    }
+                    None => MavResult::MAV_RESULT_UNSUPPORTED,
                 }
             }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
@@ -317,29 +417,73 @@ impl GroundStation {
         }));
     }
 
-    fn stream(&self, period: Duration) {
-        let start = Instant::now();
-        let (mut next_heartbeat, mut next_state) = (start, start);
+    /// Message `id` now, if we can make it (some need a tick, some a home).
+    fn message(&self, id: u32, latest: Option<&Telemetry>, now: Instant) -> Option<MavMessage> {
+        let ms = (now - self.started).as_millis() as u32;
+        let home = self.home;
+        let msg = match (id, latest) {
+            (HEARTBEAT, _) => heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode)),
+            (AUTOPILOT_VERSION, _) => MavMessage::AUTOPILOT_VERSION(
+                gcs_telemetry::autopilot_version(u64::from(self.link.system_id())),
+            ),
+            (EXTENDED_SYS_STATE, _) => {
+                MavMessage::EXTENDED_SYS_STATE(gcs_telemetry::extended_sys_state())
+            }
+            (HOME_POSITION, _) => MavMessage::HOME_POSITION(gcs_telemetry::home_position(home?)),
+            (GPS_GLOBAL_ORIGIN, _) => MavMessage::GPS_GLOBAL_ORIGIN(gcs_telemetry::origin(home?)),
+            (SYS_STATUS, Some(t)) => {
+                MavMessage::SYS_STATUS(gcs_telemetry::sys_status(t, self.app.hub.control_hz))
+            }
+            (LOCAL_POSITION_NED, Some(t)) => {
+                MavMessage::LOCAL_POSITION_NED(frames::position_attitude_from_state(&t.state, ms).0)
+            }
+            (ATTITUDE, Some(t)) => {
+                MavMessage::ATTITUDE(frames::position_attitude_from_state(&t.state, ms).1)
+            }
+            (ODOMETRY, Some(t)) => {
+                let us = (now - self.started).as_micros() as u64;
+                MavMessage::ODOMETRY(frames::odometry_from_state(&t.state, us))
+            }
+            (GLOBAL_POSITION_INT, Some(t)) => {
+                MavMessage::GLOBAL_POSITION_INT(gcs_telemetry::global_position(t, home?, ms))
+            }
+            (NAV_CONTROLLER_OUTPUT, Some(t)) => {
+                let next = {
+                    let p = lock(&self.progress);
+                    p.at.get(p.next).copied().filter(|_| p.trajectory_id.is_some())
+                };
+                MavMessage::NAV_CONTROLLER_OUTPUT(gcs_telemetry::nav_controller(t, next))
+            }
+            _ => return None,
+        };
+        Some(msg)
+    }
+
+    fn stream(&self, mut transitions: tokio::sync::broadcast::Receiver<Transition>) {
         let mut last_current = None;
         loop {
             let now = Instant::now();
             let latest = *self.app.hub.latest.borrow();
-            let mode = latest.map_or(Mode::Disarmed, |t| t.mode);
-            if now >= next_heartbeat {
-                next_heartbeat += Duration::from_secs(1);
-                self.send(&heartbeat(mode));
-                last_current = None; // MISSION_CURRENT again at 1 Hz
+            let due = lock(&self.schedule).due(now);
+            for id in due {
+                if id == HEARTBEAT {
+                    last_current = None; // MISSION_CURRENT again with every heartbeat
+                }
+                if let Some(msg) = self.message(id, latest.as_ref(), now) {
+                    self.send(&msg);
+                }
+            }
+            // Every supervisor transition, in words.
+            while let Ok(t) = transitions.try_recv() {
+                let fault = t.fault.map(|f| format!(" ({f:?})")).unwrap_or_default();
+                let severity = if matches!(t.to, Mode::Fault | Mode::EStopped) {
+                    MavSeverity::MAV_SEVERITY_CRITICAL
+                } else {
+                    MavSeverity::MAV_SEVERITY_INFO
+                };
+                self.say(severity, &format!("{:?} -> {:?}: {:?}{fault}", t.from, t.to, t.reason));
             }
             if let Some(t) = latest {
-                if now >= next_state {
-                    next_state = now + period;
-                    let ms = (now - start).as_millis() as u32;
-                    let (p, a) = frames::position_attitude_from_state(&t.state, ms);
-                    self.send(&MavMessage::LOCAL_POSITION_NED(p));
-                    self.send(&MavMessage::ATTITUDE(a));
-                    let us = (now - start).as_micros() as u64;
-                    self.send(&MavMessage::ODOMETRY(frames::odometry_from_state(&t.state, us)));
-                }
                 let current = self.progress(t.trajectory_id, t.waypoint_index, t.mode);
                 if current.is_some() && current != last_current {
                     last_current = current;

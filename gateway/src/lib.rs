@@ -7,6 +7,7 @@ pub mod api_error;
 pub mod config;
 pub mod decimation;
 pub mod envelope;
+pub mod gcs_telemetry;
 pub mod ground_station;
 pub mod handoff;
 pub mod http;

@@ -156,5 +156,23 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!(said("restart at 9 refused"), "{texts:?}");
     assert_eq!(r["do_set_current"], serde_json::json!([224, 0]), "{r}");
     assert_eq!(r["mission_start"], serde_json::json!([300, 0]), "{r}");
-    assert_eq!(state(&gw).await["mode"], "disarmed", "nothing armed the rover: {r}");
+    // On the map at home (47.0, 8.0; the rover starts at the origin facing east, 90°).
+    assert_eq!(r["home"], serde_json::json!([470_000_000, 80_000_000]), "{r}");
+    let g = &r["global"];
+    assert!((g[0].as_i64().unwrap() - 470_000_000).abs() < 10, "{r}");
+    assert!((g[1].as_i64().unwrap() - 80_000_000).abs() < 10 && g[2] == 9000, "{r}");
+    assert_eq!(r["origin"], true);
+    assert_eq!(r["nav"], true);
+    // SYS_STATUS: rate, yaw, xy control and motor outputs; battery unknown.
+    assert_eq!(r["sys_status"], serde_json::json!([1024 | 4096 | 16384 | 32768, 65535, -1]), "{r}");
+    assert_eq!(r["landed"], 1, "MAV_LANDED_STATE_ON_GROUND");
+    // MISSION_FLOAT | MISSION_INT | COMMAND_INT | MAVLINK2, nothing we do not do.
+    assert_eq!(r["capabilities"], 1 | 4 | 8 | 8192, "{r}");
+    assert_eq!(r["request_message"], 0);
+    assert_eq!(r["set_interval"], 0);
+    let n = r["global_in_2s_at_5hz"].as_u64().unwrap();
+    assert!((8..=12).contains(&n), "{n} GLOBAL_POSITION_INT in 2 s at 5 Hz");
+    assert_eq!(r["set_interval_unknown"], 3, "MAV_RESULT_UNSUPPORTED for a message we do not send");
+    assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
+    assert_eq!(state(&gw).await["mode"], "disarmed", "disarmed again: {r}");
 }

@@ -115,7 +115,44 @@ def main() -> int:
     m.mav.command_long_send(1, 1, L.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = recv(["COMMAND_ACK"])
     out["mission_start"] = [ack.command, ack.result] if ack else None
-    recv(["HEARTBEAT"], 1.0)
+
+    # What a map and a status panel need.
+    seen = {}
+    end = time.monotonic() + 6.0
+    while time.monotonic() < end and len(seen) < 6:
+        msg = recv(["GLOBAL_POSITION_INT", "HOME_POSITION", "GPS_GLOBAL_ORIGIN", "SYS_STATUS",
+                    "EXTENDED_SYS_STATE", "NAV_CONTROLLER_OUTPUT"], 1.0)
+        if msg is not None:
+            seen[msg.get_type()] = msg
+    g, h, s = seen.get("GLOBAL_POSITION_INT"), seen.get("HOME_POSITION"), seen.get("SYS_STATUS")
+    out["global"] = [g.lat, g.lon, g.hdg] if g else None
+    out["home"] = [h.latitude, h.longitude] if h else None
+    out["sys_status"] = [s.onboard_control_sensors_present, s.voltage_battery, s.battery_remaining] if s else None
+    out["landed"] = seen["EXTENDED_SYS_STATE"].landed_state if "EXTENDED_SYS_STATE" in seen else None
+    out["origin"] = "GPS_GLOBAL_ORIGIN" in seen
+    out["nav"] = "NAV_CONTROLLER_OUTPUT" in seen
+    m.mav.command_long_send(1, 1, L.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+    v = recv(["AUTOPILOT_VERSION"])
+    out["capabilities"] = v.capabilities if v else None
+    ack = recv(["COMMAND_ACK"])
+    out["request_message"] = ack.result if ack else None
+    # GLOBAL_POSITION_INT at 5 Hz, counted over 2 s.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 200000, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["set_interval"] = ack.result if ack else None
+    n, end = 0, time.monotonic() + 2.0
+    while time.monotonic() < end:
+        n += recv(["GLOBAL_POSITION_INT"], 0.3) is not None
+    out["global_in_2s_at_5hz"] = n
+    m.mav.command_long_send(1, 1, L.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 77, 1000, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["set_interval_unknown"] = ack.result if ack else None
+    # A transition, said: arm, then disarm.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    recv(["COMMAND_ACK"])
+    m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
+    recv(["COMMAND_ACK"])
+    recv(["HEARTBEAT"], 1.5)
     out["texts"] = [t for _, t in texts]
     print(json.dumps(out))
     return 0

@@ -12,6 +12,7 @@ pub mod link;
 pub mod mission;
 pub mod profile;
 pub mod rover;
+pub mod streams;
 
 pub use backend::{LinkStatus, MavlinkBackend, MavlinkSettings};
 pub use link::{Link, LinkSettings, Signing};

@@ -65,6 +65,14 @@ impl Home {
             * self.lat_deg.to_radians().cos();
         (east, north)
     }
+
+    /// (latitude, longitude) in degrees of a point `east`, `north` metres from home.
+    pub fn lat_lon(&self, east: f64, north: f64) -> (f64, f64) {
+        let lat = self.lat_deg + (north / EARTH_RADIUS_M).to_degrees();
+        let lon =
+            self.lon_deg + (east / (EARTH_RADIUS_M * self.lat_deg.to_radians().cos())).to_degrees();
+        (lat, lon)
+    }
 }
 
 /// One waypoint of an uploaded mission, in the core's ENU frame.
@@ -661,6 +669,8 @@ mod tests {
         // 0.001° north is 111.3 m; 0.001° east is 111.3 m × cos 47° = 75.9 m.
         let (e, n) = home.east_north(47.001, 8.001);
         assert!((n - 111.32).abs() < 0.01 && (e - 75.92).abs() < 0.01, "{e} {n}");
+        let (lat, lon) = home.lat_lon(e, n);
+        assert!((lat - 47.001).abs() < 1e-12 && (lon - 8.001).abs() < 1e-12, "the inverse");
         let item = MISSION_ITEM_INT_DATA {
             x: 470_010_000,
             y: 80_010_000,
