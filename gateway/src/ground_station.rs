@@ -12,6 +12,10 @@
 //!
 //! Two threads share the link: one receives (and answers), one sends the periodic streams.
 
+// SET_MODE and MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES are superseded in the XML, but MAVProxy
+// and QGroundControl still send them.
+#![allow(deprecated)]
+
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -31,8 +35,9 @@ use ugv_planner::request::{Waypoint, WaypointPath};
 use crate::config::GroundStationConfig;
 use crate::gcs_telemetry;
 use crate::handoff::Telemetry;
-use crate::service::{ModeCommand, Service, SubmitMode};
+use crate::service::{ModeCommand, Service, ServiceError, SubmitMode};
 use crate::supervisor::{Mode, Transition};
+use crate::vehicle_mode::{Ours, VehicleMode, displayed};
 
 /// The mission being followed: its trajectory id and the mission seq of each path point.
 #[derive(Debug, Default)]
@@ -46,6 +51,11 @@ struct Progress {
     finished: bool,
 }
 
+struct ModeState {
+    selected: VehicleMode,
+    ours: Ours,
+}
+
 struct GroundStation {
     link: Link,
     app: Arc<Service>,
@@ -56,6 +66,8 @@ struct GroundStation {
     next_text_id: AtomicU16,
     /// Periodic messages (SET_MESSAGE_INTERVAL changes them).
     schedule: Mutex<Schedule>,
+    /// The selected vehicle mode, and which trajectories are the link's own.
+    mode: Mutex<ModeState>,
     home: Option<Home>,
     started: Instant,
 }
@@ -133,6 +145,7 @@ pub fn start(
         )),
         home,
         started: Instant::now(),
+        mode: Mutex::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
     });
     let rx = shared.clone();
     std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
@@ -184,6 +197,13 @@ impl GroundStation {
                 }),
                 _ => None,
             };
+            if let MavMessage::SET_MODE(m) = &msg {
+                if m.target_system == self.link.system_id() {
+                    let result = self.set_mode(m.custom_mode);
+                    tracing::info!(custom_mode = m.custom_mode, ?result, "ground station SET_MODE");
+                }
+                continue;
+            }
             if let Some(c) = &long {
                 let own = (self.link.system_id(), self.link.component_id());
                 if c.target_system == own.0
@@ -205,8 +225,13 @@ impl GroundStation {
                             &format!("item {seq} skipped: {command:?}"),
                         );
                     }
-                    let result = match self.follow(&plan) {
-                        Ok(()) => MavMissionResult::MAV_MISSION_ACCEPTED,
+                    let result = match self.check(&plan) {
+                        Ok(()) => {
+                            let first = plan.points[0].seq;
+                            *lock(&self.progress) =
+                                Progress { seqs: vec![first], ..Progress::default() };
+                            MavMissionResult::MAV_MISSION_ACCEPTED
+                        }
                         Err(why) => {
                             self.say(
                                 MavSeverity::MAV_SEVERITY_WARNING,
@@ -219,6 +244,12 @@ impl GroundStation {
                     if let Some(ack) = ack {
                         self.send(&ack);
                     }
+                    if result == MavMissionResult::MAV_MISSION_ACCEPTED {
+                        let first = plan.points[0].seq;
+                        let current = lock(&self.server)
+                            .current(first, MissionState::MISSION_STATE_NOT_STARTED);
+                        self.send(&current);
+                    }
                 }
                 Some(Event::Refused(refusal)) => {
                     tracing::warn!("ground station mission refused: {}", refusal.detail);
@@ -228,10 +259,11 @@ impl GroundStation {
                     );
                 }
                 Some(Event::SetCurrent(seq)) => {
-                    let _ = self.restart(seq);
+                    let _ = self.restart(seq, self.armed());
                 }
                 Some(Event::Cleared) => {
                     *lock(&self.progress) = Progress::default();
+                    lock(&self.mode).selected = VehicleMode::Hold;
                     let _ = self.app.stop();
                     tracing::info!("ground station cleared the mission: controlled stop");
                 }
@@ -272,9 +304,19 @@ impl GroundStation {
 
     /// Follows the accepted mission from item `seq`, answering MISSION_CURRENT either way:
     /// the new item, or (a restart that cannot be made, said in a STATUSTEXT) the old one.
-    fn restart(&self, seq: u16) -> Result<(), String> {
+    fn restart(&self, seq: u16, armed: bool) -> Result<(), String> {
         let plan = lock(&self.server).points_from(seq).map_err(|r| r.detail);
-        let result = plan.and_then(|p| self.follow(&p));
+        let drive = lock(&self.mode).selected == VehicleMode::Auto && armed;
+        let result = plan.and_then(|p| {
+            if drive {
+                return self.follow(&p);
+            }
+            // Not driving: the item becomes current, for AUTO or an arm to start from.
+            let current = lock(&self.server).current(seq, MissionState::MISSION_STATE_NOT_STARTED);
+            self.send(&current);
+            *lock(&self.progress) = Progress { seqs: vec![seq], ..Progress::default() };
+            Ok(())
+        });
         if let Err(why) = &result {
             tracing::warn!("ground station: restart at item {seq} refused: {why}");
             self.say(
@@ -295,14 +337,16 @@ impl GroundStation {
         result
     }
 
-    /// Plans `plan` from the rover's pose and makes it the current trajectory.
-    fn follow(&self, plan: &MissionPlan) -> Result<(), String> {
-        let points = &plan.points;
-        let mut waypoints: Vec<Waypoint> = points
+    /// The waypoint path of `plan` from the rover's pose, and how many points were put
+    /// before the mission's (to name items in the planner's errors).
+    fn path(&self, plan: &MissionPlan) -> (TrajectoryRequest, usize) {
+        let mut waypoints: Vec<Waypoint> = plan
+            .points
             .iter()
             .map(|p| Waypoint { x_m: p.x_m, y_m: p.y_m, heading_rad: None, speed_mps: p.speed_mps })
             .collect();
         // A speed change before the first waypoint: from where the rover stands.
+        let mut added = 0;
         if let (Some(speed), Some(t)) = (plan.start_speed_mps, *self.app.hub.latest.borrow()) {
             let here = Waypoint {
                 x_m: t.state.x,
@@ -311,8 +355,8 @@ impl GroundStation {
                 speed_mps: Some(speed),
             };
             waypoints.insert(0, here);
+            added = 1;
         }
-        let waypoints_len = waypoints.len();
         let request = TrajectoryRequest::Waypoints(WaypointPath {
             points: waypoints,
             limits: Default::default(),
@@ -320,12 +364,37 @@ impl GroundStation {
             looped: false,
             start_from_current_pose: true,
         });
+        (request, added)
+    }
+
+    /// The planner's refusal of `plan`, naming the mission item (it says `points[k]`).
+    fn explain(plan: &MissionPlan, added: usize, e: &ServiceError) -> String {
+        let item = e
+            .field()
+            .and_then(|f| f.strip_prefix("points[")?.split(']').next()?.parse::<usize>().ok())
+            .and_then(|k| plan.points.get(k.checked_sub(added)?));
+        match item {
+            Some(p) => format!("item {}: {e}", p.seq),
+            None => e.to_string(),
+        }
+    }
+
+    /// Whether the planner accepts `plan` from here (an upload is checked, not driven).
+    fn check(&self, plan: &MissionPlan) -> Result<(), String> {
+        let (request, added) = self.path(plan);
+        self.runtime.block_on(self.app.check(&request)).map_err(|e| Self::explain(plan, added, &e))
+    }
+
+    /// Plans `plan` from the rover's pose and makes it the current trajectory.
+    fn follow(&self, plan: &MissionPlan) -> Result<(), String> {
+        let points = &plan.points;
+        let (request, added) = self.path(plan);
         match self.runtime.block_on(self.app.submit(&request, SubmitMode::Replace)) {
             Ok(info) => {
                 tracing::info!(
                     id = info.id,
                     items = points.len(),
-                    "ground station mission accepted"
+                    "ground station mission started"
                 );
                 *lock(&self.progress) = Progress {
                     trajectory_id: Some(info.id),
@@ -334,6 +403,7 @@ impl GroundStation {
                     next: 0,
                     finished: false,
                 };
+                lock(&self.mode).ours.mission = Some(info.id);
                 let current =
                     lock(&self.server).current(points[0].seq, MissionState::MISSION_STATE_ACTIVE);
                 self.send(&current);
@@ -341,35 +411,93 @@ impl GroundStation {
             }
             Err(e) => {
                 tracing::warn!("ground station mission refused: {e}");
-                // The planner names `points[k]`: the operator knows mission items.
-                let offset = waypoints_len - points.len();
-                let item = e
-                    .field()
-                    .and_then(|f| {
-                        f.strip_prefix("points[")?.split(']').next()?.parse::<usize>().ok()
-                    })
-                    .and_then(|k| points.get(k.checked_sub(offset)?));
-                Err(match item {
-                    Some(p) => format!("item {}: {e}", p.seq),
-                    None => e.to_string(),
-                })
+                Err(Self::explain(plan, added, &e))
             }
         }
     }
 
-    // MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES is superseded, but ground stations send it.
-    #[allow(deprecated)]
+    /// Drives home (the local origin) from the rover's pose.
+    fn go_home(&self) -> Result<(), String> {
+        let here = self.app.hub.latest.borrow().map(|t| t.state).unwrap_or_default();
+        let request = TrajectoryRequest::Waypoints(WaypointPath {
+            points: vec![
+                Waypoint { x_m: here.x, y_m: here.y, heading_rad: None, speed_mps: None },
+                Waypoint { x_m: 0.0, y_m: 0.0, heading_rad: None, speed_mps: None },
+            ],
+            limits: Default::default(),
+            stop_at_end: true,
+            looped: false,
+            start_from_current_pose: true,
+        });
+        let info = self
+            .runtime
+            .block_on(self.app.submit(&request, SubmitMode::Replace))
+            .map_err(|e| e.to_string())?;
+        lock(&self.mode).ours.rtl = Some(info.id);
+        Ok(())
+    }
+
+    /// Whether the rover is armed (a mode then has something to do at once).
+    fn armed(&self) -> bool {
+        self.app.hub.latest.borrow().is_some_and(|t| t.mode.driving())
+    }
+
+    /// Enters `mode`: HOLD stops, AUTO follows the mission from the current item, RTL
+    /// drives home — at once when armed, at the arm otherwise; GUIDED leaves the rover to
+    /// HTTP, Zenoh and teleop.
+    fn enter(&self, mode: VehicleMode, armed: bool) -> Result<(), String> {
+        if mode == VehicleMode::Auto && lock(&self.server).items().is_empty() {
+            return Err("AUTO needs a mission: upload one first".into());
+        }
+        lock(&self.mode).selected = mode;
+        if !armed {
+            return Ok(());
+        }
+        match mode {
+            VehicleMode::Hold => {
+                let _ = self.app.stop(); // nothing to stop is fine: it holds
+                Ok(())
+            }
+            VehicleMode::Auto => {
+                let seq = lock(&self.progress).seqs.first().copied().unwrap_or(0);
+                self.restart(seq, armed)
+            }
+            VehicleMode::Rtl => self.go_home(),
+            VehicleMode::Guided => Ok(()),
+        }
+    }
+
+    /// SET_MODE or DO_SET_MODE with an ArduPilot Rover `custom_mode`.
+    fn set_mode(&self, custom_mode: u32) -> MavResult {
+        let result = VehicleMode::from_custom(custom_mode)
+            .ok_or_else(|| {
+                format!("mode {custom_mode} is not one of HOLD 4, AUTO 10, RTL 11, GUIDED 15")
+            })
+            .and_then(|m| self.enter(m, self.armed()));
+        match result {
+            Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
+            Err(why) => {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("mode change refused: {why}"));
+                MavResult::MAV_RESULT_DENIED
+            }
+        }
+    }
+
     fn command(&self, peer: (u8, u8), c: &COMMAND_LONG_DATA) {
         let (command, param1) = (c.command, c.param1);
         let result = match command {
             // param1: the item (MISSION_START: the first item; 0 is the start).
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT | MavCmd::MAV_CMD_MISSION_START => {
                 let seq = if param1.is_finite() && param1 >= 0.0 { param1 as u16 } else { 0 };
-                match self.restart(seq) {
+                if command == MavCmd::MAV_CMD_MISSION_START {
+                    lock(&self.mode).selected = VehicleMode::Auto;
+                }
+                match self.restart(seq, self.armed()) {
                     Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
                     Err(_) => MavResult::MAV_RESULT_DENIED,
                 }
             }
+            MavCmd::MAV_CMD_DO_SET_MODE => self.set_mode(c.param2 as u32),
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let now = Instant::now();
                 match lock(&self.schedule).set_interval(param1 as u32, c.param2, now) {
@@ -397,9 +525,19 @@ impl GroundStation {
                 }
             }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
-                let command = if param1 == 1.0 { ModeCommand::Arm } else { ModeCommand::Disarm };
+                let arm = param1 == 1.0;
+                let command = if arm { ModeCommand::Arm } else { ModeCommand::Disarm };
                 match self.runtime.block_on(self.app.command(command)) {
-                    Ok(_) => MavResult::MAV_RESULT_ACCEPTED,
+                    Ok(_) => {
+                        // Armed in AUTO or RTL: that mode starts now; in HOLD it holds.
+                        let selected = lock(&self.mode).selected;
+                        if arm && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl) {
+                            if let Err(why) = self.enter(selected, true) {
+                                self.say(MavSeverity::MAV_SEVERITY_WARNING, &why);
+                            }
+                        }
+                        MavResult::MAV_RESULT_ACCEPTED
+                    }
                     Err(e) => {
                         tracing::warn!("ground station arm/disarm refused: {e}");
                         MavResult::MAV_RESULT_DENIED
@@ -422,7 +560,11 @@ impl GroundStation {
         let ms = (now - self.started).as_millis() as u32;
         let home = self.home;
         let msg = match (id, latest) {
-            (HEARTBEAT, _) => heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode)),
+            (HEARTBEAT, _) => {
+                let m = lock(&self.mode);
+                let shown = displayed(m.selected, latest.map_or(0, |t| t.trajectory_id), m.ours);
+                heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode), shown)
+            }
             (AUTOPILOT_VERSION, _) => MavMessage::AUTOPILOT_VERSION(
                 gcs_telemetry::autopilot_version(u64::from(self.link.system_id())),
             ),
@@ -534,10 +676,15 @@ impl GroundStation {
     }
 }
 
-fn heartbeat(mode: Mode) -> MavMessage {
-    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
-        | MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED
-        | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+fn heartbeat(mode: Mode, shown: VehicleMode) -> MavMessage {
+    let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
+    match shown {
+        VehicleMode::Auto => base_mode |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED,
+        VehicleMode::Guided | VehicleMode::Rtl => {
+            base_mode |= MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED
+        }
+        VehicleMode::Hold => {}
+    }
     if mode.driving() {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
@@ -547,9 +694,9 @@ fn heartbeat(mode: Mode) -> MavMessage {
         Mode::Fault | Mode::EStopped => MavState::MAV_STATE_CRITICAL,
     };
     MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-        custom_mode: mode as u32,
+        custom_mode: shown as u32,
         mavtype: MavType::MAV_TYPE_GROUND_ROVER,
-        autopilot: MavAutopilot::MAV_AUTOPILOT_GENERIC,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
         base_mode,
         system_status,
         mavlink_version: 3,

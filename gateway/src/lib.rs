@@ -19,4 +19,5 @@ pub mod service;
 pub mod supervisor;
 pub mod systemd;
 pub mod telemetry;
+pub mod vehicle_mode;
 pub mod zenoh_link;

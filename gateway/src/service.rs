@@ -286,6 +286,26 @@ impl Service {
         })
     }
 
+    /// The rover's state a trajectory starts from: a replacing path takes over at the
+    /// rover's speed, a queued one starts later, at rest.
+    async fn rover(&self, mode: SubmitMode) -> Option<ugv_control::State> {
+        // Just after start the first tick may not be published yet: wait for it (bounded).
+        let mut first = self.hub.latest.clone();
+        let _ = tokio::time::timeout(ANSWER_WITHIN, first.wait_for(Option::is_some)).await;
+        let latest = *self.hub.latest.borrow();
+        latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| match mode {
+            SubmitMode::Replace => t.state,
+            SubmitMode::Queue => ugv_control::State { v: 0.0, omega: 0.0, ..t.state },
+        })
+    }
+
+    /// Plans `request` from the rover's pose without driving it: whether the planner
+    /// accepts it (a mission upload is checked so, and driven only when a mode says so).
+    pub async fn check(&self, request: &TrajectoryRequest) -> Result<(), ServiceError> {
+        let rover = self.rover(SubmitMode::Replace).await;
+        self.plan(request, rover).await.map(|_| ())
+    }
+
     /// Plans `request` from the rover's pose and hands it to the control loop: the one path
     /// of every trajectory, whether it came over HTTP, Zenoh or MAVLink.
     pub async fn submit(
@@ -293,16 +313,7 @@ impl Service {
         request: &TrajectoryRequest,
         mode: SubmitMode,
     ) -> Result<TrajectoryInfo, ServiceError> {
-        // Just after start the first tick may not be published yet: wait for it (bounded).
-        let mut first = self.hub.latest.clone();
-        let _ = tokio::time::timeout(ANSWER_WITHIN, first.wait_for(Option::is_some)).await;
-        let latest = *self.hub.latest.borrow();
-        // A replacing path takes over at the rover's speed; a queued one starts later, at rest.
-        let rover =
-            latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| match mode {
-                SubmitMode::Replace => t.state,
-                SubmitMode::Queue => ugv_control::State { v: 0.0, omega: 0.0, ..t.state },
-            });
+        let rover = self.rover(mode).await;
         let plan = self.plan(request, rover).await?;
         let start = plan.start_pose();
         if let Some(r) = rover

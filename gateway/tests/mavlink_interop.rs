@@ -108,10 +108,13 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
     let [n, e] = [r["position"][0].as_f64().unwrap(), r["position"][1].as_f64().unwrap()];
     let miss = n.hypot(e);
     assert!(miss < 0.01, "LOCAL_POSITION_NED ({n}, {e}) is {miss} m from the last waypoint");
+    assert_eq!(r["auto_result"], 0, "DO_SET_MODE AUTO accepted: {r}");
     assert_eq!(r["set_current"], 0, "MISSION_SET_CURRENT answered with MISSION_CURRENT: {r}");
-    assert_eq!(r["tracking_again"], true, "the mission restarts from item 0: {r}");
+    assert_eq!(r["mode_auto"], 10, "HEARTBEAT custom_mode AUTO: {r}");
+    assert!(f(&r, "moved_again") > 0.2, "the mission restarts from item 0: {r}");
     assert_eq!(r["clear_ack"], 0, "MISSION_CLEAR_ALL accepted: {r}");
-    assert_eq!(r["stopped"], true, "a controlled stop to rest after the clear: {r}");
+    assert_eq!(r["mode_after_clear"], 4, "HOLD after the clear: {r}");
+    assert!(f(&r, "moved_after_stop") < 0.02, "a controlled stop to rest after the clear: {r}");
     assert_eq!(r["count_after_clear"], 0, "{r}");
     let s = state(&gw).await;
     assert_eq!(s["mode"], "armed", "holding after the controlled stop: {s}");
@@ -140,7 +143,7 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert_eq!(r["legacy_ack"], 0, "a float MISSION_ITEM upload in frame 3 is accepted: {r}");
     assert!(said("item 2 skipped"), "the camera item is skipped and said: {texts:?}");
     assert_eq!(r["current"][1], 4, "MISSION_CURRENT.total: {r}");
-    assert_eq!(r["current"][2], 3, "MISSION_STATE_ACTIVE: {r}");
+    assert_eq!(r["current"][2], 2, "MISSION_STATE_NOT_STARTED: an upload does not drive: {r}");
     assert_eq!(r["download"], serde_json::json!([3, 47.0, 8.0001]), "{r}");
     assert_eq!(r["other_system_answer"], false, "a clear for system 42 is not ours: {r}");
     assert_eq!(r["count_after_other_system"], 4);
@@ -156,6 +159,10 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!(said("restart at 9 refused"), "{texts:?}");
     assert_eq!(r["do_set_current"], serde_json::json!([224, 0]), "{r}");
     assert_eq!(r["mission_start"], serde_json::json!([300, 0]), "{r}");
+    assert_eq!(r["after_start"], serde_json::json!([3, 10]), "ARDUPILOTMEGA in AUTO: {r}");
+    assert_eq!(r["steering"], 2, "MAV_RESULT_DENIED for a mode we do not have: {r}");
+    assert!(said("mode change refused: mode 3"), "{texts:?}");
+    assert_eq!(r["after_hold"], 4, "SET_MODE HOLD: {r}");
     // On the map at home (47.0, 8.0; the rover starts at the origin facing east, 90°).
     assert_eq!(r["home"], serde_json::json!([470_000_000, 80_000_000]), "{r}");
     let g = &r["global"];

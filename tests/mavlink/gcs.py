@@ -88,6 +88,10 @@ def main() -> int:
     m.mav.mission_ack_send(1, 1, L.MAV_MISSION_ACCEPTED)
     out["downloaded"] = items
 
+    # An upload alone never moves the rover: AUTO (ArduPilot Rover's 10), then arm, starts it.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_DO_SET_MODE, 0, L.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 10, 0, 0, 0, 0, 0)
+    cmd = recv(["COMMAND_ACK"])
+    out["auto_result"] = cmd.result if cmd else None
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     cmd = recv(["COMMAND_ACK"])
     out["arm_result"] = cmd.result if cmd else None
@@ -115,8 +119,8 @@ def main() -> int:
             break
     out["position"] = position
 
-    # MISSION_SET_CURRENT: the gateway answers MISSION_CURRENT and drives the mission again
-    # from that item (HEARTBEAT custom_mode = the gateway's mode: 2 tracking, 1 armed).
+    # MISSION_SET_CURRENT: the gateway answers MISSION_CURRENT and, in AUTO, drives the
+    # mission again from that item.
     m.mav.mission_set_current_send(1, 1, a.restart_from)
     out["set_current"] = None
     end = time.monotonic() + 3.0
@@ -124,20 +128,30 @@ def main() -> int:
         cur = recv(["MISSION_CURRENT"], 0.5)  # the 1 Hz report of item 3 may come first
         out["set_current"] = cur.seq if cur else out["set_current"]
 
-    def mode_within(want, timeout):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            hb = recv(["HEARTBEAT"], 1.5)
-            if hb is not None and hb.custom_mode == want:
-                return True
-        return False
+    def heartbeat_mode():
+        hb = recv(["HEARTBEAT"], 1.5)
+        return hb.custom_mode if hb else None
 
-    out["tracking_again"] = mode_within(2, 5.0)
-    # MISSION_CLEAR_ALL: acknowledged, and a controlled stop to rest (armed, holding).
+    def moved(timeout):
+        """The largest distance from the first LOCAL_POSITION_NED within `timeout`."""
+        first, far, end = None, 0.0, time.monotonic() + timeout
+        while time.monotonic() < end:
+            msg = recv(["LOCAL_POSITION_NED"], 0.5)
+            if msg is None:
+                continue
+            first = first or (msg.x, msg.y)
+            far = max(far, ((msg.x - first[0]) ** 2 + (msg.y - first[1]) ** 2) ** 0.5)
+        return far
+
+    out["mode_auto"] = heartbeat_mode()
+    out["moved_again"] = moved(3.0)
+    # MISSION_CLEAR_ALL: acknowledged, HOLD, and a controlled stop to rest.
     m.mav.mission_clear_all_send(1, 1)
     ack = recv(["MISSION_ACK"])
     out["clear_ack"] = ack.type if ack else None
-    out["stopped"] = mode_within(1, 15.0)
+    out["mode_after_clear"] = heartbeat_mode()
+    time.sleep(4.0)
+    out["moved_after_stop"] = moved(1.0)
     m.mav.mission_request_list_send(1, 1)
     count = recv(["MISSION_COUNT"])
     out["count_after_clear"] = count.count if count else None

@@ -115,6 +115,18 @@ def main() -> int:
     m.mav.command_long_send(1, 1, L.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
     ack = recv(["COMMAND_ACK"])
     out["mission_start"] = [ack.command, ack.result] if ack else None
+    # Modes with ArduPilot Rover's numbers: MISSION_START selected AUTO (10); STEERING (3) is
+    # not ours; HOLD (4) is.
+    hb = recv(["HEARTBEAT"], 1.5)
+    out["after_start"] = [hb.autopilot, hb.custom_mode] if hb else None
+    flag = L.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    m.mav.command_long_send(1, 1, L.MAV_CMD_DO_SET_MODE, 0, flag, 3, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["steering"] = ack.result if ack else None
+    m.mav.set_mode_send(1, flag, 4)  # the legacy SET_MODE message, as MAVProxy sends it
+    time.sleep(0.3)
+    hb = recv(["HEARTBEAT"], 1.5)
+    out["after_hold"] = hb.custom_mode if hb else None
 
     # What a map and a status panel need.
     seen = {}
