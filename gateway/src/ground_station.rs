@@ -531,10 +531,11 @@ impl GroundStation {
                     Ok(_) => {
                         // Armed in AUTO or RTL: that mode starts now; in HOLD it holds.
                         let selected = lock(&self.mode).selected;
-                        if arm && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl) {
-                            if let Err(why) = self.enter(selected, true) {
-                                self.say(MavSeverity::MAV_SEVERITY_WARNING, &why);
-                            }
+                        if arm
+                            && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl)
+                            && let Err(why) = self.enter(selected, true)
+                        {
+                            self.say(MavSeverity::MAV_SEVERITY_WARNING, &why);
                         }
                         MavResult::MAV_RESULT_ACCEPTED
                     }
