@@ -416,14 +416,22 @@ impl GroundStation {
         }
     }
 
-    /// Drives home (the local origin) from the rover's pose.
+    /// Drives home (the local origin) from the rover's pose; with home behind it, by a
+    /// turn of 1 m radius towards home first (the planner makes no path that starts by
+    /// reversing its heading).
     fn go_home(&self) -> Result<(), String> {
         let here = self.app.hub.latest.borrow().map(|t| t.state).unwrap_or_default();
+        let point = |x_m, y_m| Waypoint { x_m, y_m, heading_rad: None, speed_mps: None };
+        let mut points = vec![point(here.x, here.y)];
+        let towards = (-here.y).atan2(-here.x) - here.theta;
+        let off = towards.sin().atan2(towards.cos()); // wrapped to (−π, π]
+        if off.abs() > std::f64::consts::FRAC_PI_2 {
+            let side = here.theta + std::f64::consts::FRAC_PI_2 * off.signum();
+            points.push(point(here.x + side.cos(), here.y + side.sin()));
+        }
+        points.push(point(0.0, 0.0));
         let request = TrajectoryRequest::Waypoints(WaypointPath {
-            points: vec![
-                Waypoint { x_m: here.x, y_m: here.y, heading_rad: None, speed_mps: None },
-                Waypoint { x_m: 0.0, y_m: 0.0, heading_rad: None, speed_mps: None },
-            ],
+            points,
             limits: Default::default(),
             stop_at_end: true,
             looped: false,
@@ -437,9 +445,15 @@ impl GroundStation {
         Ok(())
     }
 
-    /// Whether the rover is armed (a mode then has something to do at once).
+    /// Whether the rover is armed (a mode then has something to do at once), from a tick
+    /// newer than the call: an arm answered a moment ago shows.
     fn armed(&self) -> bool {
-        self.app.hub.latest.borrow().is_some_and(|t| t.mode.driving())
+        let mut latest = self.app.hub.latest.clone();
+        latest.mark_unchanged();
+        let fresh =
+            async { tokio::time::timeout(Duration::from_millis(100), latest.changed()).await };
+        let _ = self.runtime.block_on(fresh);
+        latest.borrow().is_some_and(|t| t.mode.driving())
     }
 
     /// Enters `mode`: HOLD stops, AUTO follows the mission from the current item, RTL
@@ -477,6 +491,7 @@ impl GroundStation {
         match result {
             Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
             Err(why) => {
+                tracing::warn!("ground station: mode change to {custom_mode} refused: {why}");
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("mode change refused: {why}"));
                 MavResult::MAV_RESULT_DENIED
             }

@@ -181,5 +181,9 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!((8..=12).contains(&n), "{n} GLOBAL_POSITION_INT in 2 s at 5 Hz");
     assert_eq!(r["set_interval_unknown"], 3, "MAV_RESULT_UNSUPPORTED for a message we do not send");
     assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
+    // RTL: from metres east of home back to it.
+    assert!(r["away"][1].as_f64().unwrap() > 0.5, "AUTO drove the mission east: {r}");
+    assert_eq!((&r["rtl"], &r["rtl_mode"]), (&serde_json::json!(0), &serde_json::json!(11)), "{r}");
+    assert!(f(&r, "rtl_home_distance") < 0.05, "RTL ends at home: {r}");
     assert_eq!(state(&gw).await["mode"], "disarmed", "disarmed again: {r}");
 }

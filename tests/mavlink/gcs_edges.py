@@ -159,9 +159,31 @@ def main() -> int:
     m.mav.command_long_send(1, 1, L.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 77, 1000, 0, 0, 0, 0, 0)
     ack = recv(["COMMAND_ACK"])
     out["set_interval_unknown"] = ack.result if ack else None
-    # A transition, said: arm, then disarm.
+    # Armed in HOLD: it holds (and the transition is said). MISSION_START drives the mission
+    # east; 4 s later RTL brings it back to home.
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     recv(["COMMAND_ACK"])
+    m.mav.command_long_send(1, 1, L.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+    recv(["COMMAND_ACK"])
+    pos, end = None, time.monotonic() + 4.0
+    while time.monotonic() < end:  # reading as we wait: nothing stale is left queued
+        pos = recv(["LOCAL_POSITION_NED"], 0.5) or pos
+    out["away"] = [pos.x, pos.y] if pos else None
+    m.mav.command_long_send(1, 1, L.MAV_CMD_DO_SET_MODE, 0, flag, 11, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["rtl"] = ack.result if ack else None
+    hb, end = None, time.monotonic() + 1.5
+    while time.monotonic() < end:
+        hb = recv(["HEARTBEAT"], 0.5) or hb
+    out["rtl_mode"] = hb.custom_mode if hb else None
+    end, home = time.monotonic() + 30.0, None
+    while time.monotonic() < end:
+        pos = recv(["LOCAL_POSITION_NED"], 0.5)
+        if pos is not None:
+            home = (pos.x ** 2 + pos.y ** 2) ** 0.5
+            if home < 0.05 and abs(pos.vx) + abs(pos.vy) < 0.01:
+                break
+    out["rtl_home_distance"] = home
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 0, 0, 0, 0, 0, 0)
     recv(["COMMAND_ACK"])
     recv(["HEARTBEAT"], 1.5)
