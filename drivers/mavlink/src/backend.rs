@@ -5,9 +5,13 @@
 //! ATTITUDE — into states in the core's frames ([`crate::frames`]) stamped with the time
 //! the vehicle measured them ([`crate::clock`]), takes
 //! COMMAND_ACKs and counts messages that do not decode. The send thread sends our HEARTBEAT
-//! at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), each new command as soon as the control thread
-//! hands it over (it is woken, not polled), re-sends the last setpoint at `keepalive_hz` so
-//! an autopilot's offboard-loss timer never fires while we are alive, runs arming and
+//! at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), each changed command as soon as the control
+//! thread hands it over (it is woken, not polled; a command equal to the last is not a new
+//! setpoint), re-sends the last setpoint at `keepalive_hz` so an autopilot's offboard-loss
+//! timer never fires while we are alive, and sends no setpoint at all while disarmed — on a
+//! 57 600-baud radio the link carries what changed and little else. Before a configured
+//! mode switch (PX4 OFFBOARD, ArduPilot GUIDED) it streams setpoints for [`PRESTREAM`]
+//! (PX4 accepts OFFBOARD only after a stream of more than 2 Hz). It runs arming and
 //! disarming with COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, ACK waits and retries, and
 //! watches the heartbeat and state ages. A fatal fault (heartbeat or state lost while
 //! armed, arming refused) sends a stop setpoint and a disarm at once and latches.
@@ -110,6 +114,8 @@ pub struct LinkStatus {
 pub struct MavlinkBackend {
     settings: MavlinkSettings,
     command: Input<Command>,
+    /// The last command handed over (an equal one is not a new setpoint).
+    last_command: Command,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
     start: Instant,
@@ -119,6 +125,9 @@ pub struct MavlinkBackend {
 
 const ARM: u8 = 1;
 const DISARM: u8 = 2;
+
+/// How long setpoints stream before a configured mode switch is asked for.
+pub const PRESTREAM: Duration = Duration::from_millis(500);
 
 fn micros(start: Instant, now: Instant) -> u64 {
     now.saturating_duration_since(start).as_micros() as u64
@@ -151,6 +160,7 @@ impl MavlinkBackend {
         Ok(MavlinkBackend {
             settings,
             command: command_in,
+            last_command: Command::STOP,
             state: state_out,
             shared,
             start,
@@ -300,6 +310,8 @@ struct Sender {
     last_setpoint: Instant,
     last_heartbeat: Option<Instant>,
     pending: Option<Pending>,
+    /// An arm waiting for the setpoint stream to run [`PRESTREAM`] before its mode switch.
+    prestream_until: Option<Instant>,
 }
 
 impl Sender {
@@ -320,6 +332,7 @@ impl Sender {
             last_setpoint: start,
             last_heartbeat: None,
             pending: None,
+            prestream_until: None,
         }
     }
 
@@ -335,7 +348,8 @@ impl Sender {
             self.watch(now);
             self.arming(now);
             let n = self.shared.commands.load(Ordering::Acquire);
-            if n != self.seen || now - self.last_setpoint >= keepalive {
+            let streaming = self.shared.armed.load(Ordering::Acquire);
+            if streaming && (n != self.seen || now - self.last_setpoint >= keepalive) {
                 self.seen = n;
                 let command = if self.shared.fault.is_fatal() {
                     Command::STOP
@@ -449,12 +463,26 @@ impl Sender {
     /// is a fatal ArmRefused; an unanswered disarm is given up (the setpoints are zero).
     fn arming(&mut self, now: Instant) {
         let first = match self.shared.request.swap(0, Ordering::AcqRel) {
-            ARM => Some(self.s.set_mode.map_or(Step::Arm, Step::SetMode)),
-            DISARM => Some(Step::Disarm),
+            ARM if self.s.set_mode.is_some() => {
+                // The mode switch waits for the stream to have run a while.
+                self.prestream_until = Some(now + PRESTREAM);
+                None
+            }
+            ARM => Some(Step::Arm),
+            DISARM => {
+                self.prestream_until = None;
+                Some(Step::Disarm)
+            }
             _ => None,
         };
         if let Some(step) = first {
             return self.begin(step, now);
+        }
+        if let (Some(until), Some(mode)) = (self.prestream_until, self.s.set_mode)
+            && now >= until
+        {
+            self.prestream_until = None;
+            return self.begin(Step::SetMode(mode), now);
         }
         let Some(p) = &mut self.pending else { return };
         let ack = self.shared.ack.load(Ordering::Acquire);
@@ -502,6 +530,10 @@ impl Backend for MavlinkBackend {
 
     fn command(&mut self, command: Command) {
         let command = if self.shared.fault.is_fatal() { Command::STOP } else { command };
+        if command == self.last_command {
+            return; // held between state samples: the keepalive re-sends it
+        }
+        self.last_command = command;
         self.command.write(command);
         self.shared.commands.fetch_add(1, Ordering::Release);
         self.sender.unpark();
@@ -522,6 +554,7 @@ impl Backend for MavlinkBackend {
 
     fn disarm(&mut self) {
         self.shared.armed.store(false, Ordering::Release);
+        self.last_command = Command::STOP;
         self.command.write(Command::STOP);
         self.shared.commands.fetch_add(1, Ordering::Release);
         self.shared.request.store(DISARM, Ordering::Release);

@@ -547,3 +547,69 @@ fn a_serial_connection_string_works_over_a_pseudo_terminal() {
     let (h, _) = r.read_message::<MavMessage>(mavlink::MavlinkVersion::V2).unwrap();
     assert_eq!((h.system_id, h.component_id), (245, 191), "our frames come out of the line");
 }
+
+fn setpoints_in(got: &[(mavlink::MavHeader, MavMessage)]) -> usize {
+    got.iter().filter(|(_, m)| matches!(m, MavMessage::SET_ACTUATOR_CONTROL_TARGET(_))).count()
+}
+
+/// A radio's budget: no setpoint while disarmed (heartbeats only); armed, one per changed
+/// command (the control thread hands one over every 2 ms tick, but a new state sample
+/// changes it only every 10 ms), the keepalive when nothing changes.
+#[test]
+fn setpoints_follow_changed_commands_plus_the_keepalive_and_stop_while_disarmed() {
+    let port = free_udp_port();
+    let (mut b, peer) = listening_with_peer(port);
+    let got = peer.collect(Duration::from_secs(1));
+    assert_eq!(setpoints_in(&got), 0, "setpoints while disarmed");
+    assert!(got.iter().any(|(_, m)| matches!(m, MavMessage::HEARTBEAT(_))));
+    b.arm().unwrap();
+    peer.ack_arm();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let ticking = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            // 500 Hz ticks; the command changes with every fifth (a 100 Hz state).
+            let mut k = 0u64;
+            while !stop.load(Ordering::Acquire) {
+                let t = (k / 5) as f64 * 1e-3;
+                b.command(Command::torque(WheelTorques { right: t, left: t }));
+                k += 1;
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            b
+        })
+    };
+    let changing = setpoints_in(&peer.collect(Duration::from_secs(1)));
+    stop.store(true, Ordering::Release);
+    let mut b = ticking.join().unwrap();
+    let held = setpoints_in(&peer.collect(Duration::from_secs(1)));
+    println!("mavlink: {changing} setpoints/s for a 100 Hz changing command, {held} held");
+    // The sleeps stretch the 2 ms tick: 100 changes a second at most, never 500.
+    assert!((40..=110).contains(&changing), "{changing} setpoints in 1 s of 100 Hz changes");
+    assert!((15..=30).contains(&held), "{held} setpoints in 1 s of a held command (20 Hz)");
+    b.disarm();
+    peer.collect(Duration::from_millis(100));
+    assert_eq!(setpoints_in(&peer.collect(Duration::from_secs(1))), 0, "after the disarm");
+}
+
+/// PX4 accepts OFFBOARD only after a setpoint stream: the mode switch waits for PRESTREAM.
+#[test]
+fn a_mode_switch_is_asked_for_after_the_setpoint_stream_ran() {
+    let port = free_udp_port();
+    let mut settings = backend_settings(format!("udpin:127.0.0.1:{port}"), Profile::Actuator, None);
+    settings.set_mode = Some(6);
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    let peer = Peer::new(port, None);
+    peer.collect(Duration::from_millis(100));
+    b.arm().unwrap();
+    let got = peer.collect(Duration::from_secs(1));
+    let switch = got
+        .iter()
+        .position(|(_, m)| {
+            matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_DO_SET_MODE)
+        })
+        .expect("a mode switch");
+    let before = setpoints_in(&got[..switch]);
+    println!("mavlink: {before} setpoints before the mode switch");
+    assert!(before >= 5, "{before} setpoints before DO_SET_MODE (PX4 wants > 2 Hz of them)");
+}
