@@ -75,6 +75,11 @@ async fn a_pymavlink_rover_is_driven_along_the_spiral_over_a_signed_link() {
     );
 }
 
+/// These tests are about the ground-station protocol, and three gateways with their Python
+/// peers share two cores: a state watchdog of 0.5 s rather than 0.1 s (CI once saw a 0.1 s
+/// stall of the embedded simulator latch StaleState mid-mission).
+const LOOSE: (&str, &str) = ("state_timeout_s = 0.1", "state_timeout_s = 0.5");
+
 #[tokio::test(flavor = "multi_thread")]
 async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() {
     let gcs_port = free_udp_port();
@@ -83,7 +88,7 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
          [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
          component_id = 1\nsigning_key = \"{KEY}\"\n"
     );
-    let gw = Gateway::start_with_text("pymavlink-gcs", &(config_text(&[]) + &ground_station));
+    let gw = Gateway::start_with_text("pymavlink-gcs", &(config_text(&[LOOSE]) + &ground_station));
     // NED waypoints (north, east): the rover starts at the origin facing east (ENU θ = 0)
     // and drives a square back to it, so restarting from item 0 is a turn it can make.
     let points = [[0.0, 1.5], [1.5, 1.5], [1.5, 0.0], [0.0, 0.0]];
@@ -135,7 +140,8 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
          [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
          component_id = 1\n"
     );
-    let gw = Gateway::start_with_text("pymavlink-edges", &(config_text(&[]) + &ground_station));
+    let gw =
+        Gateway::start_with_text("pymavlink-edges", &(config_text(&[LOOSE]) + &ground_station));
     let r = summary(python_peer("gcs_edges.py", &[format!("--link=udpout:127.0.0.1:{gcs_port}")]));
     println!("pymavlink edges: {r}");
     let texts: Vec<String> = serde_json::from_value(r["texts"].clone()).unwrap();
