@@ -51,6 +51,14 @@ struct Progress {
     finished: bool,
 }
 
+impl Progress {
+    /// The current item: the one approached (the last once all are reached), or, before a
+    /// mission runs, the one AUTO or an arm will start from.
+    fn current(&self) -> Option<u16> {
+        self.seqs.get(self.next.min(self.seqs.len().saturating_sub(1))).copied()
+    }
+}
+
 struct ModeState {
     selected: VehicleMode,
     ours: Ours,
@@ -324,7 +332,7 @@ impl GroundStation {
                 &format!("restart at {seq} refused: {why}"),
             );
             let p = lock(&self.progress);
-            let current = p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).copied();
+            let current = p.current();
             let state = if p.trajectory_id.is_some() {
                 MissionState::MISSION_STATE_ACTIVE
             } else {
@@ -473,7 +481,7 @@ impl GroundStation {
                 Ok(())
             }
             VehicleMode::Auto => {
-                let seq = lock(&self.progress).seqs.first().copied().unwrap_or(0);
+                let seq = lock(&self.progress).current().unwrap_or(0);
                 self.restart(seq, armed)
             }
             VehicleMode::Rtl => self.go_home(),
@@ -688,7 +696,7 @@ impl GroundStation {
         } else {
             MissionState::MISSION_STATE_ACTIVE
         };
-        p.seqs.get(p.next.min(p.seqs.len().saturating_sub(1))).map(|s| (*s, state))
+        p.current().map(|s| (s, state))
     }
 }
 
