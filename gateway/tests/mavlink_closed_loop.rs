@@ -75,9 +75,13 @@ async fn the_spiral_over_mavlink_tracks_to_under_a_centimetre() {
 fn velocity_px4_gateway(name: &str) -> (std::sync::Arc<rover::RoverHandle>, Gateway) {
     let port = free_udp_port();
     let (rover, _thread) = sim_rover(port);
+    // The gateway's own state watchdog at 0.3 s (the back end keeps its 0.1 s): two of
+    // these tests and two sim rovers share two cores, and a clean-clone run once saw a
+    // stall past 0.1 s latch StaleState mid-spiral.
     let config = mavlink_config(port, free_udp_port())
-        .replace("profile = \"actuator\"", "profile = \"velocity-px4\"");
-    assert!(config.contains("velocity-px4"));
+        .replace("profile = \"actuator\"", "profile = \"velocity-px4\"")
+        .replacen("\nstate_timeout_s = 0.1\n", "\nstate_timeout_s = 0.3\n", 1);
+    assert!(config.contains("velocity-px4") && config.contains("\nstate_timeout_s = 0.3\n"));
     (rover, Gateway::start_with_text(name, &config))
 }
 
