@@ -117,6 +117,10 @@ pub struct MavlinkConfig {
     pub ack_timeout_s: f64,
     /// Retries of an unacknowledged arm or disarm.
     pub command_retries: u32,
+    /// How long the autopilot may answer an arm or its mode switch TEMPORARILY_REJECTED
+    /// (still coming up) and be asked again before the arm counts as refused, s.
+    #[serde(default = "default_arm_timeout_s")]
+    pub arm_timeout_s: f64,
     /// Least setpoint rate, Hz (faster than the autopilot's offboard-loss timeout).
     pub keepalive_hz: f64,
     /// Custom mode to switch to before arming (PX4 OFFBOARD = 6, ArduPilot Rover GUIDED =
@@ -219,6 +223,10 @@ fn default_max_connections() -> usize {
 
 fn default_reserved_connections() -> usize {
     16
+}
+
+fn default_arm_timeout_s() -> f64 {
+    5.0
 }
 
 fn default_header_timeout_s() -> f64 {
@@ -627,6 +635,7 @@ impl Config {
                 check("backend.state_timeout_s", m.state_timeout_s, 1e-3, 10.0)?;
                 check("backend.ack_timeout_s", m.ack_timeout_s, 1e-3, 10.0)?;
                 check("backend.command_retries", f64::from(m.command_retries), 0.0, 20.0)?;
+                check("backend.arm_timeout_s", m.arm_timeout_s, 0.1, 120.0)?;
                 check("backend.keepalive_hz", m.keepalive_hz, 2.0, 1000.0)?;
             }
         }

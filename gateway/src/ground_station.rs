@@ -5,7 +5,9 @@
 //! controlled stop; MISSION_SET_CURRENT, MAV_CMD_DO_SET_MISSION_CURRENT and
 //! MAV_CMD_MISSION_START restart from an item (always answered: a restart that cannot be made
 //! keeps the current item and says why in a STATUSTEXT); COMMAND_LONG
-//! MAV_CMD_COMPONENT_ARM_DISARM arms and disarms. Refused missions and skipped items are
+//! MAV_CMD_COMPONENT_ARM_DISARM arms and disarms: where the back end must ask an autopilot
+//! first, the arm is answered IN_PROGRESS at once and ACCEPTED, DENIED or FAILED when the
+//! autopilot has answered ([`arm_outcome`]). Refused missions and skipped items are
 //! explained in STATUSTEXT. Progress goes back as MISSION_CURRENT (with the mission's size and
 //! state, on change and at 1 Hz) and MISSION_ITEM_REACHED, the rover's state as
 //! LOCAL_POSITION_NED, ATTITUDE and ODOMETRY at `telemetry_hz`, with a 1 Hz HEARTBEAT.
@@ -78,6 +80,21 @@ struct GroundStation {
     mode: Mutex<ModeState>,
     home: Option<Home>,
     started: Instant,
+    /// An arm answered IN_PROGRESS: who asked, for the final COMMAND_ACK, and the tick that
+    /// showed it pending (only later ticks decide it).
+    arm_asked_by: Mutex<Option<((u8, u8), u64)>>,
+}
+
+/// The final answer to an arm answered IN_PROGRESS, once the tick `t` shows one.
+fn arm_outcome(t: &Telemetry) -> Option<MavResult> {
+    match t.mode {
+        m if m.driving() && t.arm_pending => None,
+        m if m.driving() => Some(MavResult::MAV_RESULT_ACCEPTED),
+        Mode::Fault if t.latched.and_then(|l| l.fault) == Some("arm_refused") => {
+            Some(MavResult::MAV_RESULT_DENIED)
+        }
+        _ => Some(MavResult::MAV_RESULT_FAILED),
+    }
 }
 
 // Message ids of what we stream or send on request.
@@ -153,6 +170,7 @@ pub fn start(
         )),
         home,
         started: Instant::now(),
+        arm_asked_by: Mutex::new(None),
         mode: Mutex::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
     });
     let rx = shared.clone();
@@ -456,12 +474,17 @@ impl GroundStation {
     /// Whether the rover is armed (a mode then has something to do at once), from a tick
     /// newer than the call: an arm answered a moment ago shows.
     fn armed(&self) -> bool {
+        self.fresh().is_some_and(|t| t.mode.driving())
+    }
+
+    /// The telemetry of a tick newer than the call (the newest there is after 100 ms).
+    fn fresh(&self) -> Option<Telemetry> {
         let mut latest = self.app.hub.latest.clone();
         latest.mark_unchanged();
         let fresh =
             async { tokio::time::timeout(Duration::from_millis(100), latest.changed()).await };
         let _ = self.runtime.block_on(fresh);
-        latest.borrow().is_some_and(|t| t.mode.driving())
+        *latest.borrow()
     }
 
     /// Enters `mode`: HOLD stops, AUTO follows the mission from the current item, RTL
@@ -552,7 +575,8 @@ impl GroundStation {
                 let command = if arm { ModeCommand::Arm } else { ModeCommand::Disarm };
                 match self.runtime.block_on(self.app.command(command)) {
                     Ok(_) => {
-                        // Armed in AUTO or RTL: that mode starts now; in HOLD it holds.
+                        // Armed in AUTO or RTL: that mode starts now (once the vehicle has
+                        // confirmed the arm); in HOLD it holds.
                         let selected = lock(&self.mode).selected;
                         if arm
                             && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl)
@@ -560,7 +584,15 @@ impl GroundStation {
                         {
                             self.say(MavSeverity::MAV_SEVERITY_WARNING, &why);
                         }
-                        MavResult::MAV_RESULT_ACCEPTED
+                        let tick = if arm { self.fresh() } else { None };
+                        match tick.map(|t| (t.seq, arm_outcome(&t))) {
+                            Some((seq, None)) => {
+                                *lock(&self.arm_asked_by) = Some((peer, seq));
+                                MavResult::MAV_RESULT_IN_PROGRESS
+                            }
+                            Some((_, Some(result))) => result,
+                            None => MavResult::MAV_RESULT_ACCEPTED,
+                        }
                     }
                     Err(e) => {
                         tracing::warn!("ground station arm/disarm refused: {e}");
@@ -587,7 +619,8 @@ impl GroundStation {
             (HEARTBEAT, _) => {
                 let m = lock(&self.mode);
                 let shown = displayed(m.selected, latest.map_or(0, |t| t.trajectory_id), m.ours);
-                heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode), shown)
+                let armed = latest.is_some_and(|t| t.mode.driving() && !t.arm_pending);
+                heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode), armed, shown)
             }
             (AUTOPILOT_VERSION, _) => MavMessage::AUTOPILOT_VERSION(
                 gcs_telemetry::autopilot_version(u64::from(self.link.system_id())),
@@ -662,8 +695,31 @@ impl GroundStation {
             if let Some(msg) = lock(&self.server).poll(now) {
                 self.send(&msg);
             }
+            self.finish_arm(latest.as_ref());
             std::thread::sleep(Duration::from_millis(10));
         }
+    }
+
+    /// The final COMMAND_ACK of an arm answered IN_PROGRESS, once the vehicle has answered.
+    fn finish_arm(&self, latest: Option<&Telemetry>) {
+        let mut asked = lock(&self.arm_asked_by);
+        let Some((peer, seq)) = *asked else { return };
+        let Some(result) = latest.filter(|t| t.seq > seq).and_then(arm_outcome) else { return };
+        *asked = None;
+        drop(asked);
+        if result != MavResult::MAV_RESULT_ACCEPTED {
+            self.say(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "arming failed: the vehicle refused or did not answer",
+            );
+        }
+        self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+            command: MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            result,
+            target_system: peer.0,
+            target_component: peer.1,
+            ..COMMAND_ACK_DATA::DEFAULT
+        }));
     }
 
     /// Reports items reached since the last call; the current item's seq and the mission's
@@ -700,7 +756,8 @@ impl GroundStation {
     }
 }
 
-fn heartbeat(mode: Mode, shown: VehicleMode) -> MavMessage {
+/// Our HEARTBEAT: SAFETY_ARMED only once the vehicle has confirmed the arm.
+fn heartbeat(mode: Mode, armed: bool, shown: VehicleMode) -> MavMessage {
     let mut base_mode = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED;
     match shown {
         VehicleMode::Auto => base_mode |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED,
@@ -709,7 +766,7 @@ fn heartbeat(mode: Mode, shown: VehicleMode) -> MavMessage {
         }
         VehicleMode::Hold => {}
     }
-    if mode.driving() {
+    if armed {
         base_mode |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
     }
     let system_status = match mode {

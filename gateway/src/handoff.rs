@@ -88,6 +88,10 @@ pub struct Telemetry {
     pub t_s: f64,
     /// Mode after the tick.
     pub mode: Mode,
+    /// Why Fault or EStopped latched.
+    pub latched: Option<crate::supervisor::Latched>,
+    /// Armed, and the vehicle has not yet confirmed it (an autopilot being asked).
+    pub arm_pending: bool,
     /// Measured state (zero before the first sample).
     pub state: State,
     /// The reference the controller tracked.

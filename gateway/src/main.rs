@@ -260,6 +260,7 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
                     state_timeout_s: m.state_timeout_s,
                     ack_timeout_s: m.ack_timeout_s,
                     command_retries: m.command_retries,
+                    arm_timeout_s: m.arm_timeout_s,
                     keepalive_hz: m.keepalive_hz,
                     set_mode: m.set_mode,
                 })

@@ -346,7 +346,8 @@ impl ControlLoop {
                         );
                         self.release_source();
                     } else if let Source::Plan { t0, .. } = &mut self.source {
-                        *t0 = Some(now);
+                        // Started at once, or when the vehicle confirms the arm.
+                        *t0 = (!self.backend.arm_pending()).then_some(now);
                         let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
                         self.publish(t);
                     } else {
@@ -411,8 +412,8 @@ impl ControlLoop {
                     self.queue.push_back((id, plan));
                 } else {
                     self.release_source();
-                    let driving = self.supervisor.mode().driving();
-                    self.source = Source::Plan { id, plan, t0: driving.then_some(now) };
+                    let go = self.supervisor.mode().driving() && !self.backend.arm_pending();
+                    self.source = Source::Plan { id, plan, t0: go.then_some(now) };
                     let t = self.supervisor.follow(Mode::Tracking, Reason::TrajectoryStarted);
                     self.publish(t);
                 }
@@ -460,10 +461,15 @@ impl ControlLoop {
 
     fn reference(&mut self, now: Instant, tick_dt: f64) -> Sample {
         let clock = self.plan_clock(now);
+        // A plan waits at its start while the vehicle has not confirmed the arm.
+        let go = self.supervisor.mode().driving() && !self.backend.arm_pending();
         loop {
             match &mut self.source {
                 Source::Hold(p) => return Sample { pose: *p, inputs: Inputs::default() },
                 Source::Plan { plan, t0, .. } => {
+                    if t0.is_none() && go {
+                        *t0 = Some(clock);
+                    }
                     let Some(t0) = *t0 else { return plan.sample(0.0) };
                     let t = seconds(clock, t0);
                     let looped = matches!(plan.as_ref(), Plan::Path(p) if matches!(p.ending(), Ending::Loop { .. }));
@@ -692,6 +698,8 @@ impl ControlLoop {
             seq: self.stats.ticks,
             t_s: seconds(now, self.start),
             mode: self.supervisor.mode(),
+            latched: self.supervisor.latched(),
+            arm_pending: self.supervisor.mode().driving() && self.backend.arm_pending(),
             state: self.state,
             reference: self.reference,
             output: self.output,

@@ -101,15 +101,25 @@ pub struct Refusal {
     pub hint: &'static str,
 }
 
+/// Why the supervisor latched Fault or EStopped (`GET /v1/state` until a reset).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+pub struct Latched {
+    /// Why the mode latched.
+    pub reason: Reason,
+    /// The back end's fault, when `reason` is `backend` (e.g. `vehicle_disarmed`).
+    pub fault: Option<&'static str>,
+}
+
 /// The mode machine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Supervisor {
     mode: Mode,
+    latched: Option<Latched>,
 }
 
 impl Default for Supervisor {
     fn default() -> Self {
-        Supervisor { mode: Mode::Disarmed }
+        Supervisor { mode: Mode::Disarmed, latched: None }
     }
 }
 
@@ -117,6 +127,11 @@ impl Supervisor {
     /// The current mode.
     pub fn mode(&self) -> Mode {
         self.mode
+    }
+
+    /// Why the current Fault or EStopped latched; none in the other modes.
+    pub fn latched(&self) -> Option<Latched> {
+        self.latched
     }
 
     fn go(&mut self, to: Mode, reason: Reason) -> Transition {
@@ -149,13 +164,17 @@ impl Supervisor {
 
     /// E-stop: from anywhere, latched.
     pub fn estop(&mut self) -> Transition {
+        self.latched = Some(Latched { reason: Reason::EStop, fault: None });
         self.go(Mode::EStopped, Reason::EStop)
     }
 
     /// Clears a latched Fault or EStopped into Disarmed.
     pub fn reset(&mut self) -> Result<Transition, Refusal> {
         match self.mode {
-            Mode::Fault | Mode::EStopped => Ok(self.go(Mode::Disarmed, Reason::Reset)),
+            Mode::Fault | Mode::EStopped => {
+                self.latched = None;
+                Ok(self.go(Mode::Disarmed, Reason::Reset))
+            }
             mode => Err(Refusal { action: "reset", mode, hint: ": nothing is latched" }),
         }
     }
@@ -164,7 +183,10 @@ impl Supervisor {
     pub fn fault(&mut self, reason: Reason, fault: Option<FaultKind>) -> Option<Transition> {
         match self.mode {
             Mode::Fault | Mode::EStopped => None,
-            _ => Some(Transition { fault, ..self.go(Mode::Fault, reason) }),
+            _ => {
+                self.latched = Some(Latched { reason, fault: fault.map(FaultKind::code) });
+                Some(Transition { fault, ..self.go(Mode::Fault, reason) })
+            }
         }
     }
 

@@ -11,7 +11,7 @@ use serde::Serialize;
 use tokio::sync::{broadcast, watch};
 
 use crate::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
-use crate::supervisor::{Mode, Reason, Transition};
+use crate::supervisor::{Latched, Mode, Reason, Transition};
 
 /// The state of the rover as the API reports it (`GET /v1/state`, the SSE stream).
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
@@ -22,6 +22,11 @@ pub struct StateReport {
     pub t_s: f64,
     /// Supervisor mode.
     pub mode: Mode,
+    /// Why Fault or EStopped latched (null in the other modes).
+    pub latched: Option<Latched>,
+    /// Armed, but the vehicle has not yet confirmed the arm (an autopilot being asked):
+    /// the rover holds until it has.
+    pub arm_pending: bool,
     /// Position east, m.
     pub x_m: f64,
     /// Position north, m.
@@ -83,6 +88,8 @@ impl From<&Telemetry> for StateReport {
             seq: t.seq,
             t_s: t.t_s,
             mode: t.mode,
+            latched: t.latched,
+            arm_pending: t.arm_pending,
             x_m: s.x,
             y_m: s.y,
             theta_rad: s.theta,

@@ -35,7 +35,7 @@ fn sim_rover(port: u16) -> (std::sync::Arc<rover::RoverHandle>, std::thread::Joi
         cruise_speed_mps: 2.0,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
-        refuse_arm: false,
+        ready_after_s: 0.0,
     })
 }
 

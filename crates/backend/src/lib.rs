@@ -57,6 +57,34 @@ pub enum FaultKind {
     /// The vehicle's feedback comes slower than the gateway needs to control it.
     #[error("the vehicle's feedback is too slow")]
     FeedbackTooSlow,
+    /// The vehicle disarmed itself while the gateway had it armed (an autopilot failsafe, a
+    /// kill switch, a ground station on another link).
+    #[error("the vehicle disarmed itself")]
+    VehicleDisarmed,
+    /// The vehicle left the mode the gateway put it in (OFFBOARD, GUIDED), so it no longer
+    /// follows our setpoints.
+    #[error("the vehicle left the mode the gateway asked for")]
+    ModeLeft,
+}
+
+impl FaultKind {
+    /// A stable snake_case name, for APIs and metrics.
+    pub const fn code(self) -> &'static str {
+        match self {
+            FaultKind::StateTimeout => "state_timeout",
+            FaultKind::LinkLost => "link_lost",
+            FaultKind::DriveError => "drive_error",
+            FaultKind::BusError => "bus_error",
+            FaultKind::ArmRefused => "arm_refused",
+            FaultKind::Malformed => "malformed",
+            FaultKind::WatchdogExpired => "watchdog_expired",
+            FaultKind::AxisIdle => "axis_idle",
+            FaultKind::BadValue => "bad_value",
+            FaultKind::FeedbackTooSlow => "feedback_too_slow",
+            FaultKind::VehicleDisarmed => "vehicle_disarmed",
+            FaultKind::ModeLeft => "mode_left",
+        }
+    }
 }
 
 /// A classified fault: fatal ones stop the vehicle and latch; transient ones may clear.
@@ -121,6 +149,12 @@ pub trait Backend: Send {
 
     /// Asks the vehicle to enable its drives.
     fn arm(&mut self) -> Result<(), Fault>;
+
+    /// Whether the last arm still waits for the vehicle to confirm it (an autopilot asked
+    /// over a link); a refusal ends it as a fault. By default an arm is confirmed at once.
+    fn arm_pending(&self) -> bool {
+        false
+    }
 
     /// Disables the drives (zero torque, brakes where the vehicle has them).
     fn disarm(&mut self);

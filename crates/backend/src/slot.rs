@@ -6,7 +6,7 @@ use std::sync::atomic::{AtomicU8, Ordering};
 
 use crate::{Fault, FaultKind};
 
-const KINDS: [FaultKind; 10] = [
+const KINDS: [FaultKind; 12] = [
     FaultKind::StateTimeout,
     FaultKind::LinkLost,
     FaultKind::DriveError,
@@ -17,6 +17,8 @@ const KINDS: [FaultKind; 10] = [
     FaultKind::AxisIdle,
     FaultKind::BadValue,
     FaultKind::FeedbackTooSlow,
+    FaultKind::VehicleDisarmed,
+    FaultKind::ModeLeft,
 ];
 const FATAL: u8 = 0x80;
 

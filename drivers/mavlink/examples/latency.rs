@@ -61,6 +61,7 @@ fn main() {
         state_timeout_s: 1.0,
         ack_timeout_s: 0.5,
         command_retries: 0,
+        arm_timeout_s: 5.0,
         keepalive_hz: 2.0,
         set_mode: None,
     })

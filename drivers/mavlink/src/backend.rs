@@ -12,9 +12,14 @@
 //! 57 600-baud radio the link carries what changed and little else. Before a configured
 //! mode switch (PX4 OFFBOARD, ArduPilot GUIDED) it streams setpoints for [`PRESTREAM`]
 //! (PX4 accepts OFFBOARD only after a stream of more than 2 Hz). It runs arming and
-//! disarming with COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, ACK waits and retries, and
-//! watches the heartbeat and state ages. A fatal fault (heartbeat or state lost while
-//! armed, arming refused) sends a stop setpoint and a disarm at once and latches.
+//! disarming with COMMAND_LONG MAV_CMD_COMPONENT_ARM_DISARM, ACK waits and retries: an
+//! unanswered command is re-sent `command_retries` times, a TEMPORARILY_REJECTED one (an
+//! autopilot still coming up) is asked again until `arm_timeout_s`, and an arm stays
+//! [`Backend::arm_pending`] until the autopilot ACCEPTED it. It watches the heartbeat and
+//! state ages, and, once the arm is confirmed, that the autopilot stays armed and in the mode
+//! we asked for. A fatal fault (heartbeat or state lost while armed, arming refused, the
+//! autopilot disarming itself or leaving our mode) sends a stop setpoint and a disarm at
+//! once and latches.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU8, AtomicU32, AtomicU64, Ordering};
@@ -51,6 +56,9 @@ pub struct MavlinkSettings {
     pub ack_timeout_s: f64,
     /// Retries of an unacknowledged arm or disarm.
     pub command_retries: u32,
+    /// How long an arm (and its mode switch) may be answered TEMPORARILY_REJECTED and asked
+    /// again while the autopilot comes up before it counts as refused, s.
+    pub arm_timeout_s: f64,
     /// Least rate of the setpoint stream, Hz (above the autopilot's offboard-loss rate).
     pub keepalive_hz: f64,
     /// A custom mode to switch to (MAV_CMD_DO_SET_MODE) before each arm: PX4's OFFBOARD is
@@ -74,10 +82,14 @@ struct Shared {
     state_us: AtomicU64,
     malformed_us: AtomicU64,
     bad_value_us: AtomicU64,
-    /// The rover's HEARTBEAT: armed flag and custom mode.
+    /// The rover's HEARTBEAT: armed flag, custom mode, types.
     vehicle_armed: AtomicBool,
     custom_mode: AtomicU32,
     vehicle_type: AtomicU32,
+    autopilot: AtomicU32,
+    /// The autopilot ACCEPTED our last arm, at `confirmed_us`.
+    confirmed: AtomicBool,
+    confirmed_us: AtomicU64,
     /// Commands handed over by the control thread.
     commands: AtomicU64,
     /// Messages that did not decode; setpoints the link refused to send.
@@ -228,6 +240,7 @@ fn receive(
                 let armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 shared.vehicle_armed.store(armed, Ordering::Release);
                 shared.custom_mode.store(hb.custom_mode, Ordering::Release);
+                shared.autopilot.store(hb.autopilot as u32, Ordering::Release);
                 let was = shared.vehicle_type.swap(hb.mavtype as u32, Ordering::AcqRel);
                 if was != hb.mavtype as u32 && hb.mavtype != MavType::MAV_TYPE_GROUND_ROVER {
                     eprintln!(
@@ -297,6 +310,20 @@ struct Pending {
     step: Step,
     attempt: u32,
     deadline: Instant,
+    /// The autopilot answered TEMPORARILY_REJECTED: at `deadline`, ask anew.
+    ask_again: bool,
+    /// An arm not confirmed by then is refused.
+    give_up: Instant,
+}
+
+/// Whether a HEARTBEAT's `custom_mode` is the mode we asked for with DO_SET_MODE: PX4 puts
+/// its main mode in bits 16–23, ArduPilot (and our sim rover) the mode number itself.
+fn in_mode(autopilot: u32, custom_mode: u32, asked: u32) -> bool {
+    if autopilot == MavAutopilot::MAV_AUTOPILOT_PX4 as u32 {
+        (custom_mode >> 16) & 0xFF == asked
+    } else {
+        custom_mode == asked
+    }
 }
 
 /// The send thread's state.
@@ -312,6 +339,8 @@ struct Sender {
     pending: Option<Pending>,
     /// An arm waiting for the setpoint stream to run [`PRESTREAM`] before its mode switch.
     prestream_until: Option<Instant>,
+    /// When the current arm was asked for (its `arm_timeout_s` runs from here).
+    arm_asked: Instant,
 }
 
 impl Sender {
@@ -333,6 +362,7 @@ impl Sender {
             last_heartbeat: None,
             pending: None,
             prestream_until: None,
+            arm_asked: start,
         }
     }
 
@@ -426,6 +456,8 @@ impl Sender {
             Some(FaultKind::LinkLost)
         } else if stale {
             Some(FaultKind::StateTimeout)
+        } else if let Some(kind) = self.disobeyed() {
+            Some(kind)
         } else if recent(&self.shared.bad_value_us) {
             Some(FaultKind::BadValue)
         } else if self.shared.malformed_us.load(Ordering::Acquire) != 0
@@ -437,7 +469,13 @@ impl Sender {
         };
         let fatal = matches!(
             kind,
-            Some(FaultKind::LinkLost | FaultKind::StateTimeout | FaultKind::BadValue)
+            Some(
+                FaultKind::LinkLost
+                    | FaultKind::StateTimeout
+                    | FaultKind::BadValue
+                    | FaultKind::VehicleDisarmed
+                    | FaultKind::ModeLeft
+            )
         ) && self.shared.armed.load(Ordering::Acquire);
         match kind {
             Some(kind) if fatal => self.stop(kind, now),
@@ -446,6 +484,27 @@ impl Sender {
             }
             None => self.shared.fault.clear_transient(),
         }
+    }
+
+    /// Once the autopilot confirmed our arm, a HEARTBEAT sent after that which says it is
+    /// disarmed, or in another mode than the one we asked for, means it no longer follows us.
+    fn disobeyed(&self) -> Option<FaultKind> {
+        let s = &self.shared;
+        if !s.armed.load(Ordering::Acquire) || !s.confirmed.load(Ordering::Acquire) {
+            return None;
+        }
+        if s.heartbeat_us.load(Ordering::Acquire) <= s.confirmed_us.load(Ordering::Acquire) {
+            return None;
+        }
+        if !s.vehicle_armed.load(Ordering::Acquire) {
+            return Some(FaultKind::VehicleDisarmed);
+        }
+        let (autopilot, mode) =
+            (s.autopilot.load(Ordering::Acquire), s.custom_mode.load(Ordering::Acquire));
+        self.s
+            .set_mode
+            .filter(|&asked| !in_mode(autopilot, mode, asked))
+            .map(|_| FaultKind::ModeLeft)
     }
 
     /// Latches a fatal fault: stop setpoint and disarm, at once.
@@ -460,9 +519,14 @@ impl Sender {
 
     /// Starts requested arms (after a mode switch, when configured) and disarms, and
     /// retries each command until acknowledged. A refused or unanswered mode switch or arm
-    /// is a fatal ArmRefused; an unanswered disarm is given up (the setpoints are zero).
+    /// is a fatal ArmRefused, and so is one still TEMPORARILY_REJECTED at `arm_timeout_s`;
+    /// an unanswered disarm is given up (the setpoints are zero).
     fn arming(&mut self, now: Instant) {
-        let first = match self.shared.request.swap(0, Ordering::AcqRel) {
+        let request = self.shared.request.swap(0, Ordering::AcqRel);
+        if request == ARM {
+            self.arm_asked = now;
+        }
+        let first = match request {
             ARM if self.s.set_mode.is_some() => {
                 // The mode switch waits for the stream to have run a while.
                 self.prestream_until = Some(now + PRESTREAM);
@@ -487,14 +551,33 @@ impl Sender {
         let Some(p) = &mut self.pending else { return };
         let ack = self.shared.ack.load(Ordering::Acquire);
         let step = p.step;
+        let result = |r: MavResult| ack & 0xFF == r as u32 + 1;
         if ack >> 8 == step.command() as u32 {
-            self.pending = None;
-            let accepted = ack & 0xFF == MavResult::MAV_RESULT_ACCEPTED as u32 + 1;
-            match step {
-                Step::SetMode(_) if accepted => self.begin(Step::Arm, now),
-                Step::SetMode(_) | Step::Arm if !accepted => self.stop(FaultKind::ArmRefused, now),
-                _ => {}
+            self.shared.ack.store(0, Ordering::Release);
+            let temporarily = result(MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+            if step != Step::Disarm && temporarily && now < p.give_up {
+                // Still coming up (PX4 before its checks pass): ask again in a moment.
+                p.ask_again = true;
+                p.deadline = now + Duration::from_secs_f64(self.s.ack_timeout_s);
+                return;
             }
+            self.pending = None;
+            match step {
+                _ if !result(MavResult::MAV_RESULT_ACCEPTED) && step != Step::Disarm => {
+                    self.stop(FaultKind::ArmRefused, now)
+                }
+                Step::SetMode(_) => self.begin(Step::Arm, now),
+                Step::Arm => {
+                    self.shared.confirmed_us.store(micros(self.start, now), Ordering::Release);
+                    self.shared.confirmed.store(true, Ordering::Release);
+                }
+                Step::Disarm => {}
+            }
+        } else if now >= p.deadline && p.ask_again {
+            p.ask_again = false;
+            p.attempt = 0;
+            p.deadline = now + Duration::from_secs_f64(self.s.ack_timeout_s);
+            self.send_step(step, 0);
         } else if now >= p.deadline && p.attempt >= self.s.command_retries {
             self.pending = None;
             if step != Step::Disarm {
@@ -510,7 +593,8 @@ impl Sender {
 
     fn begin(&mut self, step: Step, now: Instant) {
         let deadline = now + Duration::from_secs_f64(self.s.ack_timeout_s);
-        self.pending = Some(Pending { step, attempt: 0, deadline });
+        let give_up = self.arm_asked + Duration::from_secs_f64(self.s.arm_timeout_s);
+        self.pending = Some(Pending { step, attempt: 0, deadline, ask_again: false, give_up });
         self.send_step(step, 0);
     }
 }
@@ -546,14 +630,21 @@ impl Backend for MavlinkBackend {
         if !self.status().connected {
             return Err(Fault { kind: FaultKind::LinkLost, fatal: false });
         }
+        self.shared.confirmed.store(false, Ordering::Release);
         self.shared.armed.store(true, Ordering::Release);
         self.shared.request.store(ARM, Ordering::Release);
         self.sender.unpark();
         Ok(())
     }
 
+    fn arm_pending(&self) -> bool {
+        let s = &self.shared;
+        s.armed.load(Ordering::Acquire) && !s.confirmed.load(Ordering::Acquire)
+    }
+
     fn disarm(&mut self) {
         self.shared.armed.store(false, Ordering::Release);
+        self.shared.confirmed.store(false, Ordering::Release);
         self.last_command = Command::STOP;
         self.command.write(Command::STOP);
         self.shared.commands.fetch_add(1, Ordering::Release);
@@ -592,5 +683,20 @@ impl Drop for MavlinkBackend {
             "mavlink backend on {}: {} setpoints sent, {} send errors, {} malformed messages",
             self.settings.link.address, s.sent_setpoints, s.send_errors, s.malformed
         );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn px4_reports_its_main_mode_in_bits_16_to_23_others_the_number() {
+        let px4 = MavAutopilot::MAV_AUTOPILOT_PX4 as u32;
+        assert!(in_mode(px4, 6 << 16, 6), "OFFBOARD");
+        assert!(in_mode(px4, (6 << 16) | (3 << 24), 6), "a sub mode does not matter");
+        assert!(!in_mode(px4, 4 << 16, 6), "AUTO is not OFFBOARD");
+        let ardupilot = MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA as u32;
+        assert!(in_mode(ardupilot, 15, 15) && !in_mode(ardupilot, 4, 15));
     }
 }

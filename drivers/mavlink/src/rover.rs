@@ -5,10 +5,12 @@
 //! COMMAND_ACK, takes MAV_CMD_DO_SET_MODE (its custom mode shows in the HEARTBEAT),
 //! applies `actuator` torques, and for the velocity profiles runs a PI loop of
 //! its own on (v, ω). Setpoints older than `setpoint_timeout_s` count as lost: zero torque,
-//! as an autopilot's offboard failsafe would.
+//! as an autopilot's offboard failsafe would. Like a real autopilot it can still be coming
+//! up (mode and arm answered TEMPORARILY_REJECTED for `ready_after_s`), and a test can make
+//! it disarm itself or change mode on its own ([`RoverHandle`]).
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use mavlink::MavConnection;
@@ -41,8 +43,8 @@ pub struct RoverSettings {
     pub velocity_gains: [f64; 2],
     /// Setpoints older than this are lost: zero torque, s.
     pub setpoint_timeout_s: f64,
-    /// Refuse every arm request (MAV_RESULT_DENIED), to exercise the gateway's handling.
-    pub refuse_arm: bool,
+    /// For this long after start, mode and arm requests are TEMPORARILY_REJECTED, s.
+    pub ready_after_s: f64,
 }
 
 /// Switches and counters of a running rover.
@@ -61,6 +63,12 @@ pub struct RoverHandle {
     pub moving_setpoints: AtomicU64,
     /// Messages that did not decode.
     pub malformed: AtomicU64,
+    /// Set: every arm request is refused (MAV_RESULT_DENIED), as by failing pre-arm checks.
+    pub refuse_arm: AtomicBool,
+    /// Set: the autopilot disarms itself (a failsafe) at its next step.
+    pub disarm_itself: AtomicBool,
+    /// Non-zero: the autopilot switches to this custom mode on its own.
+    pub switch_mode: AtomicU32,
 }
 
 /// The PI velocity loop of the velocity profiles: (v, ω) errors → (τ1, τ2) through the
@@ -101,7 +109,18 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
     let (mut armed, mut last_setpoint, mut wanted) = (false, None::<Instant>, None::<Received>);
     let mut last_step = start;
     let mut custom_mode = 0;
+    let coming_up = |now: Instant| (now - start).as_secs_f64() < settings.ready_after_s;
     while !handle.stop.load(Ordering::Acquire) {
+        // A change of its own is announced at once, as autopilots do.
+        if handle.disarm_itself.swap(false, Ordering::AcqRel) {
+            armed = false;
+            sim.disarm();
+            next_heartbeat = Instant::now();
+        }
+        match handle.switch_mode.swap(0, Ordering::AcqRel) {
+            0 => {}
+            mode => (custom_mode, next_heartbeat) = (mode, Instant::now()),
+        }
         loop {
             match link.connection.try_recv() {
                 Ok((_, msg)) => {
@@ -123,11 +142,16 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                     } else if let MavMessage::COMMAND_LONG(c) = &msg
                         && c.command == MavCmd::MAV_CMD_DO_SET_MODE
                     {
-                        custom_mode = c.param2 as u32;
+                        let result = if coming_up(Instant::now()) {
+                            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
+                        } else {
+                            custom_mode = c.param2 as u32;
+                            MavResult::MAV_RESULT_ACCEPTED
+                        };
                         if !handle.silent.load(Ordering::Acquire) {
                             let _ = link.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
                                 command: c.command,
-                                result: MavResult::MAV_RESULT_ACCEPTED,
+                                result,
                                 ..COMMAND_ACK_DATA::DEFAULT
                             }));
                         }
@@ -135,8 +159,10 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
                         && c.command == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM
                     {
                         let arm = c.param1 == 1.0;
-                        let result = if arm && settings.refuse_arm {
+                        let result = if arm && handle.refuse_arm.load(Ordering::Acquire) {
                             MavResult::MAV_RESULT_DENIED
+                        } else if arm && coming_up(Instant::now()) {
+                            MavResult::MAV_RESULT_TEMPORARILY_REJECTED
                         } else {
                             if arm {
                                 let _ = sim.arm();

@@ -47,12 +47,13 @@ fn backend_settings(
         state_timeout_s: 0.1,
         ack_timeout_s: 0.1,
         command_retries: 3,
+        arm_timeout_s: 5.0,
         keepalive_hz: 20.0,
         set_mode: None,
     }
 }
 
-fn rover_settings(address: String, refuse_arm: bool) -> RoverSettings {
+fn rover_settings(address: String) -> RoverSettings {
     RoverSettings {
         link: link(address, 1, None),
         sim: SimSettings {
@@ -67,7 +68,7 @@ fn rover_settings(address: String, refuse_arm: bool) -> RoverSettings {
         cruise_speed_mps: 2.0,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
-        refuse_arm,
+        ready_after_s: 0.0,
     }
 }
 
@@ -96,8 +97,8 @@ fn connected(
     edit: impl FnOnce(&mut MavlinkSettings),
 ) -> (std::sync::Arc<rover::RoverHandle>, MavlinkBackend) {
     let port = free_udp_port();
-    let (rover, _thread) =
-        rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}"), refuse_arm));
+    let (rover, _thread) = rover::spawn(rover_settings(format!("udpin:127.0.0.1:{port}")));
+    rover.refuse_arm.store(refuse_arm, Ordering::Release);
     let mut settings = backend_settings(format!("udpout:127.0.0.1:{port}"), profile, None);
     edit(&mut settings);
     let mut b = MavlinkBackend::open(settings).unwrap();
@@ -180,6 +181,97 @@ fn a_configured_mode_is_set_before_arming() {
 }
 
 #[test]
+fn an_autopilot_still_coming_up_is_asked_again_and_the_arm_pends_until_it_accepts() {
+    let port = free_udp_port();
+    let rover_link = format!("udpin:127.0.0.1:{port}");
+    let (rover, _t) =
+        rover::spawn(RoverSettings { ready_after_s: 1.5, ..rover_settings(rover_link) });
+    let mut settings =
+        backend_settings(format!("udpout:127.0.0.1:{port}"), Profile::VelocityPx4, None);
+    settings.set_mode = Some(15);
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    wait("the rover", Duration::from_secs(3), || {
+        b.command(Command::STOP);
+        b.status().connected && b.latest_state().is_some()
+    });
+    let asked = Instant::now();
+    b.arm().unwrap();
+    assert!(b.arm_pending(), "an arm waits for the autopilot");
+    wait("the autopilot to accept", Duration::from_secs(6), || {
+        b.command(Command::STOP);
+        !b.arm_pending()
+    });
+    let waited = asked.elapsed();
+    println!(
+        "arm confirmed {:.2} s after it was asked (rover ready 1.5 s after start)",
+        waited.as_secs_f64()
+    );
+    assert!(waited > Duration::from_millis(800), "confirmed only once the rover was up");
+    assert!(b.fault().is_none(), "TEMPORARILY_REJECTED is not a refusal: {:?}", b.fault());
+    wait("its 1 Hz HEARTBEAT to say armed in mode 15", Duration::from_secs(2), || {
+        b.command(Command::STOP);
+        let s = b.status();
+        s.vehicle_armed && s.custom_mode == 15
+    });
+    rover.stop.store(true, Ordering::Release);
+}
+
+#[test]
+fn an_arm_still_rejected_at_the_arm_timeout_is_refused() {
+    let port = free_udp_port();
+    let rover_link = format!("udpin:127.0.0.1:{port}");
+    let (rover, _t) =
+        rover::spawn(RoverSettings { ready_after_s: 1e6, ..rover_settings(rover_link) });
+    let mut settings =
+        backend_settings(format!("udpout:127.0.0.1:{port}"), Profile::Actuator, None);
+    settings.arm_timeout_s = 0.6;
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    wait("the rover", Duration::from_secs(3), || b.status().connected);
+    b.arm().unwrap();
+    wait("the refusal", Duration::from_secs(3), || b.fault().is_some_and(|f| f.fatal));
+    assert_eq!(b.fault().unwrap().kind, FaultKind::ArmRefused);
+    assert!(!b.arm_pending() && !b.status().vehicle_armed);
+    rover.stop.store(true, Ordering::Release);
+}
+
+#[test]
+fn an_autopilot_that_disarms_itself_or_leaves_our_mode_is_a_fatal_fault() {
+    let (rover, mut b) = connected(Profile::VelocityPx4, false, |s| s.set_mode = Some(15));
+    let arm = |b: &mut MavlinkBackend| {
+        b.arm().unwrap();
+        wait("the autopilot to accept", Duration::from_secs(3), || {
+            b.command(Command::STOP);
+            !b.arm_pending()
+        });
+        drive(b, Command::STOP, Duration::from_millis(300));
+        assert!(b.fault().is_none(), "{:?}", b.fault());
+    };
+    for (what, kind) in
+        [("disarms", FaultKind::VehicleDisarmed), ("leaves GUIDED", FaultKind::ModeLeft)]
+    {
+        arm(&mut b);
+        if kind == FaultKind::VehicleDisarmed {
+            rover.disarm_itself.store(true, Ordering::Release);
+        } else {
+            rover.switch_mode.store(4, Ordering::Release);
+        }
+        wait(what, Duration::from_secs(2), || {
+            b.command(Command { v_mps: 0.3, ..Command::STOP });
+            b.fault().is_some_and(|f| f.fatal)
+        });
+        assert_eq!(b.fault().unwrap().kind, kind, "the autopilot {what}");
+        // Stopped: no setpoint streams any more, whatever the control thread hands over.
+        std::thread::sleep(Duration::from_millis(100));
+        let before = rover.setpoints.load(Ordering::Acquire);
+        drive(&mut b, Command { v_mps: 0.3, ..Command::STOP }, Duration::from_millis(300));
+        assert_eq!(rover.setpoints.load(Ordering::Acquire), before, "after the autopilot {what}");
+        b.disarm();
+        b.reset();
+    }
+    rover.stop.store(true, Ordering::Release);
+}
+
+#[test]
 fn a_refused_arm_is_a_fatal_fault() {
     let (rover, mut b) = connected(Profile::Actuator, true, |_| {});
     b.arm().unwrap();
@@ -192,19 +284,27 @@ fn a_refused_arm_is_a_fatal_fault() {
 /// A hand-driven rover: our back end listens (udpin) and this peer sends to it.
 struct Peer {
     link: Link,
+    /// What its HEARTBEAT says (armed once it acknowledged an arm).
+    armed: std::cell::Cell<bool>,
 }
 
 impl Peer {
     fn new(port: u16, signing: Option<Signing>) -> Peer {
         let settings = link(format!("udpout:127.0.0.1:{port}"), 1, signing);
-        Peer { link: Link::open(&settings, Duration::from_millis(20)).unwrap() }
+        let link = Link::open(&settings, Duration::from_millis(20)).unwrap();
+        Peer { link, armed: false.into() }
     }
 
     fn heartbeat(&self) {
+        let base_mode = if self.armed.get() {
+            MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED
+        } else {
+            MavModeFlag::empty()
+        };
         self.link
             .send(&MavMessage::HEARTBEAT(HEARTBEAT_DATA {
                 mavtype: MavType::MAV_TYPE_GROUND_ROVER,
-                base_mode: MavModeFlag::empty(),
+                base_mode,
                 ..HEARTBEAT_DATA::DEFAULT
             }))
             .unwrap();
@@ -231,6 +331,7 @@ impl Peer {
             ..COMMAND_ACK_DATA::DEFAULT
         });
         self.link.send(&ack).unwrap();
+        self.armed.set(true);
     }
 
     /// Every message the back end sent within `d`, with its header.
@@ -467,7 +568,7 @@ fn tcp_connection_strings_work_too() {
     std::thread::sleep(Duration::from_millis(200));
     let (rover, _t) = rover::spawn(RoverSettings {
         link: link(format!("tcpout:127.0.0.1:{port}"), 1, None),
-        ..rover_settings(String::new(), false)
+        ..rover_settings(String::new())
     });
     let mut b = opened.join().unwrap().unwrap();
     wait("the rover over TCP", Duration::from_secs(5), || {

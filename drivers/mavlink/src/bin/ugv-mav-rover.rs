@@ -57,6 +57,10 @@ struct Args {
     /// Refuse every arm request.
     #[arg(long)]
     refuse_arm: bool,
+    /// Answer mode and arm requests TEMPORARILY_REJECTED for this long after start, as an
+    /// autopilot still coming up does, s.
+    #[arg(long, default_value_t = 0.0)]
+    ready_after: f64,
 }
 
 fn pair(s: &str) -> Result<(f64, f64), String> {
@@ -106,7 +110,7 @@ fn main() -> anyhow::Result<()> {
         cruise_speed_mps: a.cruise_speed,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: a.setpoint_timeout,
-        refuse_arm: a.refuse_arm,
+        ready_after_s: a.ready_after,
     };
     for (name, v, lo, hi) in [
         ("--odometry-hz", a.odometry_hz, 1.0, 10_000.0),
@@ -114,13 +118,14 @@ fn main() -> anyhow::Result<()> {
         ("--max-wheel-torque", a.max_wheel_torque, 1e-3, 1e5),
         ("--cruise-speed", a.cruise_speed, 1e-3, 100.0),
         ("--setpoint-timeout", a.setpoint_timeout, 1e-3, 60.0),
+        ("--ready-after", a.ready_after, 0.0, 3600.0),
     ] {
         anyhow::ensure!(
             v.is_finite() && (lo..=hi).contains(&v),
             "{name} = {v}: must be in [{lo}, {hi}]"
         );
     }
-    let handle = RoverHandle::default();
+    let handle = RoverHandle { refuse_arm: a.refuse_arm.into(), ..RoverHandle::default() };
     eprintln!("ugv-mav-rover: MAVLink 2 rover (system {}) on {}", a.system_id, a.link);
     run(&settings, &handle).with_context(|| format!("opening {}", a.link))?;
     eprintln!(
