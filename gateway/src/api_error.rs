@@ -6,6 +6,7 @@ use axum::http::StatusCode;
 use axum::response::{IntoResponse, Response};
 use serde::Serialize;
 
+use crate::params::ParamError;
 use crate::service::ServiceError;
 
 /// The body of every error response.
@@ -55,6 +56,8 @@ fn status(e: &ServiceError) -> StatusCode {
         | ServiceError::Unplannable { .. }
         | ServiceError::PlanningBudget
         | ServiceError::InvalidSetpoint(_) => StatusCode::UNPROCESSABLE_ENTITY,
+        ServiceError::Param(ParamError::Unsafe { .. }) => StatusCode::CONFLICT,
+        ServiceError::Param(_) => StatusCode::UNPROCESSABLE_ENTITY,
         ServiceError::TooLarge { .. } => StatusCode::PAYLOAD_TOO_LARGE,
         ServiceError::StartTooFar(_) | ServiceError::Refused(_) | ServiceError::QueueFull => {
             StatusCode::CONFLICT

@@ -35,8 +35,10 @@ use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
 
 use crate::config::GroundStationConfig;
+use crate::gcs_params::{self, ParamRequest};
 use crate::gcs_telemetry;
 use crate::handoff::Telemetry;
+use crate::params::{PARAMS, Tunables};
 use crate::service::{ModeCommand, Service, ServiceError, SubmitMode};
 use crate::supervisor::{Mode, Transition};
 use crate::vehicle_mode::{Ours, VehicleMode, displayed};
@@ -83,6 +85,8 @@ struct GroundStation {
     /// An arm answered IN_PROGRESS: who asked, for the final COMMAND_ACK, and the tick that
     /// showed it pending (only later ticks decide it).
     arm_asked_by: Mutex<Option<((u8, u8), u64)>>,
+    /// The parameter values the link last announced.
+    announced: Mutex<Tunables>,
 }
 
 /// The final answer to an arm answered IN_PROGRESS, once the tick `t` shows one.
@@ -156,6 +160,7 @@ pub fn start(
         home,
         ids: (config.link.system_id, config.link.component_id),
     });
+    let announced = app.params.tunables();
     let shared = Arc::new(GroundStation {
         link,
         app,
@@ -171,6 +176,7 @@ pub fn start(
         home,
         started: Instant::now(),
         arm_asked_by: Mutex::new(None),
+        announced: Mutex::new(announced),
         mode: Mutex::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
     });
     let rx = shared.clone();
@@ -228,6 +234,12 @@ impl GroundStation {
                     let result = self.set_mode(m.custom_mode);
                     tracing::info!(custom_mode = m.custom_mode, ?result, "ground station SET_MODE");
                 }
+                continue;
+            }
+            if let Some(r) =
+                gcs_params::request(&msg, (self.link.system_id(), self.link.component_id()))
+            {
+                self.param(r);
                 continue;
             }
             if let Some(c) = &long {
@@ -296,6 +308,42 @@ impl GroundStation {
                 None => {}
             }
         }
+    }
+
+    /// Answers a parameter request; a set goes through the service as an HTTP PATCH does.
+    fn param(&self, request: ParamRequest) {
+        let params = &self.app.params;
+        match request {
+            ParamRequest::List => {
+                let t = params.tunables();
+                for i in 0..PARAMS.len() {
+                    self.send(&gcs_params::value(&t, i));
+                }
+            }
+            ParamRequest::Read(i) => self.send(&gcs_params::value(&params.tunables(), i)),
+            ParamRequest::Set(i, v) => {
+                if let Err(e) = self.runtime.block_on(self.app.set_params(&[(i, v)])) {
+                    tracing::warn!("ground station PARAM_SET refused: {e}");
+                    self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("param refused: {e}"));
+                }
+                let t = params.tunables();
+                *lock(&self.announced) = t;
+                self.send(&gcs_params::value(&t, i));
+            }
+            ParamRequest::Unknown(name) => {
+                self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("unknown parameter {name:?}"));
+            }
+        }
+    }
+
+    /// PARAM_VALUE for each parameter changed elsewhere (HTTP) since it was last announced.
+    fn announce_params(&self) {
+        let now = self.app.params.tunables();
+        let mut announced = lock(&self.announced);
+        for i in (0..PARAMS.len()).filter(|&i| announced.get(i) != now.get(i)) {
+            self.send(&gcs_params::value(&now, i));
+        }
+        *announced = now;
     }
 
     /// STATUSTEXT for the operator: a text longer than one message's 50 bytes goes in
@@ -696,6 +744,7 @@ impl GroundStation {
                 self.send(&msg);
             }
             self.finish_arm(latest.as_ref());
+            self.announce_params();
             std::thread::sleep(Duration::from_millis(10));
         }
     }

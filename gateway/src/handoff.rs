@@ -47,6 +47,14 @@ pub enum Request {
     },
     /// Controlled stop of the current trajectory (brake to rest within the teleop limits).
     Stop,
+    /// New parameter values (already validated as a config would be): applied between two
+    /// ticks unless unsafe in the current mode.
+    Retune {
+        /// The values.
+        tunables: crate::params::Tunables,
+        /// The tick that applied them, or why not.
+        reply: oneshot::Sender<Result<u64, crate::params::ParamError>>,
+    },
 }
 
 /// One teleop setpoint and when it arrived.
@@ -92,6 +100,8 @@ pub struct Telemetry {
     pub latched: Option<crate::supervisor::Latched>,
     /// Armed, and the vehicle has not yet confirmed it (an autopilot being asked).
     pub arm_pending: bool,
+    /// Parameter changes applied so far.
+    pub param_changes: u64,
     /// Measured state (zero before the first sample).
     pub state: State,
     /// The reference the controller tracked.

@@ -23,8 +23,10 @@ use ugv_planner::{TeleopSetpoint, TrajectoryRequest};
 use crate::api_error::{ApiError, ErrorBody};
 use crate::decimation::Decimator;
 use crate::http_guard::Guard;
+use crate::params::{self, ParamError, ParamView};
 use crate::service::{
-    CurrentTrajectory, ModeCommand, Service, SubmitMode, TrajectoryInfo, parse_trajectory,
+    CurrentTrajectory, ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo,
+    parse_trajectory,
 };
 use crate::supervisor::Mode;
 use crate::telemetry::{StateReport, metrics_text};
@@ -92,6 +94,7 @@ pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
         .route("/v1/estop", post(estop))
         .route("/v1/reset", post(reset))
         .route("/v1/state", get(state))
+        .route("/v1/params", get(params).patch(change_params))
         .route("/v1/telemetry", get(telemetry))
         .route("/v1/teleop", get(teleop))
         .route("/metrics", get(metrics))
@@ -266,6 +269,57 @@ async fn reset(
     mode_request(&app, &headers, ModeCommand::Reset).await
 }
 
+/// Every tunable parameter (gains, torque and teleop limits), as MAVLink shows them too.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct ParamList {
+    /// The parameters, in MAVLink `param_index` order.
+    pub params: Vec<ParamView>,
+    /// Changes applied since the gateway started.
+    pub changes: u64,
+}
+
+/// Parameter changes by name, all applied or none: `{"K1": 12.0}`.
+#[derive(Debug, Clone, Deserialize, utoipa::ToSchema)]
+#[schema(example = json!({"K1": 12.0}))]
+pub struct ParamChanges(pub std::collections::BTreeMap<String, f64>);
+
+fn param_list(app: &App) -> ParamList {
+    ParamList { params: app.service.params.view(), changes: app.service.params.revision() }
+}
+
+/// The tunable parameters and their values, units and ranges.
+#[utoipa::path(get, path = "/v1/params", responses((status = 200, body = ParamList)))]
+async fn params(State(app): State<Arc<App>>) -> Json<ParamList> {
+    Json(param_list(&app))
+}
+
+/// Change parameters: validated as the config file is, refused where unsafe in the current
+/// mode (409, saying which), applied at a tick boundary; not saved unless the gateway runs
+/// with `--params-file`.
+#[utoipa::path(patch, path = "/v1/params", request_body = ParamChanges, security(("bearer" = [])),
+    responses((status = 200, body = ParamList), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+async fn change_params(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<ParamList>, ApiError> {
+    authorize(&app, &headers, None)?;
+    let ParamChanges(by_name) =
+        serde_json::from_value(json_body(&headers, body)?).map_err(|e| {
+            let detail = format!("expected an object of parameter names and numbers: {e}");
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "invalid_request", detail)
+        })?;
+    let changes = by_name
+        .into_iter()
+        .map(|(name, v)| params::index_of(&name).map(|i| (i, v)).ok_or(ParamError::Unknown(name)))
+        .collect::<Result<Vec<_>, _>>()
+        .map_err(ServiceError::Param)?;
+    if !changes.is_empty() {
+        app.service.set_params(&changes).await?;
+    }
+    Ok(Json(param_list(&app)))
+}
+
 /// Pose, velocities, errors, estimates, mode and tick statistics of the newest tick.
 #[utoipa::path(get, path = "/v1/state", responses((status = 200, body = StateReport), (status = 503, body = ErrorBody)))]
 async fn state(State(app): State<Arc<App>>) -> Result<Json<StateReport>, ApiError> {
@@ -397,7 +451,19 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         description = "Trajectories in, dual-loop adaptive control, torques out."
     ),
     paths(
-        submit, current, stop, arm, disarm, estop, reset, state, telemetry, teleop, metrics,
+        submit,
+        current,
+        stop,
+        arm,
+        disarm,
+        estop,
+        reset,
+        state,
+        params,
+        change_params,
+        telemetry,
+        teleop,
+        metrics,
         healthz
     ),
     components(schemas(
@@ -408,6 +474,8 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         CurrentTrajectory,
         ModeReply,
         StateReport,
+        ParamList,
+        ParamChanges,
         Mode,
         SubmitMode
     ))

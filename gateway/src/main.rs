@@ -1,5 +1,6 @@
-//! `ugv-gateway [--config FILE] [--check-config FILE]`: starts the gateway (by default on
-//! `configs/sim.toml`, the embedded simulator) or only validates a configuration file.
+//! `ugv-gateway [--config FILE] [--params-file FILE] [--check-config FILE]`: starts the
+//! gateway (by default on `configs/sim.toml`, the embedded simulator) or only validates a
+//! configuration file.
 
 use std::path::PathBuf;
 use std::sync::atomic::Ordering;
@@ -12,6 +13,7 @@ use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
 use ugv_gateway::handoff::Shared;
+use ugv_gateway::params::{self, Params};
 use ugv_gateway::service::Service;
 use ugv_gateway::{http, runtime, telemetry};
 use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
@@ -29,6 +31,11 @@ struct Cli {
     /// Validate this configuration file and exit (0 when valid).
     #[arg(long, value_name = "FILE", conflicts_with = "config")]
     check_config: Option<PathBuf>,
+    /// Keep parameter changes (PATCH /v1/params, MAVLink PARAM_SET) in this JSON file: read
+    /// at start over the config's values, rewritten on each change. Without it nothing is
+    /// saved.
+    #[arg(long, value_name = "FILE")]
+    params_file: Option<PathBuf>,
     /// Test hook: `stall:T` or `panic:T` makes the control thread stall or panic T s after
     /// the start (for tests of /healthz, the systemd watchdog and the exit status).
     #[arg(long, value_name = "WHAT:T", hide = true, value_parser = injection)]
@@ -58,14 +65,27 @@ fn main() -> anyhow::Result<()> {
         )
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
         .init();
-    let config = Config::load(&cli.config)?;
-    tokio::runtime::Builder::new_multi_thread()
-        .enable_all()
-        .build()?
-        .block_on(serve(config, cli.inject))
+    let mut config = Config::load(&cli.config)?;
+    if let Some(path) = &cli.params_file {
+        let changes =
+            params::load(path).with_context(|| format!("--params-file {}", path.display()))?;
+        let saved = Params::new(config.clone(), None)
+            .candidate(&changes)
+            .with_context(|| format!("--params-file {}", path.display()))?;
+        saved.write_into(&mut config);
+    }
+    tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(serve(
+        config,
+        cli.params_file,
+        cli.inject,
+    ))
 }
 
-async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Result<()> {
+async fn serve(
+    config: Config,
+    params_file: Option<PathBuf>,
+    inject: Option<runtime::Injection>,
+) -> anyhow::Result<()> {
     let backend = open_backend(&config)?;
     let backend_name = backend.name();
     let shared = Shared::new();
@@ -99,6 +119,7 @@ async fn serve(config: Config, inject: Option<runtime::Injection>) -> anyhow::Re
         hub,
         Bounds { envelope: l.planner_envelope(), ..Bounds::default() },
         l.max_start_offset_m,
+        Params::new(config.clone(), params_file),
     );
     let app = http::App::new(service.clone(), config.http.token.clone());
     let zenoh = if config.zenoh.enabled {

@@ -22,6 +22,7 @@ use ugv_planner::{Plan, Teleop, TeleopLimits};
 
 use crate::envelope::{TrackingErrors, Watch, WatchLimits};
 use crate::handoff::{JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
+use crate::params::{ParamError, Tunables, check_live};
 use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
 
 /// Most trajectories waiting behind the active one.
@@ -105,6 +106,9 @@ pub struct ControlLoop {
     watch: Watch,
     /// A limit was exceeded: the controlled stop under way ends in this fault.
     stopping_for: Option<Reason>,
+    /// The parameters in force, and how many changes were applied.
+    tunables: Tunables,
+    param_changes: u64,
 }
 
 /// Starts the control thread. It ends with an error when the loop panicked: the drives
@@ -194,6 +198,13 @@ impl ControlLoop {
             held: None,
             watch: Watch::new(settings.watch),
             stopping_for: None,
+            tunables: Tunables {
+                gains: *settings.law.gains(),
+                max_wheel_torque_nm: settings.max_wheel_torque_nm,
+                max_torque_slew_nm_per_s: settings.max_torque_slew_nm_per_s,
+                teleop: settings.teleop,
+            },
+            param_changes: 0,
             settings,
         }
     }
@@ -421,7 +432,25 @@ impl ControlLoop {
             // Already stopping for an exceeded limit: that stop and its fault stand.
             Request::Stop if self.stopping_for.is_some() => {}
             Request::Stop => self.begin_stop(),
+            Request::Retune { tunables, reply } => {
+                let _ = reply.send(self.retune(&tunables).map(|()| self.stats.ticks));
+            }
         }
+    }
+
+    /// New gains and limits from the next tick on, unless unsafe in this mode; the adaptive
+    /// estimates carry over (a gain change is not a new run).
+    fn retune(&mut self, t: &Tunables) -> Result<(), ParamError> {
+        check_live(&self.tunables, t, self.supervisor.mode())?;
+        let law = self.settings.law.with_gains(t.gains)?;
+        self.settings.law = law;
+        self.controller = Controller::new(law, self.controller.adaptive_state());
+        self.kinematic = t.gains.kinematic();
+        self.limiter.set_limits(t.max_wheel_torque_nm, t.max_torque_slew_nm_per_s);
+        self.settings.teleop = t.teleop;
+        self.tunables = *t;
+        self.param_changes += 1;
+        Ok(())
     }
 
     /// The latched e-stop: zero torque now, the drives' own e-stop where they have one
@@ -700,6 +729,7 @@ impl ControlLoop {
             mode: self.supervisor.mode(),
             latched: self.supervisor.latched(),
             arm_pending: self.supervisor.mode().driving() && self.backend.arm_pending(),
+            param_changes: self.param_changes,
             state: self.state,
             reference: self.reference,
             output: self.output,

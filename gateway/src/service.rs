@@ -22,6 +22,7 @@ use tokio::sync::{Mutex, Semaphore, oneshot};
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
 use crate::handoff::{Rejection, Reply, Request, Shared, TeleopMessage};
+use crate::params::{ParamError, ParamView, Params};
 use crate::runtime::QUEUE_CAPACITY;
 use crate::supervisor::{Mode, Refusal};
 use crate::telemetry::Hub;
@@ -87,6 +88,9 @@ pub enum ServiceError {
     /// A teleop setpoint that is not a pair of finite numbers.
     #[error("{0}")]
     InvalidSetpoint(String),
+    /// A parameter change that is unknown, out of range or unsafe now.
+    #[error("{0}")]
+    Param(ParamError),
 }
 
 impl ServiceError {
@@ -104,6 +108,9 @@ impl ServiceError {
             ServiceError::Unresponsive => "control_loop_unresponsive",
             ServiceError::NoTrajectory => "no_trajectory",
             ServiceError::InvalidSetpoint(_) => "invalid_setpoint",
+            ServiceError::Param(ParamError::Unknown(_)) => "unknown_parameter",
+            ServiceError::Param(ParamError::Unsafe { .. }) => "refused",
+            ServiceError::Param(_) => "invalid_request",
         }
     }
 
@@ -114,6 +121,7 @@ impl ServiceError {
             ServiceError::Unplannable { field, .. } | ServiceError::TooLarge { field, .. } => {
                 Some(field).filter(|f| !f.is_empty()).map(String::as_str)
             }
+            ServiceError::Param(e) => e.name(),
             _ => None,
         }
     }
@@ -180,12 +188,16 @@ pub struct Service {
     pub shared: Arc<Shared>,
     /// Telemetry fan-out.
     pub hub: Hub,
+    /// The tunable parameters.
+    pub params: Params,
     bounds: Bounds,
     max_start_offset_m: f64,
     next_id: AtomicU64,
     planners: Arc<Semaphore>,
     /// Records of the newest trajectories (the only ones that can be active or queued).
     records: Mutex<BTreeMap<u64, TrajectoryInfo>>,
+    /// One parameter change at a time (each is made on top of the last).
+    retuning: Mutex<()>,
 }
 
 /// `value` as a `T`, or the field that does not fit.
@@ -239,15 +251,18 @@ impl Service {
         hub: Hub,
         bounds: Bounds,
         max_start_offset_m: f64,
+        params: Params,
     ) -> Arc<Self> {
         Arc::new(Service {
             shared,
             hub,
+            params,
             bounds,
             max_start_offset_m,
             next_id: AtomicU64::new(1),
             planners: Arc::new(Semaphore::new(PLANNERS)),
             records: Mutex::new(BTreeMap::new()),
+            retuning: Mutex::new(()),
         })
     }
 
@@ -431,6 +446,29 @@ impl Service {
         Ok(Mode::EStopped)
     }
 
+    /// Changes parameters, all or none: checked as the config file is, then applied by the
+    /// control loop at a tick boundary unless unsafe in its mode. Answers every parameter
+    /// once the change shows in the telemetry.
+    pub async fn set_params(
+        &self,
+        changes: &[(usize, f64)],
+    ) -> Result<Vec<ParamView>, ServiceError> {
+        let _one_at_a_time = self.retuning.lock().await;
+        let tunables = self.params.candidate(changes).map_err(ServiceError::Param)?;
+        let (reply, answer) = oneshot::channel();
+        self.enqueue(Request::Retune { tunables, reply })?;
+        let tick = match tokio::time::timeout(ANSWER_WITHIN, answer).await {
+            Ok(Ok(Ok(tick))) => tick,
+            Ok(Ok(Err(e))) => return Err(ServiceError::Param(e)),
+            _ => return Err(ServiceError::Unresponsive),
+        };
+        if let Err(e) = self.params.commit(tunables) {
+            tracing::error!("saving the parameters: {e} (they are in force, not saved)");
+        }
+        self.published(tick).await;
+        Ok(self.params.view())
+    }
+
     /// Hands a teleop setpoint to the control loop; non-finite values are refused.
     pub fn teleop(&self, sp: TeleopSetpoint) -> Result<(), ServiceError> {
         if !(sp.v_mps.is_finite() && sp.omega_radps.is_finite()) {
@@ -451,7 +489,9 @@ mod tests {
     async fn a_flood_of_requests_leaves_room_for_disarm_and_stop() {
         let shared = Shared::new();
         let hub = crate::telemetry::spawn(shared.clone(), 500.0);
-        let service = Service::new(shared.clone(), hub, Bounds::default(), 0.5);
+        let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
+        let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
+        let service = Service::new(shared.clone(), hub, Bounds::default(), 0.5, params);
         // No control thread drains the inbox: arms fill it up to the reserve.
         let mut arms = 0;
         while service.enqueue(Request::Arm(oneshot::channel().0)).is_ok() {

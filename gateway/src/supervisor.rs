@@ -212,6 +212,11 @@ impl TorqueLimiter {
         TorqueLimiter { max: max_nm, slew: slew_nm_per_s, last: ZERO }
     }
 
+    /// New limits from the next tick on (the last torque stays, so the slew limit holds).
+    pub fn set_limits(&mut self, max_nm: f64, slew_nm_per_s: f64) {
+        (self.max, self.slew) = (max_nm, slew_nm_per_s);
+    }
+
     /// The limited torque for `desired` after `dt` seconds.
     pub fn apply(&mut self, desired: WheelTorques, dt: f64) -> WheelTorques {
         let step = self.slew * dt.max(0.0);

@@ -27,6 +27,8 @@ pub struct StateReport {
     /// Armed, but the vehicle has not yet confirmed the arm (an autopilot being asked):
     /// the rover holds until it has.
     pub arm_pending: bool,
+    /// Parameter changes applied since start (`GET /v1/params` has the values).
+    pub param_changes: u64,
     /// Position east, m.
     pub x_m: f64,
     /// Position north, m.
@@ -90,6 +92,7 @@ impl From<&Telemetry> for StateReport {
             mode: t.mode,
             latched: t.latched,
             arm_pending: t.arm_pending,
+            param_changes: t.param_changes,
             x_m: s.x,
             y_m: s.y,
             theta_rad: s.theta,

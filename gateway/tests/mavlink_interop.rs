@@ -179,8 +179,9 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     // SYS_STATUS: rate, yaw, xy control and motor outputs; battery unknown.
     assert_eq!(r["sys_status"], serde_json::json!([1024 | 4096 | 16384 | 32768, 65535, -1]), "{r}");
     assert_eq!(r["landed"], 1, "MAV_LANDED_STATE_ON_GROUND");
-    // MISSION_FLOAT | MISSION_INT | COMMAND_INT | MAVLINK2, nothing we do not do.
-    assert_eq!(r["capabilities"], 1 | 4 | 8 | 8192, "{r}");
+    // MISSION_FLOAT | MISSION_INT | COMMAND_INT | MAVLINK2 | PARAM_ENCODE_C_CAST (our params
+    // are all REAL32), nothing we do not do.
+    assert_eq!(r["capabilities"], 1 | 4 | 8 | 8192 | 131_072, "{r}");
     assert_eq!(r["request_message"], 0);
     assert_eq!(r["set_interval"], 0);
     let n = r["global_in_2s_at_5hz"].as_u64().unwrap();

@@ -210,6 +210,12 @@ impl ControlLaw {
         Ok(ControlLaw { vehicle, dynamics: vehicle.dynamics(), gains, law })
     }
 
+    /// The same law with other gains, validated.
+    pub fn with_gains(&self, gains: Gains) -> Result<Self, ParamError> {
+        gains.validate()?;
+        Ok(ControlLaw { gains, ..*self })
+    }
+
     /// Nominal vehicle parameters the law is designed with.
     pub fn vehicle(&self) -> &Vehicle {
         &self.vehicle

@@ -1,0 +1,480 @@
+//! Tunable parameters: the controller's gains (k1…k3 of the kinematic loop, eq. 6; k4, k5,
+//! ρ, σ, γ of the adaptive dynamic loop, eqs. 13–21), the torque limits and the teleop
+//! limits, as one named table that MAVLink (PARAM_*), HTTP (`/v1/params`) and the README
+//! share.
+//!
+//! A change is checked by the config file's own validation (a candidate config with the new
+//! values must pass [`Config::validate`], so the same error names the same field), then sent
+//! to the control thread, which refuses it where it would be unsafe in the current mode
+//! ([`check_live`]) and otherwise applies it between two ticks without allocating. Nothing is
+//! written to disk unless the gateway runs with `--params-file`.
+
+use std::path::PathBuf;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
+
+use serde::Serialize;
+use ugv_control::Gains;
+use ugv_planner::TeleopLimits;
+
+use crate::config::{Config, ConfigError};
+use crate::supervisor::Mode;
+
+/// When a parameter may change.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[serde(rename_all = "snake_case")]
+pub enum Live {
+    /// Any time; while driving by at most a factor of [`LIVE_FACTOR`] per change.
+    Tunable,
+    /// Only while disarmed: it bounds the run in progress.
+    Disarmed,
+}
+
+/// The largest factor a gain may change by in one step while the rover is driving.
+pub const LIVE_FACTOR: f64 = 2.0;
+
+/// The values the control thread runs with (Copy: a change moves no heap memory).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Tunables {
+    /// The gains of both loops.
+    pub gains: Gains,
+    /// Per-wheel torque limit, N·m.
+    pub max_wheel_torque_nm: f64,
+    /// Per-wheel torque slew limit, N·m/s.
+    pub max_torque_slew_nm_per_s: f64,
+    /// Teleop limits (also the controlled stop's deceleration).
+    pub teleop: TeleopLimits,
+}
+
+impl Tunables {
+    /// The tunables of `config`.
+    pub fn of(config: &Config) -> Self {
+        let l = &config.limits;
+        Tunables {
+            gains: config.control.gains,
+            max_wheel_torque_nm: l.max_wheel_torque_nm,
+            max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
+            teleop: l.teleop,
+        }
+    }
+
+    /// Writes them into `config`.
+    pub fn write_into(&self, config: &mut Config) {
+        config.control.gains = self.gains;
+        let l = &mut config.limits;
+        l.max_wheel_torque_nm = self.max_wheel_torque_nm;
+        l.max_torque_slew_nm_per_s = self.max_torque_slew_nm_per_s;
+        l.teleop = self.teleop;
+    }
+
+    /// The value of parameter `index` of [`PARAMS`].
+    pub fn get(&self, index: usize) -> f64 {
+        let mut copy = *self;
+        *(PARAMS[index].field)(&mut copy)
+    }
+}
+
+/// One parameter.
+#[derive(Debug)]
+pub struct Param {
+    /// The MAVLink `param_id` and HTTP name (at most 16 characters).
+    pub name: &'static str,
+    /// The config file's field it overrides.
+    pub config: &'static str,
+    /// Unit.
+    pub unit: &'static str,
+    /// Range, as the config file's validation states it.
+    pub range: &'static str,
+    /// When it may change.
+    pub live: Live,
+    /// What it is.
+    pub description: &'static str,
+    field: fn(&mut Tunables) -> &mut f64,
+}
+
+macro_rules! param {
+    ($name:literal, $config:literal, $unit:literal, $range:literal, $live:ident, $what:literal, |$t:ident| $place:expr) => {
+        Param {
+            name: $name,
+            config: $config,
+            unit: $unit,
+            range: $range,
+            live: Live::$live,
+            description: $what,
+            field: |$t: &mut Tunables| &mut $place,
+        }
+    };
+}
+
+/// Every parameter, in MAVLink `param_index` order.
+pub static PARAMS: [Param; 18] = [
+    param!("K1", "control.gains.k1", "1/s", "> 0", Tunable, "along-track gain (eq. 6)", |t| t
+        .gains
+        .k1),
+    param!("K2", "control.gains.k2", "1/m²", "> 0", Tunable, "cross-track gain (eq. 6)", |t| t
+        .gains
+        .k2),
+    param!("K3", "control.gains.k3", "1/m", "> 0", Tunable, "heading gain (eq. 6)", |t| t.gains.k3),
+    param!("K4", "control.gains.k4", "1/s", "> 0", Tunable, "speed-error gain (eq. 13)", |t| t
+        .gains
+        .k4),
+    param!("K5", "control.gains.k5", "1/s", "> 0", Tunable, "yaw-rate-error gain (eq. 13)", |t| t
+        .gains
+        .k5),
+    param!("RHO1", "control.gains.rho1", "-", "> 0", Tunable, "I&I gain ρ1 (eq. 19)", |t| t
+        .gains
+        .rho1),
+    param!("RHO2", "control.gains.rho2", "-", "> 0", Tunable, "I&I gain ρ2 (eq. 19)", |t| t
+        .gains
+        .rho2),
+    param!("SIGMA1", "control.gains.sigma1", "-", "> 0", Tunable, "I&I gain σ1 (eq. 20)", |t| t
+        .gains
+        .sigma1),
+    param!("SIGMA2", "control.gains.sigma2", "-", "> 0", Tunable, "I&I gain σ2 (eq. 20)", |t| t
+        .gains
+        .sigma2),
+    param!(
+        "GAMMA1",
+        "control.gains.gamma1",
+        "-",
+        "> 0",
+        Tunable,
+        "adaptation gain γ1 (eqs. 14, 21)",
+        |t| t.gains.gamma1
+    ),
+    param!(
+        "GAMMA2",
+        "control.gains.gamma2",
+        "-",
+        "> 0",
+        Tunable,
+        "adaptation gain γ2 (eqs. 14, 21)",
+        |t| t.gains.gamma2
+    ),
+    param!(
+        "MAX_TORQUE",
+        "limits.max_wheel_torque_nm",
+        "N·m",
+        "[0.001, 100000]",
+        Disarmed,
+        "per-wheel torque limit",
+        |t| t.max_wheel_torque_nm
+    ),
+    param!(
+        "TORQUE_SLEW",
+        "limits.max_torque_slew_nm_per_s",
+        "N·m/s",
+        "[0.001, 1e7]",
+        Disarmed,
+        "per-wheel torque slew limit",
+        |t| t.max_torque_slew_nm_per_s
+    ),
+    param!(
+        "TELEOP_SPEED",
+        "limits.teleop.max_speed_mps",
+        "m/s",
+        "(0, envelope speed]",
+        Disarmed,
+        "teleop |v| cap",
+        |t| t.teleop.max_speed_mps
+    ),
+    param!(
+        "TELEOP_ACCEL",
+        "limits.teleop.max_accel_mps2",
+        "m/s²",
+        "(0, envelope accel]",
+        Disarmed,
+        "teleop |v̇| cap, also the controlled stop's",
+        |t| t.teleop.max_accel_mps2
+    ),
+    param!(
+        "TELEOP_YAW_RATE",
+        "limits.teleop.max_angular_rate_radps",
+        "rad/s",
+        "(0, envelope yaw rate]",
+        Disarmed,
+        "teleop |ω| cap",
+        |t| t.teleop.max_angular_rate_radps
+    ),
+    param!(
+        "TELEOP_YAW_ACC",
+        "limits.teleop.max_angular_accel_radps2",
+        "rad/s²",
+        "(0, 1000]",
+        Disarmed,
+        "teleop |ω̇| cap",
+        |t| t.teleop.max_angular_accel_radps2
+    ),
+    param!(
+        "TELEOP_DEADLINE",
+        "limits.teleop.deadline_s",
+        "s",
+        "(0, 60]",
+        Disarmed,
+        "teleop stops after this long without a setpoint",
+        |t| t.teleop.deadline_s
+    ),
+];
+
+/// The index of the parameter called `name` (MAVLink names are matched without case).
+pub fn index_of(name: &str) -> Option<usize> {
+    PARAMS.iter().position(|p| p.name.eq_ignore_ascii_case(name))
+}
+
+/// Why a change was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ParamError {
+    /// No parameter has that name.
+    #[error("unknown parameter {0:?}: see GET /v1/params for the list")]
+    Unknown(String),
+    /// The config file's validation refused the new value.
+    #[error("{name}: {error}")]
+    Invalid {
+        /// The parameter.
+        name: &'static str,
+        /// The config file's error for its field.
+        error: ConfigError,
+    },
+    /// The control law's own check refused the gains.
+    #[error(transparent)]
+    Law(#[from] ugv_control::ParamError),
+    /// Unsafe in the current mode.
+    #[error("{name} may change {why} (now {mode:?})")]
+    Unsafe {
+        /// The parameter.
+        name: &'static str,
+        /// The mode that refused it.
+        mode: Mode,
+        /// What would be allowed.
+        why: &'static str,
+    },
+}
+
+impl ParamError {
+    /// The parameter at fault, when known.
+    pub fn name(&self) -> Option<&str> {
+        match self {
+            ParamError::Unknown(n) => Some(n),
+            ParamError::Invalid { name, .. } | ParamError::Unsafe { name, .. } => Some(name),
+            ParamError::Law(e) => Some(e.name),
+        }
+    }
+}
+
+/// Whether the step `from` → `to` may be taken in `mode` (the control thread's check, at a
+/// tick boundary): while driving, limits stay as the run began and a gain changes by at most
+/// [`LIVE_FACTOR`], so no single step throws the loop far from what it was tracking with.
+pub fn check_live(from: &Tunables, to: &Tunables, mode: Mode) -> Result<(), ParamError> {
+    if !mode.driving() {
+        return Ok(());
+    }
+    for (i, p) in PARAMS.iter().enumerate() {
+        let (a, b) = (from.get(i), to.get(i));
+        if a == b {
+            continue;
+        }
+        let refuse = |why| Err(ParamError::Unsafe { name: p.name, mode, why });
+        match p.live {
+            Live::Disarmed => return refuse("only while disarmed"),
+            Live::Tunable if b > a * LIVE_FACTOR || b * LIVE_FACTOR < a => {
+                return refuse("by at most a factor of 2 at a time while the rover drives");
+            }
+            Live::Tunable => {}
+        }
+    }
+    Ok(())
+}
+
+/// The current parameters, owned by the async side; the control thread holds its own copy.
+pub struct Params {
+    config: Mutex<Config>,
+    /// Changes applied so far.
+    revision: AtomicU64,
+    file: Option<PathBuf>,
+}
+
+/// One parameter as `GET /v1/params` shows it.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct ParamView {
+    /// Name (also the MAVLink `param_id`).
+    pub name: &'static str,
+    /// Current value.
+    pub value: f64,
+    /// Unit.
+    pub unit: &'static str,
+    /// Allowed range.
+    pub range: &'static str,
+    /// When it may change.
+    pub live: Live,
+    /// The config field it overrides.
+    pub config: &'static str,
+    /// What it is.
+    pub description: &'static str,
+}
+
+impl Params {
+    /// The parameters of `config`; with `file`, changes are saved there.
+    pub fn new(config: Config, file: Option<PathBuf>) -> Self {
+        Params { config: Mutex::new(config), revision: AtomicU64::new(0), file }
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Config> {
+        self.config.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    /// The values now.
+    pub fn tunables(&self) -> Tunables {
+        Tunables::of(&self.lock())
+    }
+
+    /// Changes applied so far (for "has anything changed since").
+    pub fn revision(&self) -> u64 {
+        self.revision.load(Ordering::Acquire)
+    }
+
+    /// Every parameter with its value.
+    pub fn view(&self) -> Vec<ParamView> {
+        let t = self.tunables();
+        PARAMS
+            .iter()
+            .enumerate()
+            .map(|(i, p)| ParamView {
+                name: p.name,
+                value: t.get(i),
+                unit: p.unit,
+                range: p.range,
+                live: p.live,
+                config: p.config,
+                description: p.description,
+            })
+            .collect()
+    }
+
+    /// The values with `changes` made, checked by the config file's validation.
+    pub fn candidate(&self, changes: &[(usize, f64)]) -> Result<Tunables, ParamError> {
+        let mut config = self.lock().clone();
+        let mut t = Tunables::of(&config);
+        for &(i, v) in changes {
+            *(PARAMS[i].field)(&mut t) = v;
+        }
+        t.write_into(&mut config);
+        config.validate().map_err(|error| {
+            let name = PARAMS.iter().find(|p| p.config == error.field).map_or("", |p| p.name);
+            ParamError::Invalid { name, error }
+        })?;
+        Ok(t)
+    }
+
+    /// Records `t` as applied by the control thread (and saves it with `--params-file`).
+    pub fn commit(&self, t: Tunables) -> std::io::Result<()> {
+        let mut config = self.lock();
+        let old = Tunables::of(&config);
+        t.write_into(&mut config);
+        for (i, p) in PARAMS.iter().enumerate() {
+            if old.get(i) != t.get(i) {
+                tracing::info!(
+                    name = p.name,
+                    old = old.get(i),
+                    new = t.get(i),
+                    "parameter changed"
+                );
+            }
+        }
+        self.revision.fetch_add(1, Ordering::AcqRel);
+        drop(config);
+        match &self.file {
+            Some(path) => save(path, &t),
+            None => Ok(()),
+        }
+    }
+}
+
+/// The parameters as a JSON object `{"K1": 10.0, …}`, written whole and renamed into place.
+fn save(path: &std::path::Path, t: &Tunables) -> std::io::Result<()> {
+    let values: serde_json::Map<String, serde_json::Value> =
+        PARAMS.iter().enumerate().map(|(i, p)| (p.name.to_string(), t.get(i).into())).collect();
+    let tmp = path.with_extension("tmp");
+    std::fs::write(&tmp, serde_json::to_vec_pretty(&values)?)?;
+    std::fs::rename(tmp, path)
+}
+
+/// The changes a `--params-file` holds (`{"K1": 12.0, …}`); a missing file is no change.
+pub fn load(path: &std::path::Path) -> anyhow::Result<Vec<(usize, f64)>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(e.into()),
+    };
+    let values: std::collections::BTreeMap<String, f64> = serde_json::from_str(&text)?;
+    values
+        .into_iter()
+        .map(|(name, v)| {
+            index_of(&name)
+                .map(|i| (i, v))
+                .ok_or_else(|| anyhow::anyhow!("{}", ParamError::Unknown(name)))
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config() -> Config {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
+        Config::load(std::path::Path::new(path)).unwrap()
+    }
+
+    #[test]
+    fn every_parameter_reads_and_writes_its_own_config_field() {
+        let params = Params::new(config(), None);
+        for (i, p) in PARAMS.iter().enumerate() {
+            assert!(p.name.len() <= 16, "{} is too long for a MAVLink param_id", p.name);
+            let old = params.tunables().get(i);
+            let t = params.candidate(&[(i, old * 0.75)]).unwrap();
+            assert_eq!(t.get(i), old * 0.75, "{}", p.name);
+            let others = (0..PARAMS.len()).filter(|&j| j != i);
+            assert!(others.clone().all(|j| t.get(j) == params.tunables().get(j)), "{}", p.name);
+            let mut c = config();
+            t.write_into(&mut c);
+            assert_eq!(Tunables::of(&c), t);
+        }
+    }
+
+    #[test]
+    fn the_config_files_validation_refuses_bad_values_and_names_the_parameter() {
+        let params = Params::new(config(), None);
+        let k1 = index_of("k1").unwrap();
+        for bad in [f64::NAN, -1.0, 0.0, f64::INFINITY] {
+            let e = params.candidate(&[(k1, bad)]).unwrap_err();
+            assert_eq!(e.name(), Some("K1"), "{e}");
+            assert!(e.to_string().starts_with("K1: control.gains.k1 = "), "{e}");
+        }
+        let speed = index_of("TELEOP_SPEED").unwrap();
+        let e = params.candidate(&[(speed, 1e3)]).unwrap_err();
+        assert!(e.to_string().contains("limits.teleop.max_speed_mps"), "{e}");
+    }
+
+    #[test]
+    fn while_driving_gains_change_by_at_most_a_factor_of_two_and_limits_not_at_all() {
+        let params = Params::new(config(), None);
+        let now = params.tunables();
+        let k1 = index_of("K1").unwrap();
+        let set = |i: usize, v: f64| params.candidate(&[(i, v)]).unwrap();
+        let k = now.get(k1);
+        assert!(check_live(&now, &set(k1, k * 1.2), Mode::Tracking).is_ok());
+        assert!(check_live(&now, &set(k1, k * 2.0), Mode::Armed).is_ok());
+        let e = check_live(&now, &set(k1, k * 2.5), Mode::Tracking).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "K1 may change by at most a factor of 2 at a time while the rover drives (now Tracking)"
+        );
+        assert!(check_live(&now, &set(k1, k / 2.5), Mode::Finished).is_err());
+        assert!(check_live(&now, &set(k1, k * 5.0), Mode::Disarmed).is_ok());
+        let torque = index_of("MAX_TORQUE").unwrap();
+        let lower = set(torque, now.get(torque) / 2.0);
+        let e = check_live(&now, &lower, Mode::Armed).unwrap_err();
+        assert_eq!(e.to_string(), "MAX_TORQUE may change only while disarmed (now Armed)");
+        assert!(check_live(&now, &lower, Mode::Fault).is_ok());
+    }
+}
