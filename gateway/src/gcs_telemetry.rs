@@ -9,7 +9,7 @@
 use mavlink::dialects::common::{
     AUTOPILOT_VERSION_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
     GPS_GLOBAL_ORIGIN_DATA, HOME_POSITION_DATA, MavLandedState, MavProtocolCapability,
-    MavSysStatusSensor, NAV_CONTROLLER_OUTPUT_DATA, SYS_STATUS_DATA,
+    MavSysStatusSensor, MavSysStatusSensorExtended, NAV_CONTROLLER_OUTPUT_DATA, SYS_STATUS_DATA,
 };
 use ugv_mavlink::mission::Home;
 
@@ -70,7 +70,13 @@ pub fn sys_status(t: &Telemetry, rate_hz: f64) -> SYS_STATUS_DATA {
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
         | MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
     let enabled = if t.mode.driving() { ours } else { MavSysStatusSensor::empty() };
-    let health = if matches!(t.mode, Mode::Fault) { MavSysStatusSensor::empty() } else { ours };
+    // The geofence health bit says "not breached" (ArduPilot's meaning; we have no fence),
+    // so ground stations do not announce a breach.
+    let health = if matches!(t.mode, Mode::Fault) {
+        MavSysStatusSensor::empty()
+    } else {
+        ours | MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE
+    };
     let load = (t.stats.compute_s * rate_hz * 1000.0).clamp(0.0, 1000.0);
     SYS_STATUS_DATA {
         onboard_control_sensors_present: ours,
@@ -80,6 +86,10 @@ pub fn sys_status(t: &Telemetry, rate_hz: f64) -> SYS_STATUS_DATA {
         voltage_battery: u16::MAX,
         current_battery: -1,
         battery_remaining: -1,
+        // The crate's DEFAULT sets the first flag of these; we have none of them.
+        onboard_control_sensors_present_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_enabled_extended: MavSysStatusSensorExtended::empty(),
+        onboard_control_sensors_health_extended: MavSysStatusSensorExtended::empty(),
         ..SYS_STATUS_DATA::DEFAULT
     }
 }

@@ -1,6 +1,7 @@
 //! The gateway binary on `configs/mavlink.toml` against the MAVLink sim rover over UDP
 //! loopback: the spiral with the improved I&I law, tracked to under 1 cm after 20 s with the
-//! friction estimates at the rover's true τd.
+//! friction estimates at the rover's true τd; and a pymavlink ground station arming through the
+//! gateway an autopilot that is still coming up, then refuses, then disarms itself.
 
 #![allow(clippy::unwrap_used)] // tests fail loudly
 
@@ -16,6 +17,14 @@ use ugv_mavlink::rover::{self, RoverSettings};
 
 /// The sim rover on `udpin:127.0.0.1:port` with the paper's vehicle and τd = (5, 5).
 fn sim_rover(port: u16) -> (std::sync::Arc<rover::RoverHandle>, std::thread::JoinHandle<()>) {
+    coming_up_rover(port, 0.0)
+}
+
+/// The same, answering mode and arm requests TEMPORARILY_REJECTED for `ready_after_s`.
+fn coming_up_rover(
+    port: u16,
+    ready_after_s: f64,
+) -> (std::sync::Arc<rover::RoverHandle>, std::thread::JoinHandle<()>) {
     rover::spawn(RoverSettings {
         link: LinkSettings {
             address: format!("udpin:127.0.0.1:{port}"),
@@ -35,7 +44,7 @@ fn sim_rover(port: u16) -> (std::sync::Arc<rover::RoverHandle>, std::thread::Joi
         cruise_speed_mps: 2.0,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
-        ready_after_s: 0.0,
+        ready_after_s,
     })
 }
 
@@ -117,5 +126,62 @@ async fn an_autopilot_that_ignores_setpoints_ends_in_a_tracking_error_fault() {
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     assert!(metrics.contains("ugv_faults_total{reason=\"tracking_error\"} 1"), "{metrics}");
     assert!(gw.logged("reason=TrackingError"), "{s}");
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}
+
+/// `tests/mavlink/arm_acks.py`: the ARM_DISARM COMMAND_ACKs a pymavlink station got.
+fn arm_acks(gcs_port: u16) -> serde_json::Value {
+    let out = std::process::Command::new(python())
+        .arg(workspace().join("tests/mavlink/arm_acks.py"))
+        .arg(format!("--link=udpout:127.0.0.1:{gcs_port}"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "arm_acks.py: {text}{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(text.lines().last().unwrap()).unwrap()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_ground_station_arm_is_in_progress_until_the_autopilot_answers_and_its_own_disarm_faults()
+{
+    let (rover_port, gcs_port) = (free_udp_port(), free_udp_port());
+    let (rover, _thread) = coming_up_rover(rover_port, 2.5);
+    let config = mavlink_config(rover_port, gcs_port)
+        .replace("# set_mode = 6 ", "set_mode = 15")
+        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.3");
+    assert!(config.contains("set_mode = 15"));
+    let gw = Gateway::start_with_text("mavlink-arm-acks", &config);
+    wait_for(&gw, Duration::from_secs(5), "a state from the rover", |s| f(s, "ticks") > 0.0).await;
+    // Right after start: IN_PROGRESS (5) while the rover is coming up, then ACCEPTED (0).
+    let r = arm_acks(gcs_port);
+    println!("arm while the autopilot comes up: {r}");
+    assert_eq!(r["acks"], serde_json::json!([5, 0]), "{r}");
+    let s = state(&gw).await;
+    assert_eq!(
+        (&s["mode"], &s["arm_pending"]),
+        (&serde_json::json!("armed"), &serde_json::json!(false)),
+        "{s}"
+    );
+    // The autopilot disarms itself: a classified fault, said on the ground-station link.
+    rover.disarm_itself.store(true, std::sync::atomic::Ordering::Release);
+    let s = wait_for(&gw, Duration::from_secs(3), "the fault", |s| s["mode"] == "fault").await;
+    assert_eq!(
+        s["latched"],
+        serde_json::json!({"reason": "backend", "fault": "vehicle_disarmed"}),
+        "{s}"
+    );
+    assert_eq!(post(&gw, "/v1/reset").await.0, 200);
+    // An autopilot that refuses: IN_PROGRESS, then DENIED (2) and a STATUSTEXT, never ACCEPTED.
+    rover.refuse_arm.store(true, std::sync::atomic::Ordering::Release);
+    let r = arm_acks(gcs_port);
+    println!("arm refused by the autopilot: {r}");
+    assert_eq!(r["acks"], serde_json::json!([5, 2]), "{r}");
+    assert!(r["texts"].to_string().contains("arming failed"), "{r}");
+    let s = state(&gw).await;
+    assert_eq!(
+        s["latched"],
+        serde_json::json!({"reason": "backend", "fault": "arm_refused"}),
+        "{s}"
+    );
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }

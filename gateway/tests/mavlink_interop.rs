@@ -194,3 +194,98 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!(f(&r, "rtl_home_distance") < 0.05, "RTL ends at home: {r}");
     assert_eq!(state(&gw).await["mode"], "disarmed", "disarmed again: {r}");
 }
+
+/// MAVProxy (PyPI) driven from its console as an operator would (`tests/mavlink/
+/// mavproxy_session.py`), against the gateway's ground-station link on the embedded
+/// simulator: parameters, a QGC WPL 110 plan in `frame` with a DO_CHANGE_SPEED, fence and
+/// rally apart from the mission, AUTO, `arm throttle`, every item reached.
+async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
+    let gcs_port = free_udp_port();
+    let ground_station = format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\
+         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    );
+    let name = format!("mavproxy-frame-{frame}");
+    let gw = Gateway::start_with_text(&name, &(config_text(&[LOOSE]) + &ground_station));
+    let dir = temp_dir(&name);
+    let mavproxy = python().with_file_name("mavproxy.py");
+    // (north, east), m: east 1.5, a left turn north, east again.
+    let points = [[0.0, 1.5], [1.5, 1.5], [1.5, 3.0]];
+    let r = summary(python_peer(
+        "mavproxy_session.py",
+        &[
+            format!("--mavproxy={}", mavproxy.display()),
+            format!("--link=udpout:127.0.0.1:{gcs_port}"),
+            format!("--http={}", gw.url("")),
+            format!("--frame={frame}"),
+            format!("--points={}", serde_json::to_string(&points).unwrap()),
+            format!("--dir={}", dir.display()),
+        ],
+    ));
+    println!("MAVProxy session, frame {frame}: {r}");
+    assert_eq!(
+        r["param_show"],
+        serde_json::json!({"K1": 10.0, "K2": 10.0, "K3": 10.0, "K4": 30.0, "K5": 30.0})
+    );
+    assert_eq!(r["k1_http"], 12.0, "param set K1 12 shows in /v1/params");
+    let listed: Vec<String> = serde_json::from_value(r["listed"].clone()).unwrap();
+    assert_eq!(listed.len(), 5, "home, DO_CHANGE_SPEED and three waypoints: {listed:?}");
+    assert!(
+        listed[1].starts_with(&format!("178 {frame} ")) && listed[1].contains("p2=0.5"),
+        "{listed:?}"
+    );
+    assert!(listed[2..].iter().all(|l| l.starts_with(&format!("16 {frame} "))), "{listed:?}");
+    let plan = std::fs::read_to_string(dir.join("plan.txt")).unwrap();
+    let saved = std::fs::read_to_string(dir.join("way.txt")).unwrap();
+    let fields = |t: &str| -> Vec<Vec<f64>> {
+        t.lines()
+            .skip(1)
+            .map(|l| l.split('\t').map(|v| v.trim().parse().unwrap()).collect())
+            .collect()
+    };
+    let (up, down) = (fields(&plan), fields(&saved));
+    assert_eq!(up.len(), down.len());
+    for ((u, d), l) in up.iter().zip(&down).zip(&listed) {
+        // Same command, frame and parameters (way.txt, which MAVProxy writes with 6 decimals);
+        // positions within the 1e-7° of MISSION_ITEM_INT (its `wp list` lines show 10).
+        assert_eq!(u[..8], d[..8], "{plan}\n{saved}");
+        let shown: Vec<f64> = l.split(' ').take(4).map(|v| v.parse().unwrap()).collect();
+        assert_eq!((shown[0], shown[1]), (u[3], u[2]), "{l}");
+        assert!((u[8] - shown[2]).abs() < 2e-7 && (u[9] - shown[3]).abs() < 2e-7, "{l}\n{plan}");
+    }
+    assert_eq!(
+        r["listed_after_fence_rally"], r["listed"],
+        "fence and rally clears leave the mission"
+    );
+    let texts = r["fence_rally_texts"].to_string();
+    assert!(
+        texts.contains("TYPE_FENCE: UNSUPPORTED") && texts.contains("TYPE_RALLY: UNSUPPORTED"),
+        "{texts}"
+    );
+    assert_eq!(
+        r["reached"],
+        serde_json::json!([0, 2, 3, 4]),
+        "every navigation item, in order: {r}"
+    );
+    let s = &r["state"];
+    assert_eq!(s["mode"], "finished", "{s}");
+    let miss = (f(s, "x_m") - 3.0).hypot(f(s, "y_m") - 1.5);
+    assert!(miss < 0.05, "ends {miss} m from the last waypoint: {s}");
+    let fastest = f(&r, "fastest_reference_mps");
+    assert!(
+        fastest > 0.3 && fastest <= 0.5 + 1e-6,
+        "DO_CHANGE_SPEED 0.5 m/s from item 1 on: {fastest}"
+    );
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn mavproxy_uploads_a_relative_altitude_plan_that_the_rover_drives() {
+    mavproxy_flies_a_plan_in_frame(3).await;
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn mavproxy_uploads_a_global_frame_plan_that_the_rover_drives() {
+    mavproxy_flies_a_plan_in_frame(0).await;
+}
