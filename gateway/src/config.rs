@@ -103,12 +103,16 @@ pub struct MavlinkConfig {
     pub target_system: u8,
     /// The rover's component id (1 = autopilot).
     pub target_component: u8,
-    /// `actuator`, `velocity-px4` or `velocity-ardupilot` (README: what each controls).
+    /// `actuator`, `velocity-px4`, `velocity-yaw-rate` or `velocity-ardupilot` (README: what
+    /// each controls).
     pub profile: String,
     /// Wheel torque that actuator control ±1 means, N·m.
     pub max_wheel_torque_nm: f64,
     /// Speed of thrust 1 in the ArduPilot profile (its WP_SPEED), m/s.
     pub cruise_speed_mps: f64,
+    /// In `velocity-px4`, how far ahead the commanded velocity points: 1 / PX4's RO_YAW_P, s.
+    #[serde(default = "default_steering_horizon_s")]
+    pub steering_horizon_s: f64,
     /// No rover HEARTBEAT for this long is a lost link, s.
     pub heartbeat_timeout_s: f64,
     /// No ODOMETRY (or LOCAL_POSITION_NED) for this long is a state timeout, s.
@@ -223,6 +227,10 @@ fn default_max_connections() -> usize {
 
 fn default_reserved_connections() -> usize {
     16
+}
+
+fn default_steering_horizon_s() -> f64 {
+    0.5
 }
 
 fn default_arm_timeout_s() -> f64 {
@@ -625,7 +633,7 @@ impl Config {
                     return Err(bad(
                         "backend.profile",
                         format!("{:?}", m.profile),
-                        "one of actuator, velocity-px4, velocity-ardupilot",
+                        "one of actuator, velocity-px4, velocity-yaw-rate, velocity-ardupilot",
                     ));
                 }
                 check("backend.target_system", f64::from(m.target_system), 1.0, 255.0)?;
@@ -636,6 +644,7 @@ impl Config {
                 check("backend.ack_timeout_s", m.ack_timeout_s, 1e-3, 10.0)?;
                 check("backend.command_retries", f64::from(m.command_retries), 0.0, 20.0)?;
                 check("backend.arm_timeout_s", m.arm_timeout_s, 0.1, 120.0)?;
+                check("backend.steering_horizon_s", m.steering_horizon_s, 0.01, 10.0)?;
                 check("backend.keepalive_hz", m.keepalive_hz, 2.0, 1000.0)?;
             }
         }

@@ -274,6 +274,7 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
                         profile,
                         max_wheel_torque_nm: m.max_wheel_torque_nm,
                         cruise_speed_mps: m.cruise_speed_mps,
+                        steering_horizon_s: m.steering_horizon_s,
                         target_system: m.target_system,
                         target_component: m.target_component,
                     },

@@ -42,6 +42,7 @@ fn coming_up_rover(
         odometry_hz: 100.0,
         max_wheel_torque_nm: 100.0,
         cruise_speed_mps: 2.0,
+        yaw_p_per_s: 2.0,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
         ready_after_s,

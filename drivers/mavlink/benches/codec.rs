@@ -21,6 +21,7 @@ fn messages() -> Vec<(&'static str, MavMessage)> {
         profile,
         max_wheel_torque_nm: 100.0,
         cruise_speed_mps: 2.0,
+        steering_horizon_s: 0.5,
         target_system: 1,
         target_component: 1,
     };

@@ -54,6 +54,7 @@ fn main() {
             profile: Profile::Actuator,
             max_wheel_torque_nm: SCALE,
             cruise_speed_mps: 1.0,
+            steering_horizon_s: 0.5,
             target_system: 1,
             target_component: 1,
         },

@@ -6,10 +6,21 @@
 //!   gateway runs both loops (eqs. 6 and 21) and the adaptive friction estimate. Accepted by
 //!   our sim rover, by custom firmware, and by PX4 before 1.14 in offboard mode (whose mixer
 //!   must map those two group-0 channels to the wheels).
-//! - `velocity-px4`: SET_POSITION_TARGET_LOCAL_NED (#84) in MAV_FRAME_BODY_NED with only
-//!   `vx` = vd and `yaw_rate` = −ωd used (type mask ignores position, acceleration, yaw). PX4
-//!   offboard closes its own speed and yaw-rate loops: the gateway runs only the kinematic
-//!   loop of eq. (6); the torque law and its estimates are idle.
+//! - `velocity-px4`: for PX4's differential (and Ackermann) rover, which ignores `yaw` and
+//!   `yaw_rate` in offboard velocity control and steers towards the velocity's direction
+//!   (PX4 user guide, "Offboard Mode (Generic/All Frames)", section MAVLink Offboard Control →
+//!   Rover, main branch at PX4-Autopilot 01f63ca, v1.18). SET_POSITION_TARGET_LOCAL_NED (#84)
+//!   in MAV_FRAME_BODY_NED with (`vx`, `vy`) = max(vd, 0)·(cos α, −sin α), α = ωd·h: the
+//!   direction the rover should face `steering_horizon_s` = h from now. PX4's yaw controller
+//!   turns at RO_YAW_P × α, so h = 1/RO_YAW_P gives ωd. Position, acceleration, yaw and yaw
+//!   rate are masked. A rover that must turn on the spot (vd = 0) gets no direction, and
+//!   reversing is not commanded: PX4 would turn round instead.
+//! - `velocity-yaw-rate`: the same message with `vx` = vd and `yaw_rate` = −ωd (vy masked), for
+//!   firmware that takes a yaw rate (PX4 mecanum rovers, multicopter-style offboard, custom
+//!   firmware).
+//!
+//!   In both velocity profiles PX4 offboard closes its own speed and heading loops: the
+//!   gateway runs only the kinematic loop of eq. (6); the torque law and its estimates idle.
 //! - `velocity-ardupilot`: SET_ATTITUDE_TARGET (#82) with `thrust` = vd / cruise speed
 //!   (ArduPilot Rover in Guided reads thrust as a fraction of its cruise speed) and
 //!   `body_yaw_rate` = −ωd, attitude and roll/pitch rates ignored. Same split as PX4.
@@ -20,6 +31,8 @@ use mavlink::dialects::common::{
     AttitudeTargetTypemask, MavFrame, MavMessage, PositionTargetTypemask,
     SET_ACTUATOR_CONTROL_TARGET_DATA, SET_ATTITUDE_TARGET_DATA, SET_POSITION_TARGET_LOCAL_NED_DATA,
 };
+use std::f64::consts::FRAC_PI_2;
+
 use ugv_backend::{Actuation, Command};
 
 /// The message family the back end streams.
@@ -27,8 +40,10 @@ use ugv_backend::{Actuation, Command};
 pub enum Profile {
     /// Normalised wheel torques (SET_ACTUATOR_CONTROL_TARGET).
     Actuator,
-    /// (vd, ωd) for PX4 offboard (SET_POSITION_TARGET_LOCAL_NED).
+    /// (vd, ωd) for PX4's differential rover: a velocity whose direction steers.
     VelocityPx4,
+    /// (vd, ωd) as forward speed and yaw rate (SET_POSITION_TARGET_LOCAL_NED).
+    VelocityYawRate,
     /// (vd, ωd) for ArduPilot Rover Guided (SET_ATTITUDE_TARGET).
     VelocityArdupilot,
 }
@@ -42,6 +57,8 @@ pub struct Setpoints {
     pub max_wheel_torque_nm: f64,
     /// Speed that maps to thrust 1 in the ArduPilot profile (its WP_SPEED), m/s.
     pub cruise_speed_mps: f64,
+    /// In `velocity-px4`, how far ahead the commanded direction points (1 / PX4's RO_YAW_P), s.
+    pub steering_horizon_s: f64,
     /// The vehicle's system id.
     pub target_system: u8,
     /// The vehicle's component id (1 = autopilot).
@@ -53,15 +70,19 @@ impl Profile {
     pub fn actuation(self) -> Actuation {
         match self {
             Profile::Actuator => Actuation::WheelTorque,
-            Profile::VelocityPx4 | Profile::VelocityArdupilot => Actuation::BodyVelocity,
+            Profile::VelocityPx4 | Profile::VelocityYawRate | Profile::VelocityArdupilot => {
+                Actuation::BodyVelocity
+            }
         }
     }
 
-    /// The config name (`actuator`, `velocity-px4`, `velocity-ardupilot`).
+    /// The config name (`actuator`, `velocity-px4`, `velocity-yaw-rate`,
+    /// `velocity-ardupilot`).
     pub fn parse(name: &str) -> Option<Profile> {
         match name {
             "actuator" => Some(Profile::Actuator),
             "velocity-px4" => Some(Profile::VelocityPx4),
+            "velocity-yaw-rate" => Some(Profile::VelocityYawRate),
             "velocity-ardupilot" => Some(Profile::VelocityArdupilot),
             _ => None,
         }
@@ -77,6 +98,12 @@ pub fn velocity_mask() -> PositionTargetTypemask {
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+}
+
+/// The steering-velocity type mask: vx, vy, vz only (yaw and yaw rate ignored, as PX4's
+/// differential rover ignores them anyway).
+pub fn steering_mask() -> PositionTargetTypemask {
+    velocity_mask() | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
 }
 
 /// The thrust-and-yaw-rate type mask: attitude and roll/pitch rates ignored.
@@ -112,6 +139,23 @@ impl Setpoints {
             // XML for BODY_FRD, which neither accepts here).
             #[allow(deprecated)]
             Profile::VelocityPx4 => {
+                let speed = if command.v_mps.is_finite() { command.v_mps.max(0.0) } else { 0.0 };
+                let ahead = command.omega_radps * self.steering_horizon_s;
+                let ahead =
+                    if ahead.is_finite() { ahead.clamp(-FRAC_PI_2, FRAC_PI_2) } else { 0.0 };
+                MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms,
+                    vx: (speed * ahead.cos()) as f32,
+                    vy: (-speed * ahead.sin()) as f32,
+                    type_mask: steering_mask(),
+                    target_system,
+                    target_component,
+                    coordinate_frame: MavFrame::MAV_FRAME_BODY_NED,
+                    ..SET_POSITION_TARGET_LOCAL_NED_DATA::DEFAULT
+                })
+            }
+            #[allow(deprecated)]
+            Profile::VelocityYawRate => {
                 MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
                     time_boot_ms,
                     vx: command.v_mps as f32,
@@ -155,13 +199,35 @@ pub enum Received {
     },
 }
 
-/// Decodes a setpoint as a vehicle would (the sim rover and the tests); `cruise_speed_mps`
-/// scales ArduPilot's thrust. Other messages give `None`.
+/// How a vehicle reads setpoints (the sim rover's settings).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reading {
+    /// Speed of ArduPilot's thrust 1, m/s.
+    pub cruise_speed_mps: f64,
+    /// PX4's RO_YAW_P: a differential rover turns at this × the angle to the commanded
+    /// direction, 1/s.
+    pub yaw_p_per_s: f64,
+}
+
+/// Decodes a setpoint as a vehicle would (the sim rover and the tests): a velocity with
+/// its yaw rate masked steers as PX4's differential rover does. Other messages give `None`.
 #[allow(deprecated)] // BODY_NED, as above
-pub fn received(msg: &MavMessage, cruise_speed_mps: f64) -> Option<Received> {
+pub fn received(msg: &MavMessage, reading: Reading) -> Option<Received> {
+    let steering = PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
     match msg {
         MavMessage::SET_ACTUATOR_CONTROL_TARGET(m) if m.group_mlx == 0 => {
             Some(Received::Torques([f64::from(m.controls[0]), f64::from(m.controls[1])]))
+        }
+        MavMessage::SET_POSITION_TARGET_LOCAL_NED(m)
+            if m.coordinate_frame == MavFrame::MAV_FRAME_BODY_NED
+                && m.type_mask.contains(steering) =>
+        {
+            let (vx, vy) = (f64::from(m.vx), f64::from(m.vy));
+            let ahead = if vx == 0.0 && vy == 0.0 { 0.0 } else { (-vy).atan2(vx) };
+            Some(Received::Velocity {
+                v_mps: vx.hypot(vy),
+                omega_radps: reading.yaw_p_per_s * ahead,
+            })
         }
         MavMessage::SET_POSITION_TARGET_LOCAL_NED(m)
             if m.coordinate_frame == MavFrame::MAV_FRAME_BODY_NED =>
@@ -169,7 +235,7 @@ pub fn received(msg: &MavMessage, cruise_speed_mps: f64) -> Option<Received> {
             Some(Received::Velocity { v_mps: f64::from(m.vx), omega_radps: -f64::from(m.yaw_rate) })
         }
         MavMessage::SET_ATTITUDE_TARGET(m) => Some(Received::Velocity {
-            v_mps: f64::from(m.thrust) * cruise_speed_mps,
+            v_mps: f64::from(m.thrust) * reading.cruise_speed_mps,
             omega_radps: -f64::from(m.body_yaw_rate),
         }),
         _ => None,
@@ -186,6 +252,7 @@ mod tests {
             profile,
             max_wheel_torque_nm: 50.0,
             cruise_speed_mps: 2.0,
+            steering_horizon_s: 0.5,
             target_system: 1,
             target_component: 1,
         }
@@ -195,15 +262,47 @@ mod tests {
     fn torques_are_normalised_and_clamped() {
         let c = Command::torque(WheelTorques { right: 25.0, left: -80.0 });
         let m = setpoints(Profile::Actuator).message(&c, 1234);
-        assert_eq!(received(&m, 2.0), Some(Received::Torques([0.5, -1.0])));
+        assert_eq!(received(&m, READING), Some(Received::Torques([0.5, -1.0])));
         let MavMessage::SET_ACTUATOR_CONTROL_TARGET(d) = m else { panic!("{m:?}") };
         assert_eq!((d.time_usec, d.target_system), (1234, 1));
     }
 
+    /// A vehicle whose yaw P gain matches the 0.5 s steering horizon.
+    const READING: Reading = Reading { cruise_speed_mps: 2.0, yaw_p_per_s: 2.0 };
+
     #[test]
-    fn velocity_profiles_send_vd_and_the_frd_yaw_rate() {
+    fn px4_rovers_get_a_velocity_pointing_where_to_face_half_a_second_ahead() {
         let c = Command { v_mps: 0.8, omega_radps: 0.3, ..Command::STOP };
-        let px4 = setpoints(Profile::VelocityPx4).message(&c, 0);
+        let m = setpoints(Profile::VelocityPx4).message(&c, 0);
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &m else { panic!("{m:?}") };
+        assert_eq!(d.type_mask, steering_mask(), "yaw and yaw rate masked: PX4 ignores them");
+        // 0.3 rad/s for 0.5 s: 0.15 rad to the left, which is −y in the FRD body frame.
+        assert!((f64::from(d.vx) - 0.8 * 0.15f64.cos()).abs() < 1e-6);
+        assert!((f64::from(d.vy) + 0.8 * 0.15f64.sin()).abs() < 1e-6);
+        let Some(Received::Velocity { v_mps, omega_radps }) = received(&m, READING) else {
+            panic!("{m:?}")
+        };
+        assert!(
+            (v_mps - 0.8).abs() < 1e-6 && (omega_radps - 0.3).abs() < 1e-6,
+            "{v_mps} {omega_radps}"
+        );
+        // No reversing (PX4 would turn round), no direction at rest, a bounded angle.
+        for (v, w) in [(-0.5, 0.2), (0.0, 1.0), (f64::NAN, 0.0)] {
+            let m = setpoints(Profile::VelocityPx4)
+                .message(&Command { v_mps: v, omega_radps: w, ..Command::STOP }, 0);
+            let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &m else { panic!() };
+            assert_eq!((d.vx, d.vy), (0.0, -0.0), "vd = {v}");
+        }
+        let sharp = Command { v_mps: 1.0, omega_radps: 10.0, ..Command::STOP };
+        let m = setpoints(Profile::VelocityPx4).message(&sharp, 0);
+        let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &m else { panic!() };
+        assert!(d.vx.abs() < 1e-6 && (d.vy + 1.0).abs() < 1e-6, "at most a right angle");
+    }
+
+    #[test]
+    fn yaw_rate_profiles_send_vd_and_the_frd_yaw_rate() {
+        let c = Command { v_mps: 0.8, omega_radps: 0.3, ..Command::STOP };
+        let px4 = setpoints(Profile::VelocityYawRate).message(&c, 0);
         let MavMessage::SET_POSITION_TARGET_LOCAL_NED(d) = &px4 else { panic!("{px4:?}") };
         assert!((d.yaw_rate + 0.3).abs() < 1e-6, "left turn is negative about down");
         assert_eq!(d.type_mask.bits(), 0b0000_0101_1100_0111);
@@ -211,7 +310,7 @@ mod tests {
         let MavMessage::SET_ATTITUDE_TARGET(a) = &ardu else { panic!("{ardu:?}") };
         assert!((a.thrust - 0.4).abs() < 1e-6, "0.8 m/s of a 2 m/s cruise speed");
         for m in [px4, ardu] {
-            let Some(Received::Velocity { v_mps, omega_radps }) = received(&m, 2.0) else {
+            let Some(Received::Velocity { v_mps, omega_radps }) = received(&m, READING) else {
                 panic!("{m:?}")
             };
             assert!((v_mps - 0.8).abs() < 1e-6 && (omega_radps - 0.3).abs() < 1e-6);
@@ -229,6 +328,7 @@ mod tests {
             Some(Actuation::BodyVelocity)
         );
         assert_eq!(Profile::parse("velocity-ardupilot"), Some(Profile::VelocityArdupilot));
+        assert_eq!(Profile::parse("velocity-yaw-rate"), Some(Profile::VelocityYawRate));
         assert_eq!(Profile::parse("torque"), None);
     }
 }

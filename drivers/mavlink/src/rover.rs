@@ -24,7 +24,7 @@ use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 
 use crate::frames;
 use crate::link::{Link, LinkSettings};
-use crate::profile::{Received, received};
+use crate::profile::{Reading, Received, received};
 
 /// Settings of the sim rover.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,6 +39,9 @@ pub struct RoverSettings {
     pub max_wheel_torque_nm: f64,
     /// Speed that ArduPilot-style thrust 1 means, m/s.
     pub cruise_speed_mps: f64,
+    /// Like PX4's RO_YAW_P: under a steering velocity (yaw rate masked) it turns at this ×
+    /// the angle to the velocity's direction, 1/s.
+    pub yaw_p_per_s: f64,
     /// Inner velocity loop: proportional gain, 1/s, and integral gain, 1/s², on v and ω.
     pub velocity_gains: [f64; 2],
     /// Setpoints older than this are lost: zero torque, s.
@@ -109,6 +112,8 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
     let (mut armed, mut last_setpoint, mut wanted) = (false, None::<Instant>, None::<Received>);
     let mut last_step = start;
     let mut custom_mode = 0;
+    let reading =
+        Reading { cruise_speed_mps: settings.cruise_speed_mps, yaw_p_per_s: settings.yaw_p_per_s };
     let coming_up = |now: Instant| (now - start).as_secs_f64() < settings.ready_after_s;
     while !handle.stop.load(Ordering::Acquire) {
         // A change of its own is announced at once, as autopilots do.
@@ -124,7 +129,7 @@ pub fn run(settings: &RoverSettings, handle: &RoverHandle) -> std::io::Result<()
         loop {
             match link.connection.try_recv() {
                 Ok((_, msg)) => {
-                    if let Some(r) = received(&msg, settings.cruise_speed_mps) {
+                    if let Some(r) = received(&msg, reading) {
                         handle.setpoints.fetch_add(1, Ordering::Relaxed);
                         let moving = match r {
                             Received::Torques(t) => t != [0.0; 2],

@@ -40,6 +40,7 @@ fn backend_settings(
             profile,
             max_wheel_torque_nm: 100.0,
             cruise_speed_mps: 2.0,
+            steering_horizon_s: 0.5,
             target_system: 1,
             target_component: 1,
         },
@@ -66,6 +67,7 @@ fn rover_settings(address: String) -> RoverSettings {
         odometry_hz: 100.0,
         max_wheel_torque_nm: 100.0,
         cruise_speed_mps: 2.0,
+        yaw_p_per_s: 2.0,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: 0.5,
         ready_after_s: 0.0,
@@ -153,7 +155,7 @@ fn the_back_end_drives_the_sim_rover_and_stops_when_the_rover_falls_silent() {
 
 #[test]
 fn velocity_profiles_are_followed_by_the_rovers_inner_loop() {
-    for profile in [Profile::VelocityPx4, Profile::VelocityArdupilot] {
+    for profile in [Profile::VelocityPx4, Profile::VelocityYawRate, Profile::VelocityArdupilot] {
         let (rover, mut b) = connected(profile, false, |_| {});
         assert_eq!(b.actuation(), ugv_backend::Actuation::BodyVelocity);
         b.arm().unwrap();
@@ -470,7 +472,10 @@ fn a_nan_state_is_rejected_counted_and_fatal_while_armed_and_arming_works_once_i
         nan();
         b.counters().bad_values >= 1
     });
-    assert_eq!(b.fault(), Some(ugv_backend::Fault { kind: FaultKind::BadValue, fatal: false }));
+    // The sender thread's watch reports it at its next pass (within a few ms).
+    wait("the transient report", Duration::from_secs(1), || {
+        b.fault() == Some(ugv_backend::Fault { kind: FaultKind::BadValue, fatal: false })
+    });
     assert!(b.latest_state().is_none_or(|s| s.state.is_finite()));
     // Armed: fatal.
     std::thread::sleep(Duration::from_millis(1100));

@@ -47,6 +47,9 @@ struct Args {
     /// Speed of thrust 1 (ArduPilot-style SET_ATTITUDE_TARGET), m/s.
     #[arg(long, default_value_t = 2.0)]
     cruise_speed: f64,
+    /// Turn rate per radian to a steering velocity's direction (PX4's RO_YAW_P), 1/s.
+    #[arg(long, default_value_t = 2.0)]
+    yaw_p: f64,
     /// Setpoints older than this are lost (zero torque), s.
     #[arg(long, default_value_t = 0.5)]
     setpoint_timeout: f64,
@@ -108,6 +111,7 @@ fn main() -> anyhow::Result<()> {
         odometry_hz: a.odometry_hz,
         max_wheel_torque_nm: a.max_wheel_torque,
         cruise_speed_mps: a.cruise_speed,
+        yaw_p_per_s: a.yaw_p,
         velocity_gains: [20.0, 100.0],
         setpoint_timeout_s: a.setpoint_timeout,
         ready_after_s: a.ready_after,
@@ -117,6 +121,7 @@ fn main() -> anyhow::Result<()> {
         ("--physics-hz", a.physics_hz, 50.0, 20_000.0),
         ("--max-wheel-torque", a.max_wheel_torque, 1e-3, 1e5),
         ("--cruise-speed", a.cruise_speed, 1e-3, 100.0),
+        ("--yaw-p", a.yaw_p, 1e-3, 1000.0),
         ("--setpoint-timeout", a.setpoint_timeout, 1e-3, 60.0),
         ("--ready-after", a.ready_after, 0.0, 3600.0),
     ] {
