@@ -127,6 +127,10 @@ pub struct MavlinkConfig {
     pub arm_timeout_s: f64,
     /// Least setpoint rate, Hz (faster than the autopilot's offboard-loss timeout).
     pub keepalive_hz: f64,
+    /// Most setpoints per second (none: one per changed command); 50 fits any profile into
+    /// a 57 600-baud radio with ODOMETRY at 100 Hz.
+    #[serde(default)]
+    pub max_setpoint_hz: Option<f64>,
     /// Custom mode to switch to before arming (PX4 OFFBOARD = 6, ArduPilot Rover GUIDED =
     /// 15); none by default.
     #[serde(default)]
@@ -646,6 +650,9 @@ impl Config {
                 check("backend.arm_timeout_s", m.arm_timeout_s, 0.1, 120.0)?;
                 check("backend.steering_horizon_s", m.steering_horizon_s, 0.01, 10.0)?;
                 check("backend.keepalive_hz", m.keepalive_hz, 2.0, 1000.0)?;
+                if let Some(hz) = m.max_setpoint_hz {
+                    check("backend.max_setpoint_hz", hz, m.keepalive_hz, 1000.0)?;
+                }
             }
         }
         if let Some(g) = &self.ground_station {

@@ -284,6 +284,7 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
                     command_retries: m.command_retries,
                     arm_timeout_s: m.arm_timeout_s,
                     keepalive_hz: m.keepalive_hz,
+                    max_setpoint_hz: m.max_setpoint_hz,
                     set_mode: m.set_mode,
                 })
                 .with_context(|| format!("opening MAVLink link {}", m.link.address))?,

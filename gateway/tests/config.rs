@@ -160,6 +160,7 @@ fn every_range_message_reads_field_value_then_range() {
         ("mavlink", "backend.arm_timeout_s", Float(0.0)),
         ("mavlink", "backend.steering_horizon_s", Float(0.0)),
         ("mavlink", "backend.keepalive_hz", Float(1.0)),
+        ("mavlink", "backend.max_setpoint_hz", Float(1.0)),
         ("mavlink", "backend.link.system_id", Integer(0)),
         ("mavlink", "ground_station.item_timeout_s", Float(1e9)),
         ("mavlink", "ground_station.retries", Integer(101)),

@@ -64,6 +64,7 @@ fn main() {
         command_retries: 0,
         arm_timeout_s: 5.0,
         keepalive_hz: 2.0,
+        max_setpoint_hz: None,
         set_mode: None,
     })
     .unwrap();

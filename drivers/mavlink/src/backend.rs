@@ -7,8 +7,8 @@
 //! COMMAND_ACKs and counts messages that do not decode. The send thread sends our HEARTBEAT
 //! at 1 Hz (MAV_TYPE_ONBOARD_CONTROLLER), each changed command as soon as the control
 //! thread hands it over (it is woken, not polled; a command equal to the last is not a new
-//! setpoint), re-sends the last setpoint at `keepalive_hz` so an autopilot's offboard-loss
-//! timer never fires while we are alive, and sends no setpoint at all while disarmed — on a
+//! setpoint; at most `max_setpoint_hz` of them), re-sends the last setpoint at
+//! `keepalive_hz` so an autopilot's offboard-loss timer never fires while we are alive, and sends no setpoint at all while disarmed — on a
 //! 57 600-baud radio the link carries what changed and little else. Before a configured
 //! mode switch (PX4 OFFBOARD, ArduPilot GUIDED) it streams setpoints for [`PRESTREAM`]
 //! (PX4 accepts OFFBOARD only after a stream of more than 2 Hz). It runs arming and
@@ -61,6 +61,10 @@ pub struct MavlinkSettings {
     pub arm_timeout_s: f64,
     /// Least rate of the setpoint stream, Hz (above the autopilot's offboard-loss rate).
     pub keepalive_hz: f64,
+    /// Most setpoints per second (a changed command waits for the interval; the newest is
+    /// sent); none: one per changed command. 50 keeps every profile within a 57 600-baud
+    /// radio with ODOMETRY at 100 Hz (`examples/link_budget.rs`).
+    pub max_setpoint_hz: Option<f64>,
     /// A custom mode to switch to (MAV_CMD_DO_SET_MODE) before each arm: PX4's OFFBOARD is
     /// main mode 6, ArduPilot Rover's GUIDED is 15.
     pub set_mode: Option<u32>,
@@ -368,6 +372,8 @@ impl Sender {
 
     fn run(mut self) {
         let keepalive = Duration::from_secs_f64(1.0 / self.s.keepalive_hz);
+        let spacing =
+            self.s.max_setpoint_hz.map_or(Duration::ZERO, |hz| Duration::from_secs_f64(1.0 / hz));
         while !self.shared.stop.load(Ordering::Acquire) {
             let now = Instant::now();
             if self.last_heartbeat.is_none_or(|t| now - t >= Duration::from_secs(1))
@@ -379,7 +385,8 @@ impl Sender {
             self.arming(now);
             let n = self.shared.commands.load(Ordering::Acquire);
             let streaming = self.shared.armed.load(Ordering::Acquire);
-            if streaming && (n != self.seen || now - self.last_setpoint >= keepalive) {
+            let since = now - self.last_setpoint;
+            if streaming && ((n != self.seen && since >= spacing) || since >= keepalive) {
                 self.seen = n;
                 let command = if self.shared.fault.is_fatal() {
                     Command::STOP

@@ -50,6 +50,7 @@ fn backend_settings(
         command_retries: 3,
         arm_timeout_s: 5.0,
         keepalive_hz: 20.0,
+        max_setpoint_hz: None,
         set_mode: None,
     }
 }
@@ -696,6 +697,46 @@ fn setpoints_follow_changed_commands_plus_the_keepalive_and_stop_while_disarmed(
     b.disarm();
     peer.collect(Duration::from_millis(100));
     assert_eq!(setpoints_in(&peer.collect(Duration::from_secs(1))), 0, "after the disarm");
+}
+
+#[test]
+fn a_setpoint_cap_spaces_changed_commands_and_sends_the_newest() {
+    let port = free_udp_port();
+    let mut settings = backend_settings(format!("udpin:127.0.0.1:{port}"), Profile::Actuator, None);
+    settings.max_setpoint_hz = Some(25.0);
+    let mut b = MavlinkBackend::open(settings).unwrap();
+    let peer = Peer::new(port, None);
+    peer.collect(Duration::from_millis(100));
+    b.arm().unwrap();
+    peer.ack_arm();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let ticking = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            // A new command every 2 ms, far above the cap.
+            let mut k = 0.0;
+            while !stop.load(Ordering::Acquire) {
+                k += 1e-3;
+                b.command(Command::torque(WheelTorques { right: k, left: k }));
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            b
+        })
+    };
+    peer.collect(Duration::from_millis(200));
+    let got = peer.collect(Duration::from_secs(1));
+    stop.store(true, Ordering::Release);
+    let _backend = ticking.join().unwrap();
+    let sent: Vec<f32> = got
+        .iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::SET_ACTUATOR_CONTROL_TARGET(c) => Some(c.controls[0]),
+            _ => None,
+        })
+        .collect();
+    println!("mavlink: {} setpoints/s under a 25 Hz cap for 500 Hz changes", sent.len());
+    assert!((18..=27).contains(&sent.len()), "{} setpoints in 1 s under a 25 Hz cap", sent.len());
+    assert!(sent.windows(2).all(|w| w[1] > w[0]), "each one newer than the last: {sent:?}");
 }
 
 /// PX4 accepts OFFBOARD only after a setpoint stream: the mode switch waits for PRESTREAM.
