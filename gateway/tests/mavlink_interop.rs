@@ -160,7 +160,16 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!(said("mission refused: item 0: MAV_CMD_NAV_LAND"), "{texts:?}");
     assert_eq!(r["off_earth_ack"], 10, "MAV_MISSION_INVALID_PARAM5_X: {r}");
     assert!(said("item 0: lat 95, lon 8 is not on Earth"), "joined from chunks: {texts:?}");
+    assert_eq!(r["body_frame_ack"], 2, "MAV_MISSION_UNSUPPORTED_FRAME for a body frame: {r}");
     assert_eq!(r["count_after_refusals"], 4, "a refused upload keeps the mission: {r}");
+    // Bad parameters: the value in force is answered, the reason said; nothing moves.
+    assert_eq!(r["param_nan"], serde_json::json!(["K1", 10.0]), "{r}");
+    assert!(said("param refused: K1: control.gains.k1 = NaN is out of range"), "{texts:?}");
+    assert!(said("unknown parameter \"NOPE\""), "{texts:?}");
+    assert_eq!(r["param_torque_tracking"], serde_json::json!(["MAX_TORQUE", 100.0]), "{r}");
+    assert!(said("MAX_TORQUE may change only while disarmed (now Tracking)"), "{texts:?}");
+    assert_eq!(r["param_k1_tracking"], serde_json::json!(["K1", 10.0]), "{r}");
+    assert!(said("K1 may change by at most a factor of 2"), "{texts:?}");
     assert!(r["set_current_past_end"].is_u64(), "MISSION_SET_CURRENT 9 is answered: {r}");
     assert!(said("restart at 9 refused"), "{texts:?}");
     assert_eq!(r["do_set_current"], serde_json::json!([224, 0]), "{r}");
@@ -288,4 +297,80 @@ async fn mavproxy_uploads_a_relative_altitude_plan_that_the_rover_drives() {
 #[tokio::test(flavor = "multi_thread")]
 async fn mavproxy_uploads_a_global_frame_plan_that_the_rover_drives() {
     mavproxy_flies_a_plan_in_frame(0).await;
+}
+
+/// MAVSDK (the `mavsdk` wheel, 4.1: MAVSDK's C++ library) as a ground tool drives it
+/// (`tests/mavlink/mavsdk_session.py`): discovery, position, the param and mission plugins,
+/// arm, start, progress to the end, RTL and HOLD by its own mode commands.
+#[tokio::test(flavor = "multi_thread")]
+async fn mavsdk_flies_a_mission_with_its_own_plugins() {
+    let gcs_port = free_udp_port();
+    let ground_station = format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\
+         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    );
+    let gw = Gateway::start_with_text("mavsdk", &(config_text(&[LOOSE]) + &ground_station));
+    // East 1.5 m, then north-east to 3 m east, 1.5 m north of home.
+    let points = [[47.0, 8.000_019_7], [47.000_013_5, 8.000_039_4]];
+    let r = summary(python_peer(
+        "mavsdk_session.py",
+        &[
+            format!("--link=udpout://127.0.0.1:{gcs_port}"),
+            format!("--points={}", serde_json::to_string(&points).unwrap()),
+            "--speed=0.5".into(),
+        ],
+    ));
+    println!("MAVSDK session: {r}");
+    let near = |got: &serde_json::Value, want: [f64; 2], metres: f64| {
+        let (dlat, dlon) = (f(got, "0") - want[0], f(got, "1") - want[1]);
+        let m = (dlat * 111_320.0).hypot(dlon * 111_320.0 * 47f64.to_radians().cos());
+        assert!(m < metres, "{got} is {m} m from {want:?}");
+    };
+    let pair = |v: &serde_json::Value| serde_json::json!({"0": v[0], "1": v[1]});
+    near(&pair(&r["position"]), [47.0, 8.0], 0.01);
+    assert_eq!(
+        (&r["connection"], &r["mode_before"]),
+        (&serde_json::json!(0), &serde_json::json!("HOLD")),
+        "{r}"
+    );
+    assert_eq!(
+        (f(&r, "k1"), &r["set_gamma1"], f(&r, "gamma1")),
+        (10.0, &serde_json::json!("SUCCESS"), 9.5)
+    );
+    let gamma1 = get_json(&gw, "/v1/params").await["params"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == "GAMMA1")
+        .unwrap()["value"]
+        .clone();
+    assert_eq!(gamma1, 9.5, "the param plugin's write is the gateway's value");
+    assert_eq!(r["upload"], "SUCCESS", "{r}");
+    let downloaded: Vec<[f64; 2]> = serde_json::from_value(r["downloaded"].clone()).unwrap();
+    assert_eq!(downloaded.len(), 2, "{r}");
+    for (d, p) in downloaded.iter().zip(&points) {
+        assert!((d[0] - p[0]).abs() < 2e-7 && (d[1] - p[1]).abs() < 2e-7, "{d:?} vs {p:?}");
+    }
+    assert_eq!(
+        (&r["arm"], &r["start"]),
+        (&serde_json::json!("SUCCESS"), &serde_json::json!("SUCCESS"))
+    );
+    let progress = r["progress"].as_array().unwrap();
+    assert_eq!(progress.last().unwrap(), &serde_json::json!([2, 2]), "followed to the end: {r}");
+    assert!(progress.contains(&serde_json::json!([1, 2])), "{r}");
+    assert_eq!(r["mode_in_mission"], "MISSION", "ArduPilot's AUTO, as MAVSDK names it: {r}");
+    near(&pair(&r["end"]), points[1], 0.05);
+    assert_eq!(
+        (&r["rtl"], &r["mode_after_rtl"]),
+        (&serde_json::json!("SUCCESS"), &serde_json::json!("RETURN_TO_LAUNCH")),
+        "{r}"
+    );
+    assert_eq!(
+        (&r["hold"], &r["disarm"]),
+        (&serde_json::json!("SUCCESS"), &serde_json::json!("SUCCESS")),
+        "{r}"
+    );
+    assert_eq!(state(&gw).await["mode"], "disarmed");
 }

@@ -104,7 +104,18 @@ def main() -> int:
 
     out["land_ack"] = upload([(rel, L.MAV_CMD_NAV_LAND, 0, 47.0, 8.0)], legacy=False)
     out["off_earth_ack"] = upload([(L.MAV_FRAME_GLOBAL, L.MAV_CMD_NAV_WAYPOINT, 0, 95.0, 8.0)], legacy=False)
+    out["body_frame_ack"] = upload([(L.MAV_FRAME_BODY_FRD, L.MAV_CMD_NAV_WAYPOINT, 0, 1.0, 1.0)], legacy=False)
     out["count_after_refusals"] = count()
+
+    def param_set(name, value):
+        m.mav.param_set_send(1, 1, name.encode(), value, L.MAV_PARAM_TYPE_REAL32)
+        v = recv(["PARAM_VALUE"])
+        return [v.param_id, v.param_value] if v else None
+
+    # Bad parameters while disarmed: the value in force comes back, and the reason in words.
+    out["param_nan"] = param_set("K1", float("nan"))
+    m.mav.param_set_send(1, 1, b"NOPE", 1.0, L.MAV_PARAM_TYPE_REAL32)
+    recv(["NOTHING"], 0.5)
 
     m.mav.mission_set_current_send(1, 1, 9)
     cur = recv(["MISSION_CURRENT"])
@@ -165,7 +176,11 @@ def main() -> int:
     recv(["COMMAND_ACK"])
     m.mav.command_long_send(1, 1, L.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
     recv(["COMMAND_ACK"])
-    pos, end = None, time.monotonic() + 4.0
+    time.sleep(1.0)
+    # Tracking: a limit may not change, a gain not by more than ×2; both refused, it drives on.
+    out["param_torque_tracking"] = param_set("MAX_TORQUE", 20.0)
+    out["param_k1_tracking"] = param_set("K1", 40.0)
+    pos, end = None, time.monotonic() + 3.0
     while time.monotonic() < end:  # reading as we wait: nothing stale is left queued
         pos = recv(["LOCAL_POSITION_NED"], 0.5) or pos
     out["away"] = [pos.x, pos.y] if pos else None

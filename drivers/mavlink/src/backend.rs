@@ -142,8 +142,10 @@ pub struct MavlinkBackend {
 const ARM: u8 = 1;
 const DISARM: u8 = 2;
 
-/// How long setpoints stream before a configured mode switch is asked for.
-pub const PRESTREAM: Duration = Duration::from_millis(500);
+/// How long setpoints stream before a configured mode switch is asked for: PX4 switches to
+/// OFFBOARD only after more than a second of them (its offboard page, "Offboard Mode
+/// (Generic/All Frames)"); a switch refused as TEMPORARILY_REJECTED is asked again anyway.
+pub const PRESTREAM: Duration = Duration::from_millis(1200);
 
 fn micros(start: Instant, now: Instant) -> u64 {
     now.saturating_duration_since(start).as_micros() as u64

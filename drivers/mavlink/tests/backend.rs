@@ -749,7 +749,7 @@ fn a_mode_switch_is_asked_for_after_the_setpoint_stream_ran() {
     let peer = Peer::new(port, None);
     peer.collect(Duration::from_millis(100));
     b.arm().unwrap();
-    let got = peer.collect(Duration::from_secs(1));
+    let got = peer.collect(Duration::from_secs(2));
     let switch = got
         .iter()
         .position(|(_, m)| {
@@ -758,5 +758,6 @@ fn a_mode_switch_is_asked_for_after_the_setpoint_stream_ran() {
         .expect("a mode switch");
     let before = setpoints_in(&got[..switch]);
     println!("mavlink: {before} setpoints before the mode switch");
-    assert!(before >= 5, "{before} setpoints before DO_SET_MODE (PX4 wants > 2 Hz of them)");
+    // PX4 wants more than a second of a > 2 Hz stream: 20 Hz keepalive × 1.2 s.
+    assert!(before >= 20, "{before} setpoints before DO_SET_MODE");
 }
