@@ -33,6 +33,28 @@ if ! cmp -s tests/requirements.txt "$venv/.requirements" 2>/dev/null; then
   cp tests/requirements.txt "$venv/.requirements"
 fi
 
+# The dashboard's browser tests: Debian's Chromium, driven by playwright-core from npm.
+if [ -z "${UGV_CHROMIUM:-}" ] && ! command -v chromium >/dev/null; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    echo "== installing chromium (the dashboard's browser tests)"
+    export DEBIAN_FRONTEND=noninteractive
+    apt-get install -y -q chromium >/dev/null 2>&1 ||
+      { apt-get update -q >/dev/null && apt-get install -y -q chromium >/dev/null; }
+  else
+    echo "need chromium (Debian: apt-get install chromium) or UGV_CHROMIUM=/path/to/chrome" >&2
+    exit 1
+  fi
+fi
+if ! cmp -s tests/browser/package-lock.json tests/browser/node_modules/.installed-lock 2>/dev/null; then
+  echo "== installing playwright-core (tests/browser) with npm"
+  if ! command -v npm >/dev/null && [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get install -y -q nodejs npm >/dev/null 2>&1 ||
+      { apt-get update -q >/dev/null && apt-get install -y -q nodejs npm >/dev/null; }
+  fi
+  (cd tests/browser && npm ci --no-audit --no-fund --silent &&
+    cp package-lock.json node_modules/.installed-lock)
+fi
+
 echo "== format"
 cargo fmt --all -- --check
 echo "== the control core builds as no_std"

@@ -456,7 +456,10 @@ impl GroundStation {
     /// Whether the planner accepts `plan` from here (an upload is checked, not driven).
     fn check(&self, plan: &MissionPlan) -> Result<(), String> {
         let (request, added) = self.path(plan);
-        self.runtime.block_on(self.app.check(&request)).map_err(|e| Self::explain(plan, added, &e))
+        self.runtime
+            .block_on(self.app.dry_run(&request, SubmitMode::Replace))
+            .map(|_| ())
+            .map_err(|e| Self::explain(plan, added, &e))
     }
 
     /// Plans `plan` from the rover's pose and makes it the current trajectory.

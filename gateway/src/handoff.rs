@@ -96,12 +96,16 @@ pub struct Telemetry {
     pub t_s: f64,
     /// Mode after the tick.
     pub mode: Mode,
+    /// The back end's name (`sim`, `odrive-can`, `mavlink`).
+    pub backend: &'static str,
     /// Why Fault or EStopped latched.
     pub latched: Option<crate::supervisor::Latched>,
     /// Armed, and the vehicle has not yet confirmed it (an autopilot being asked).
     pub arm_pending: bool,
     /// Parameter changes applied so far.
     pub param_changes: u64,
+    /// The vehicle's own mode, where it reports one (an autopilot's `custom_mode`).
+    pub vehicle_mode: Option<u32>,
     /// Measured state (zero before the first sample).
     pub state: State,
     /// The reference the controller tracked.

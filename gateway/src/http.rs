@@ -24,6 +24,7 @@ use crate::api_error::{ApiError, ErrorBody};
 use crate::decimation::Decimator;
 use crate::http_guard::Guard;
 use crate::params::{self, ParamError, ParamView};
+use crate::plan_path::PlanPath;
 use crate::service::{
     CurrentTrajectory, ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo,
     parse_trajectory,
@@ -61,6 +62,10 @@ pub struct SubmitQuery {
     /// `replace` (default) the active trajectory, or `queue` it behind.
     #[serde(default)]
     pub mode: SubmitMode,
+    /// Plan it and answer the planned path (200), refused as a submission would be, without
+    /// driving or queueing anything: a preview.
+    #[serde(default)]
+    pub dry_run: bool,
 }
 
 /// `GET /v1/telemetry` options.
@@ -89,6 +94,9 @@ pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
     let routes = Router::new()
         .route("/v1/trajectories", post(submit))
         .route("/v1/trajectories/current", get(current).delete(stop))
+        .route("/v1/trajectories/{id}/path", get(trajectory_path))
+        .route("/", get(crate::dashboard::index))
+        .route("/ui/{file}", get(crate::dashboard::file))
         .route("/v1/arm", post(arm))
         .route("/v1/disarm", post(disarm))
         .route("/v1/estop", post(estop))
@@ -185,22 +193,39 @@ fn json_body(
         .map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "malformed_json", e.to_string()))
 }
 
-/// Accept a trajectory: plan it and hand it to the control loop.
+/// Accept a trajectory: plan it and hand it to the control loop (or, with `dry_run`, only
+/// answer its planned path).
 #[utoipa::path(post, path = "/v1/trajectories", request_body = TrajectoryRequest, params(SubmitQuery),
     security(("bearer" = [])),
-    responses((status = 201, body = TrajectoryInfo), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+    responses((status = 201, body = TrajectoryInfo), (status = 200, body = PlanPath, description = "dry run: the planned path, nothing driven"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
 async fn submit(
     State(app): State<Arc<App>>,
     query: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
     headers: HeaderMap,
     body: Result<Bytes, BytesRejection>,
-) -> Result<(StatusCode, Json<TrajectoryInfo>), ApiError> {
+) -> Result<Response, ApiError> {
     authorize(&app, &headers, None)?;
     let Query(q) =
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     let request = parse_trajectory(json_body(&headers, body)?)?;
+    if q.dry_run {
+        return Ok(Json(app.service.dry_run(&request, q.mode).await?).into_response());
+    }
     let info = app.service.submit(&request, q.mode).await?;
-    Ok((StatusCode::CREATED, Json(info)))
+    Ok((StatusCode::CREATED, Json(info)).into_response())
+}
+
+/// The planned path of a trajectory (the active one, a queued one or a recent one), as a
+/// polyline with its waypoints.
+#[utoipa::path(get, path = "/v1/trajectories/{id}/path", params(("id" = u64, Path, description = "trajectory id")),
+    responses((status = 200, body = PlanPath), (status = 400, body = ErrorBody), (status = 404, body = ErrorBody)))]
+async fn trajectory_path(
+    State(app): State<Arc<App>>,
+    id: Result<axum::extract::Path<u64>, axum::extract::rejection::PathRejection>,
+) -> Result<Json<PlanPath>, ApiError> {
+    let axum::extract::Path(id) =
+        id.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_path", e.body_text()))?;
+    Ok(Json(app.service.path(id).await?))
 }
 
 /// The active trajectory.
@@ -454,6 +479,7 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         submit,
         current,
         stop,
+        trajectory_path,
         arm,
         disarm,
         estop,
@@ -476,6 +502,7 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         StateReport,
         ParamList,
         ParamChanges,
+        PlanPath,
         Mode,
         SubmitMode
     ))

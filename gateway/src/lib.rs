@@ -5,6 +5,7 @@
 
 pub mod api_error;
 pub mod config;
+pub mod dashboard;
 pub mod decimation;
 pub mod envelope;
 pub mod gcs_params;
@@ -16,6 +17,7 @@ pub mod http_guard;
 pub mod http_server;
 pub mod openapi;
 pub mod params;
+pub mod plan_path;
 pub mod runtime;
 pub mod service;
 pub mod supervisor;

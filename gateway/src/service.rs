@@ -23,6 +23,7 @@ use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
 use crate::handoff::{Rejection, Reply, Request, Shared, TeleopMessage};
 use crate::params::{ParamError, ParamView, Params};
+use crate::plan_path::PlanPath;
 use crate::runtime::QUEUE_CAPACITY;
 use crate::supervisor::{Mode, Refusal};
 use crate::telemetry::Hub;
@@ -196,6 +197,8 @@ pub struct Service {
     planners: Arc<Semaphore>,
     /// Records of the newest trajectories (the only ones that can be active or queued).
     records: Mutex<BTreeMap<u64, TrajectoryInfo>>,
+    /// Their paths, for maps.
+    paths: Mutex<BTreeMap<u64, Arc<PlanPath>>>,
     /// One parameter change at a time (each is made on top of the last).
     retuning: Mutex<()>,
 }
@@ -262,6 +265,7 @@ impl Service {
             next_id: AtomicU64::new(1),
             planners: Arc::new(Semaphore::new(PLANNERS)),
             records: Mutex::new(BTreeMap::new()),
+            paths: Mutex::new(BTreeMap::new()),
             retuning: Mutex::new(()),
         })
     }
@@ -314,20 +318,29 @@ impl Service {
         })
     }
 
-    /// Plans `request` from the rover's pose without driving it: whether the planner
-    /// accepts it (a mission upload is checked so, and driven only when a mode says so).
-    pub async fn check(&self, request: &TrajectoryRequest) -> Result<(), ServiceError> {
-        let rover = self.rover(SubmitMode::Replace).await;
-        self.plan(request, rover).await.map(|_| ())
-    }
-
-    /// Plans `request` from the rover's pose and hands it to the control loop: the one path
-    /// of every trajectory, whether it came over HTTP, Zenoh or MAVLink.
-    pub async fn submit(
+    /// Plans `request` from the rover's pose without driving it, refused exactly as a
+    /// submission would be: a dry run for a preview, and the check of a mission upload
+    /// (driven only when a mode says so).
+    pub async fn dry_run(
         &self,
         request: &TrajectoryRequest,
         mode: SubmitMode,
-    ) -> Result<TrajectoryInfo, ServiceError> {
+    ) -> Result<PlanPath, ServiceError> {
+        let plan = self.prepare(request, mode).await?;
+        Ok(PlanPath::of(&plan, request))
+    }
+
+    /// The path of trajectory `id` (active, queued or recent).
+    pub async fn path(&self, id: u64) -> Result<PlanPath, ServiceError> {
+        self.paths.lock().await.get(&id).map(|p| (**p).clone()).ok_or(ServiceError::NoTrajectory)
+    }
+
+    /// `request` planned from the rover's state, and checked to start near it.
+    async fn prepare(
+        &self,
+        request: &TrajectoryRequest,
+        mode: SubmitMode,
+    ) -> Result<Plan, ServiceError> {
         let rover = self.rover(mode).await;
         let plan = self.plan(request, rover).await?;
         let start = plan.start_pose();
@@ -343,6 +356,18 @@ impl Service {
                 )));
             }
         }
+        Ok(plan)
+    }
+
+    /// Plans `request` from the rover's pose and hands it to the control loop: the one path
+    /// of every trajectory, whether it came over HTTP, Zenoh or MAVLink.
+    pub async fn submit(
+        &self,
+        request: &TrajectoryRequest,
+        mode: SubmitMode,
+    ) -> Result<TrajectoryInfo, ServiceError> {
+        let plan = self.prepare(request, mode).await?;
+        let path = Arc::new(PlanPath::of(&plan, request));
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let info = TrajectoryInfo {
             id,
@@ -363,6 +388,11 @@ impl Service {
         {
             let mut records = self.records.lock().await;
             records.insert(id, info.clone());
+            let mut paths = self.paths.lock().await;
+            paths.insert(id, path);
+            while paths.len() > QUEUE_CAPACITY + 2 {
+                paths.pop_first();
+            }
             // Only the active one, the queue and one in flight can still be asked for.
             while records.len() > QUEUE_CAPACITY + 2 {
                 records.pop_first();

@@ -13,6 +13,17 @@ use tokio::sync::{broadcast, watch};
 use crate::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
 use crate::supervisor::{Latched, Mode, Reason, Transition};
 
+/// The back end's link counters since start.
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+pub struct LinkReport {
+    /// Frames or messages that were malformed or not ours.
+    pub malformed: u64,
+    /// Values rejected as non-finite or implausible.
+    pub bad_values: u64,
+    /// Commands the link could not send.
+    pub dropped_commands: u64,
+}
+
 /// The state of the rover as the API reports it (`GET /v1/state`, the SSE stream).
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct StateReport {
@@ -22,6 +33,10 @@ pub struct StateReport {
     pub t_s: f64,
     /// Supervisor mode.
     pub mode: Mode,
+    /// The back end (`sim`, `odrive-can`, `mavlink`).
+    pub backend: &'static str,
+    /// What the back end counted on its link.
+    pub link: LinkReport,
     /// Why Fault or EStopped latched (null in the other modes).
     pub latched: Option<Latched>,
     /// Armed, but the vehicle has not yet confirmed the arm (an autopilot being asked):
@@ -29,6 +44,9 @@ pub struct StateReport {
     pub arm_pending: bool,
     /// Parameter changes applied since start (`GET /v1/params` has the values).
     pub param_changes: u64,
+    /// The autopilot's own mode (its HEARTBEAT `custom_mode`) with the MAVLink back end;
+    /// null for back ends without one.
+    pub vehicle_mode: Option<u32>,
     /// Position east, m.
     pub x_m: f64,
     /// Position north, m.
@@ -90,9 +108,16 @@ impl From<&Telemetry> for StateReport {
             seq: t.seq,
             t_s: t.t_s,
             mode: t.mode,
+            backend: t.backend,
+            link: LinkReport {
+                malformed: t.link.malformed,
+                bad_values: t.link.bad_values,
+                dropped_commands: t.link.dropped_commands,
+            },
             latched: t.latched,
             arm_pending: t.arm_pending,
             param_changes: t.param_changes,
+            vehicle_mode: t.vehicle_mode,
             x_m: s.x,
             y_m: s.y,
             theta_rad: s.theta,

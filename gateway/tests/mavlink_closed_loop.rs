@@ -163,6 +163,9 @@ async fn a_ground_station_arm_is_in_progress_until_the_autopilot_answers_and_its
         (&serde_json::json!("armed"), &serde_json::json!(false)),
         "{s}"
     );
+    let what = "the autopilot's mode in the state";
+    let s = wait_for(&gw, Duration::from_secs(3), what, |s| s["vehicle_mode"] == 15).await;
+    assert_eq!(s["backend"], "mavlink", "{s}");
     // The autopilot disarms itself: a classified fault, said on the ground-station link.
     rover.disarm_itself.store(true, std::sync::atomic::Ordering::Release);
     let s = wait_for(&gw, Duration::from_secs(3), "the fault", |s| s["mode"] == "fault").await;

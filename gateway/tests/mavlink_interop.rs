@@ -273,11 +273,8 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
         texts.contains("TYPE_FENCE: UNSUPPORTED") && texts.contains("TYPE_RALLY: UNSUPPORTED"),
         "{texts}"
     );
-    assert_eq!(
-        r["reached"],
-        serde_json::json!([0, 2, 3, 4]),
-        "every navigation item, in order: {r}"
-    );
+    // Item 0 is home (ArduPilot's slot, never driven to), 1 the speed change.
+    assert_eq!(r["reached"], serde_json::json!([2, 3, 4]), "every waypoint, in order: {r}");
     let s = &r["state"];
     assert_eq!(s["mode"], "finished", "{s}");
     let miss = (f(s, "x_m") - 3.0).hypot(f(s, "y_m") - 1.5);

@@ -110,8 +110,14 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
             mode = t.mode;
             nonzero_while_armed |= t.mode == Mode::Armed && t.torque.right != 0.0;
             // What GET /v1/state and the SSE stream would say: numbers, never null.
-            let report = serde_json::to_value(ugv_gateway::telemetry::StateReport::from(&t));
-            let text = report.unwrap().to_string();
+            let mut report =
+                serde_json::to_value(ugv_gateway::telemetry::StateReport::from(&t)).unwrap();
+            // Null only where the schema says so: no latch yet, no autopilot mode.
+            let fields = report.as_object_mut().unwrap();
+            for optional in ["latched", "vehicle_mode"] {
+                fields.remove(optional);
+            }
+            let text = report.to_string();
             assert!(!text.contains("null"), "a non-number in the state report: {text}");
         }
         std::thread::sleep(std::time::Duration::from_millis(1));

@@ -150,6 +150,11 @@ pub trait Backend: Send {
     /// Asks the vehicle to enable its drives.
     fn arm(&mut self) -> Result<(), Fault>;
 
+    /// The vehicle's own mode where it reports one (an autopilot's HEARTBEAT `custom_mode`).
+    fn vehicle_mode(&self) -> Option<u32> {
+        None
+    }
+
     /// Whether the last arm still waits for the vehicle to confirm it (an autopilot asked
     /// over a link); a refusal ends it as a fault. By default an arm is confirmed at once.
     fn arm_pending(&self) -> bool {

@@ -646,6 +646,11 @@ impl Backend for MavlinkBackend {
         Ok(())
     }
 
+    fn vehicle_mode(&self) -> Option<u32> {
+        let s = self.status();
+        s.connected.then_some(s.custom_mode)
+    }
+
     fn arm_pending(&self) -> bool {
         let s = &self.shared;
         s.armed.load(Ordering::Acquire) && !s.confirmed.load(Ordering::Acquire)

@@ -292,6 +292,9 @@ fn harmless(command: MavCmd) -> bool {
     )
 }
 
+/// How close to home item 0 must be to be the home slot, not a waypoint, m.
+pub const HOME_SLOT_M: f64 = 0.5;
+
 /// The plan of `items`, or the refusal naming the item at fault.
 pub fn mission_points(
     items: &[MISSION_ITEM_INT_DATA],
@@ -331,6 +334,11 @@ pub fn mission_points(
                         ));
                     }
                 };
+                // Item 0 at home is the home slot QGroundControl and MAVProxy write for an
+                // ArduPilot vehicle: ArduPilot never drives to it, and neither do we.
+                if seq == 0 && x_m.hypot(y_m) <= HOME_SLOT_M {
+                    continue;
+                }
                 plan.points.push(MissionPoint { seq, x_m, y_m, speed_mps: None });
             }
             MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
@@ -718,6 +726,31 @@ mod tests {
     }
 
     #[test]
+    fn item_0_at_home_is_the_home_slot_not_a_waypoint() {
+        let home = Home { lat_deg: 47.0, lon_deg: 8.0 };
+        let at = |seq, lat: f64, lon: f64| MISSION_ITEM_INT_DATA {
+            seq,
+            x: (lat * 1e7).round() as i32,
+            y: (lon * 1e7).round() as i32,
+            frame: MavFrame::MAV_FRAME_GLOBAL_INT,
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            ..MISSION_ITEM_INT_DATA::DEFAULT
+        };
+        let p = mission_points(&[at(0, 47.0, 8.0), at(1, 47.0, 8.0001)], Some(home)).unwrap();
+        assert_eq!(
+            p.points.iter().map(|p| p.seq).collect::<Vec<_>>(),
+            [1],
+            "home is not driven to"
+        );
+        // Away from home, item 0 is a waypoint (MAVSDK and our own scripts start there).
+        let p = mission_points(&[at(0, 47.0, 8.0001), at(1, 47.0, 8.0002)], Some(home)).unwrap();
+        assert_eq!(p.points.len(), 2);
+        // Elsewhere in the mission, home is a waypoint like any other.
+        let p = mission_points(&[at(0, 47.0, 8.0001), at(1, 47.0, 8.0)], Some(home)).unwrap();
+        assert_eq!(p.points.len(), 2);
+    }
+
+    #[test]
     fn items_that_move_nothing_are_skipped_and_reported_not_refused() {
         let camera = MISSION_ITEM_INT_DATA {
             seq: 0,
@@ -787,7 +820,7 @@ mod tests {
         s.handle(GCS, &count(2), now);
         let out = s.handle(
             GCS,
-            &MavMessage::MISSION_ITEM(global_item(0, MAV_FRAME_GLOBAL_RELATIVE_ALT, 47.0, 8.0)),
+            &MavMessage::MISSION_ITEM(global_item(0, MAV_FRAME_GLOBAL_RELATIVE_ALT, 47.0005, 8.0)),
             now,
         );
         assert!(
