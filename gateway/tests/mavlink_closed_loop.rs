@@ -10,8 +10,6 @@ mod common;
 use std::time::Duration;
 
 use common::*;
-use ugv_control::{Disturbance, State, Vehicle};
-use ugv_embedded_sim::SimSettings;
 use ugv_mavlink::LinkSettings;
 use ugv_mavlink::rover::{self, RoverSettings};
 
@@ -25,28 +23,13 @@ fn coming_up_rover(
     port: u16,
     ready_after_s: f64,
 ) -> (std::sync::Arc<rover::RoverHandle>, std::thread::JoinHandle<()>) {
-    rover::spawn(RoverSettings {
-        link: LinkSettings {
-            address: format!("udpin:127.0.0.1:{port}"),
-            system_id: 1,
-            component_id: 1,
-            signing: None,
-        },
-        sim: SimSettings {
-            vehicle: Vehicle::PAPER,
-            disturbance: Disturbance::constant([5.0, 5.0]),
-            initial: State::default(),
-            rate_hz: 1000.0,
-            brake_time_constant_s: 0.2,
-        },
-        odometry_hz: 100.0,
-        max_wheel_torque_nm: 100.0,
-        cruise_speed_mps: 2.0,
-        yaw_p_per_s: 2.0,
-        velocity_gains: [20.0, 100.0],
-        setpoint_timeout_s: 0.5,
-        ready_after_s,
-    })
+    let link = LinkSettings {
+        address: format!("udpin:127.0.0.1:{port}"),
+        system_id: 1,
+        component_id: 1,
+        signing: None,
+    };
+    rover::spawn(RoverSettings { ready_after_s, ..RoverSettings::paper(link) })
 }
 
 #[tokio::test(flavor = "multi_thread")]

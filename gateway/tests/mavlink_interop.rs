@@ -30,6 +30,16 @@ fn python_peer(script: &str, args: &[String]) -> std::process::Child {
         .unwrap()
 }
 
+/// A `[ground_station]` section on `udpin:` `port`, home at (47.0, 8.0), streams at `hz`.
+fn ground_station_at_home(port: u16, hz: f64) -> String {
+    format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = {hz:.1}\n\
+         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    )
+}
+
 fn summary(child: std::process::Child) -> Value {
     let out = child.wait_with_output().unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -134,12 +144,7 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
 #[tokio::test(flavor = "multi_thread")]
 async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusals() {
     let gcs_port = free_udp_port();
-    let ground_station = format!(
-        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 10.0\n\
-         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
-         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
-         component_id = 1\n"
-    );
+    let ground_station = ground_station_at_home(gcs_port, 10.0);
     let gw =
         Gateway::start_with_text("pymavlink-edges", &(config_text(&[LOOSE]) + &ground_station));
     let r = summary(python_peer("gcs_edges.py", &[format!("--link=udpout:127.0.0.1:{gcs_port}")]));
@@ -210,12 +215,7 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
 /// rally apart from the mission, AUTO, `arm throttle`, every item reached.
 async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
     let gcs_port = free_udp_port();
-    let ground_station = format!(
-        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\
-         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
-         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
-         component_id = 1\n"
-    );
+    let ground_station = ground_station_at_home(gcs_port, 5.0);
     let name = format!("mavproxy-frame-{frame}");
     let gw = Gateway::start_with_text(&name, &(config_text(&[LOOSE]) + &ground_station));
     let dir = temp_dir(&name);
@@ -302,12 +302,7 @@ async fn mavproxy_uploads_a_global_frame_plan_that_the_rover_drives() {
 #[tokio::test(flavor = "multi_thread")]
 async fn mavsdk_flies_a_mission_with_its_own_plugins() {
     let gcs_port = free_udp_port();
-    let ground_station = format!(
-        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\
-         home_lat_deg = 47.0\nhome_lon_deg = 8.0\n\n\
-         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
-         component_id = 1\n"
-    );
+    let ground_station = ground_station_at_home(gcs_port, 5.0);
     let gw = Gateway::start_with_text("mavsdk", &(config_text(&[LOOSE]) + &ground_station));
     // East 1.5 m, then north-east to 3 m east, 1.5 m north of home.
     let points = [[47.0, 8.000_019_7], [47.000_013_5, 8.000_039_4]];

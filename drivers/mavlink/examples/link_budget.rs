@@ -13,8 +13,7 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use ugv_backend::{Backend, Command};
-use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
-use ugv_embedded_sim::SimSettings;
+use ugv_control::WheelTorques;
 use ugv_mavlink::rover::{self, RoverSettings};
 use ugv_mavlink::{LinkSettings, MavlinkBackend, MavlinkSettings, Profile, Setpoints};
 
@@ -63,23 +62,8 @@ fn run(profile: Profile, cap: Option<f64>, seconds: f64) -> f64 {
         component_id,
         signing: None,
     };
-    let (rover, _thread) = rover::spawn(RoverSettings {
-        link: link(format!("udpin:127.0.0.1:{rover_port}"), 1, 1),
-        sim: SimSettings {
-            vehicle: Vehicle::PAPER,
-            disturbance: Disturbance::constant([5.0, 5.0]),
-            initial: State::default(),
-            rate_hz: 1000.0,
-            brake_time_constant_s: 0.2,
-        },
-        odometry_hz: 100.0,
-        max_wheel_torque_nm: 100.0,
-        cruise_speed_mps: 2.0,
-        yaw_p_per_s: 2.0,
-        velocity_gains: [20.0, 100.0],
-        setpoint_timeout_s: 0.5,
-        ready_after_s: 0.0,
-    });
+    let rover_link = link(format!("udpin:127.0.0.1:{rover_port}"), 1, 1);
+    let (rover, _thread) = rover::spawn(RoverSettings::paper(rover_link));
     let (counted, stop) = (Arc::new(AtomicU64::new(0)), Arc::new(AtomicBool::new(false)));
     let port = relay(rover_port, counted.clone(), stop.clone());
     let mut b = MavlinkBackend::open(MavlinkSettings {

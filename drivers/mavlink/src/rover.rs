@@ -19,7 +19,7 @@ use mavlink::dialects::common::{
     MavState, MavType,
 };
 use ugv_backend::{Backend, Command};
-use ugv_control::{Vehicle, WheelTorques};
+use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 
 use crate::frames;
@@ -48,6 +48,32 @@ pub struct RoverSettings {
     pub setpoint_timeout_s: f64,
     /// For this long after start, mode and arm requests are TEMPORARILY_REJECTED, s.
     pub ready_after_s: f64,
+}
+
+impl RoverSettings {
+    /// The paper's vehicle (Table 1) with τd = (5, 5) N·m on `link`: ODOMETRY at 100 Hz,
+    /// ±100 N·m actuator range, a 2 m/s cruise speed, PX4's yaw gain of 2/s, the inner
+    /// velocity loop of the velocity profiles, 0.5 s setpoint timeout, up at once — the rover
+    /// of the tests and benchmarks.
+    pub fn paper(link: LinkSettings) -> Self {
+        RoverSettings {
+            link,
+            sim: SimSettings {
+                vehicle: Vehicle::PAPER,
+                disturbance: Disturbance::constant([5.0, 5.0]),
+                initial: State::default(),
+                rate_hz: 1000.0,
+                brake_time_constant_s: 0.2,
+            },
+            odometry_hz: 100.0,
+            max_wheel_torque_nm: 100.0,
+            cruise_speed_mps: 2.0,
+            yaw_p_per_s: 2.0,
+            velocity_gains: [20.0, 100.0],
+            setpoint_timeout_s: 0.5,
+            ready_after_s: 0.0,
+        }
+    }
 }
 
 /// Switches and counters of a running rover.

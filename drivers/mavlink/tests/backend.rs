@@ -13,8 +13,7 @@ use mavlink::dialects::common::{
     COMMAND_ACK_DATA, HEARTBEAT_DATA, MavCmd, MavFrame, MavMessage, MavModeFlag, MavResult, MavType,
 };
 use ugv_backend::{Backend, Command, FaultKind};
-use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
-use ugv_embedded_sim::SimSettings;
+use ugv_control::{State, WheelTorques};
 use ugv_mavlink::frames::odometry_from_state;
 use ugv_mavlink::rover::{self, RoverSettings};
 use ugv_mavlink::{
@@ -56,23 +55,7 @@ fn backend_settings(
 }
 
 fn rover_settings(address: String) -> RoverSettings {
-    RoverSettings {
-        link: link(address, 1, None),
-        sim: SimSettings {
-            vehicle: Vehicle::PAPER,
-            disturbance: Disturbance::constant([5.0, 5.0]),
-            initial: State::default(),
-            rate_hz: 1000.0,
-            brake_time_constant_s: 0.2,
-        },
-        odometry_hz: 100.0,
-        max_wheel_torque_nm: 100.0,
-        cruise_speed_mps: 2.0,
-        yaw_p_per_s: 2.0,
-        velocity_gains: [20.0, 100.0],
-        setpoint_timeout_s: 0.5,
-        ready_after_s: 0.0,
-    }
+    RoverSettings::paper(link(address, 1, None))
 }
 
 fn wait(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
