@@ -499,12 +499,21 @@ impl Service {
         Ok(self.params.view())
     }
 
-    /// Hands a teleop setpoint to the control loop; non-finite values are refused.
+    /// Hands a teleop setpoint to the control loop; non-finite values are refused, and so is
+    /// any setpoint while the rover is not armed (it would be dropped without a word).
     pub fn teleop(&self, sp: TeleopSetpoint) -> Result<(), ServiceError> {
         if !(sp.v_mps.is_finite() && sp.omega_radps.is_finite()) {
             return Err(ServiceError::InvalidSetpoint(
                 "v_mps and omega_radps must be finite".into(),
             ));
+        }
+        let mode = self.hub.latest.borrow().map_or(Mode::Disarmed, |t| t.mode);
+        if !mode.driving() {
+            return Err(ServiceError::Refused(Refusal {
+                action: "teleop",
+                mode,
+                hint: ": arm first (POST /v1/arm or cmd arm)",
+            }));
         }
         let _ = self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
         Ok(())

@@ -1,11 +1,18 @@
 //! The gateway on Zenoh, everything under `ugv/<robot_id>/`:
 //!
-//! - subscribes `reference` (the HTTP trajectory schema), `teleop` (`{"v_mps", "omega_radps"}`)
-//!   and `cmd` (`arm`, `disarm`, `estop`, `reset`, as text or `{"cmd": "arm"}`); a rejected
-//!   message is answered on `errors` with the HTTP API's `{error, detail, field}`;
-//! - publishes `telemetry` (the `GET /v1/state` JSON) at a configured rate with congestion
-//!   control *drop*, and `status` (the mode transition) on every supervisor change;
-//! - answers the queryables `state` and `config` (the token never leaves);
+//! - subscribes `reference` (the HTTP trajectory schema, replacing the active one),
+//!   `reference/queue` (queued behind it), `teleop` (`{"v_mps", "omega_radps"}`, refused while
+//!   not armed) and `cmd` (`arm`, `disarm`, `estop`, `reset`, `stop` — the controlled stop —,
+//!   as text or `{"cmd": "arm"}`); a rejected message is answered on `errors` with the HTTP
+//!   API's `{error, detail, field}`;
+//! - answers the queryable `submit` (a trajectory request; the reply is the accepted
+//!   trajectory, or the JSON error) and `state` and `config`, each under its own key
+//!   `ugv/<robot_id>/<name>` with `robot_id` in the payload, so a wildcard query over a
+//!   fleet gets one reply per robot (the token never leaves);
+//! - publishes `telemetry` (the `GET /v1/state` JSON): each control tick at most once,
+//!   decimated by tick number to `telemetry_rate_hz` (as the SSE stream), congestion control
+//!   *drop*; and `status` (the mode transition) on every supervisor change;
+//! - sets the Encoding `application/json` on every publication and reply;
 //! - holds the liveliness token `alive`.
 //!
 //! Peer mode with multicast scouting off by default; routers and listen endpoints come from
@@ -16,7 +23,10 @@ use std::time::Duration;
 
 use anyhow::anyhow;
 use serde::{Deserialize, Serialize};
+use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
+
+use crate::decimation::Decimator;
 
 use crate::api_error::ErrorBody;
 use crate::config::ZenohConfig;
@@ -100,6 +110,7 @@ pub async fn start(
 
     let errors = session
         .declare_publisher(format!("{prefix}/errors"))
+        .encoding(Encoding::APPLICATION_JSON)
         .await
         .map_err(|e| anyhow!("declaring {prefix}/errors: {e}"))?;
     let errors = Arc::new(errors);
@@ -114,42 +125,44 @@ pub async fn start(
         }
     };
 
-    // reference
-    let sub = session
-        .declare_subscriber(format!("{prefix}/reference"))
-        .await
-        .map_err(|e| anyhow!("{e}"))?;
+    // reference (replace) and reference/queue
+    for (key, mode) in [("reference", SubmitMode::Replace), ("reference/queue", SubmitMode::Queue)]
     {
+        let sub = session
+            .declare_subscriber(format!("{prefix}/{key}"))
+            .await
+            .map_err(|e| anyhow!("{e}"))?;
         let (app, report) = (app.clone(), report.clone());
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                let bytes = sample.payload().to_bytes();
-                if bytes.len() > body_limit {
-                    let detail = format!(
-                        "{} bytes: at most http.body_limit_bytes = {body_limit}",
-                        bytes.len()
-                    );
-                    report(ErrorBody { error: "body_too_large", detail, field: None }).await;
-                    continue;
-                }
-                let parsed = serde_json::from_slice(&bytes)
-                    .map_err(|e| ErrorBody {
-                        error: "malformed_json",
-                        detail: e.to_string(),
-                        field: None,
-                    })
-                    .and_then(|v| parse_trajectory(v).map_err(|e| ErrorBody::from(&e)));
-                let result = match parsed {
-                    Ok(req) => app
-                        .submit(&req, SubmitMode::Replace)
-                        .await
-                        .map(|_| ())
-                        .map_err(|e| ErrorBody::from(&e)),
-                    Err(e) => Err(e),
-                };
-                if let Err(body) = result {
+                if let Err(body) =
+                    submit(&app, &sample.payload().to_bytes(), mode, body_limit).await
+                {
                     report(body).await;
                 }
+            }
+        }));
+    }
+
+    // submit: the same as a query, answered with the trajectory or the error
+    let q =
+        session.declare_queryable(format!("{prefix}/submit")).await.map_err(|e| anyhow!("{e}"))?;
+    {
+        let (app, key) = (app.clone(), format!("{prefix}/submit"));
+        tasks.push(tokio::spawn(async move {
+            while let Ok(query) = q.recv_async().await {
+                let bytes = query.payload().map(|p| p.to_bytes().to_vec()).unwrap_or_default();
+                let answer = submit(&app, &bytes, SubmitMode::Replace, body_limit).await;
+                let _ = match answer {
+                    Ok(info) => {
+                        let json = serde_json::to_vec(&info).unwrap_or_default();
+                        query.reply(&key, json).encoding(Encoding::APPLICATION_JSON).await
+                    }
+                    Err(body) => {
+                        let json = serde_json::to_vec(&body).unwrap_or_default();
+                        query.reply_err(json).encoding(Encoding::APPLICATION_JSON).await
+                    }
+                };
             }
         }));
     }
@@ -184,26 +197,23 @@ pub async fn start(
             while let Ok(sample) = sub.recv_async().await {
                 let text = String::from_utf8_lossy(&sample.payload().to_bytes()).trim().to_string();
                 let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
-                let command = match word.as_str() {
-                    "arm" => Some(Some(ModeCommand::Arm)),
-                    "disarm" => Some(Some(ModeCommand::Disarm)),
-                    "reset" => Some(Some(ModeCommand::Reset)),
-                    "estop" => Some(None),
-                    _ => None,
+                let result = match word.as_str() {
+                    "arm" => app.command(ModeCommand::Arm).await.map(|_| ()),
+                    "disarm" => app.command(ModeCommand::Disarm).await.map(|_| ()),
+                    "reset" => app.command(ModeCommand::Reset).await.map(|_| ()),
+                    "estop" => app.estop().await.map(|_| ()),
+                    "stop" => app.stop().map(|_| ()),
+                    _ => {
+                        let body = ErrorBody {
+                            error: "unknown_command",
+                            detail: format!("{word:?}: expected arm, disarm, estop, reset or stop"),
+                            field: Some("cmd".into()),
+                        };
+                        report(body).await;
+                        continue;
+                    }
                 };
-                let result = match command {
-                    Some(Some(c)) => app.command(c).await.map(|_| ()),
-                    Some(None) => app.estop().await.map(|_| ()),
-                    None => Ok(()),
-                };
-                let result = match (command, result) {
-                    (Some(_), r) => r.map_err(|e| ErrorBody::from(&e)),
-                    (None, _) => Err(ErrorBody {
-                        error: "unknown_command",
-                        detail: format!("{word:?}: expected arm, disarm, estop or reset"),
-                        field: Some("cmd".into()),
-                    }),
-                };
+                let result = result.map_err(|e| ErrorBody::from(&e));
                 if let Err(body) = result {
                     report(body).await;
                 }
@@ -211,33 +221,36 @@ pub async fn start(
         }));
     }
 
-    // telemetry at the configured rate, dropped under congestion
+    // telemetry: each tick at most once, decimated by tick number, dropped under congestion
     let publisher = session
         .declare_publisher(format!("{prefix}/telemetry"))
+        .encoding(Encoding::APPLICATION_JSON)
         .congestion_control(CongestionControl::Drop)
         .await
         .map_err(|e| anyhow!("{e}"))?;
     {
-        let mut latest = app.hub.latest.clone();
-        let period = Duration::from_secs_f64(1.0 / cfg.telemetry_rate_hz);
+        let mut ticks = app.hub.ticks.subscribe();
+        let mut decimator = Decimator::new(cfg.telemetry_rate_hz, app.hub.control_hz);
         tasks.push(tokio::spawn(async move {
-            let mut interval = tokio::time::interval(period);
-            interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
             loop {
-                interval.tick().await;
-                let t = *latest.borrow_and_update();
-                if let Some(t) = t {
-                    let _ = publisher
-                        .put(serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default())
-                        .await;
+                match ticks.recv().await {
+                    Ok(t) if decimator.keep(t.seq) => {
+                        let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
+                        let _ = publisher.put(json).await;
+                    }
+                    Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
+                    Err(_) => break,
                 }
             }
         }));
     }
 
     // status on every supervisor change
-    let status =
-        session.declare_publisher(format!("{prefix}/status")).await.map_err(|e| anyhow!("{e}"))?;
+    let status = session
+        .declare_publisher(format!("{prefix}/status"))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .map_err(|e| anyhow!("{e}"))?;
     {
         let mut transitions = app.hub.transitions.subscribe();
         tasks.push(tokio::spawn(async move {
@@ -253,23 +266,23 @@ pub async fn start(
         }));
     }
 
-    // queryables
+    // queryables, each answering under its own key with the robot's id
     for (name, answer) in [("state", None), ("config", Some(config_json))] {
-        let q = session
-            .declare_queryable(format!("{prefix}/{name}"))
-            .await
-            .map_err(|e| anyhow!("{e}"))?;
-        let latest = app.hub.latest.clone();
+        let key = format!("{prefix}/{name}");
+        let q = session.declare_queryable(&key).await.map_err(|e| anyhow!("{e}"))?;
+        let (latest, robot_id) = (app.hub.latest.clone(), robot_id.to_string());
         tasks.push(tokio::spawn(async move {
             while let Ok(query) = q.recv_async().await {
                 let payload = match &answer {
                     Some(text) => text.clone().into_bytes(),
                     None => {
                         let t = *latest.borrow();
-                        serde_json::to_vec(&t.as_ref().map(StateReport::from)).unwrap_or_default()
+                        let state = t.as_ref().map(StateReport::from);
+                        let reply = StateReply { robot_id: &robot_id, state };
+                        serde_json::to_vec(&reply).unwrap_or_default()
                     }
                 };
-                let _ = query.reply(query.key_expr().clone(), payload).await;
+                let _ = query.reply(&key, payload).encoding(Encoding::APPLICATION_JSON).await;
             }
         }));
     }
@@ -285,6 +298,34 @@ pub async fn start(
         std::future::pending::<()>().await;
     }));
     Ok(ZenohLink { session, tasks })
+}
+
+/// What `ugv/<id>/state` answers: whose state, and the state (null before the first tick).
+#[derive(Debug, Serialize)]
+struct StateReply<'a> {
+    robot_id: &'a str,
+    #[serde(flatten)]
+    state: Option<StateReport>,
+}
+
+/// A trajectory request in `bytes` submitted in `mode`, or the JSON error to answer.
+async fn submit(
+    app: &Service,
+    bytes: &[u8],
+    mode: SubmitMode,
+    body_limit: usize,
+) -> Result<crate::service::TrajectoryInfo, ErrorBody> {
+    if bytes.len() > body_limit {
+        let detail = format!("{} bytes: at most http.body_limit_bytes = {body_limit}", bytes.len());
+        return Err(ErrorBody { error: "body_too_large", detail, field: None });
+    }
+    let value = serde_json::from_slice(bytes).map_err(|e| ErrorBody {
+        error: "malformed_json",
+        detail: e.to_string(),
+        field: None,
+    })?;
+    let request = parse_trajectory(value).map_err(|e| ErrorBody::from(&e))?;
+    app.submit(&request, mode).await.map_err(|e| ErrorBody::from(&e))
 }
 
 /// Whether a Zenoh configuration guards its keys: access control, or user/password

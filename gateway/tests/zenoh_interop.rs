@@ -154,3 +154,96 @@ fn access_control_over_tls_lets_a_dashboard_watch_and_only_an_operator_arm() {
     assert_eq!(r["operator"]["mode_after"], "armed", "the operator's arm: {r}");
     drop(gw);
 }
+
+/// What a fleet relies on (`tests/zenoh/semantics_peer.py`): telemetry at 500 Hz and 50 Hz
+/// from one control loop each at 500 Hz — each tick at most once, gaps exactly the
+/// decimation's —, JSON Encodings, wildcard queries answered once per robot under its own
+/// key, a trajectory submitted as a query, teleop while disarmed refused on `errors`, and
+/// `cmd stop` bringing the rover to rest.
+#[test]
+fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
+    let (pa, pb) = (free_port(), free_port());
+    let listen = "listen = [\"tcp/127.0.0.1:7447\"]";
+    let rate = "telemetry_rate_hz = 50.0";
+    let a = Gateway::start(
+        "zenoh-fleet-a",
+        &[
+            (listen, &format!("listen = [\"tcp/127.0.0.1:{pa}\"]")),
+            (rate, "telemetry_rate_hz = 500.0"),
+        ],
+    );
+    let b = Gateway::start(
+        "zenoh-fleet-b",
+        &[
+            ("robot_id = \"rover1\"", "robot_id = \"rover2\""),
+            (listen, &format!("listen = [\"tcp/127.0.0.1:{pb}\"]")),
+        ],
+    );
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/semantics_peer.py"))
+        .arg(format!("tcp/127.0.0.1:{pa}"))
+        .arg(format!("tcp/127.0.0.1:{pb}"))
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "semantics_peer.py failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for (robot, spacing) in [("rover1", 1), ("rover2", 10)] {
+        let seqs: Vec<u64> = serde_json::from_value(r["seqs"][robot].clone()).unwrap();
+        let mut distinct = seqs.clone();
+        distinct.dedup();
+        let gaps: Vec<u64> = seqs.windows(2).map(|w| w[1] - w[0]).collect();
+        let odd = gaps.iter().filter(|&&g| g != spacing).count();
+        println!(
+            "{robot}: {} messages, {} distinct ticks, {odd} gaps other than {spacing}",
+            seqs.len(),
+            distinct.len()
+        );
+        assert_eq!(distinct.len(), seqs.len(), "{robot}: a tick sent twice");
+        assert!(gaps.iter().all(|&g| g >= spacing && g % spacing == 0), "{robot}: gaps {gaps:?}");
+        assert!(seqs.len() as u64 >= 2 * 500 / spacing * 8 / 10, "{robot}: {} in 2 s", seqs.len());
+    }
+    assert_eq!(r["encodings"]["telemetry"], "application/json", "{r}");
+    let states = r["state_replies"].as_array().unwrap();
+    let mut keys: Vec<&str> = states.iter().map(|s| s["key"].as_str().unwrap()).collect();
+    keys.sort();
+    assert_eq!(keys, ["ugv/rover1/state", "ugv/rover2/state"], "one reply per robot: {r}");
+    for s in states {
+        assert_eq!(s["encoding"], "application/json");
+        assert_eq!(
+            format!("ugv/{}/state", s["ok"]["robot_id"].as_str().unwrap()),
+            s["key"].as_str().unwrap()
+        );
+    }
+    let all = r["all_replies"].as_array().unwrap();
+    for robot in ["rover1", "rover2"] {
+        for name in ["state", "config"] {
+            assert!(all.contains(&serde_json::json!(format!("ugv/{robot}/{name}"))), "{all:?}");
+        }
+    }
+    assert!(
+        r["errors"].as_array().unwrap().iter().any(|e| e["error"] == "refused"
+            && e["detail"].as_str().unwrap().starts_with("cannot teleop while Disarmed")),
+        "{r}"
+    );
+    assert_eq!(r["encodings"]["errors"], "application/json");
+    let submitted = &r["submitted"][0];
+    assert_eq!(
+        (&submitted["key"], &submitted["ok"]["kind"]),
+        (&serde_json::json!("ugv/rover1/submit"), &serde_json::json!("primitive")),
+        "{r}"
+    );
+    assert_eq!(r["refused"][0]["err"]["error"], "unplannable", "{r}");
+    assert_eq!(r["moving"]["mode"], "tracking", "{r}");
+    assert!(r["moving"]["v_mps"].as_f64().unwrap() > 0.1, "{r}");
+    assert_eq!(
+        (&r["stopped"]["mode"], &r["stopped"]["trajectory_id"]),
+        (&serde_json::json!("armed"), &serde_json::json!(0)),
+        "{r}"
+    );
+    assert!(r["stopped"]["v_mps"].as_f64().unwrap().abs() < 0.01, "cmd stop: at rest: {r}");
+    drop((a, b));
+}
