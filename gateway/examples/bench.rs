@@ -5,7 +5,8 @@
 //! For control rates of 500 Hz and 1 kHz, on the embedded simulator while tracking a
 //! circle: tick-period jitter (p50/p99 from the gateway's histogram, and max), overruns,
 //! HTTP trajectory POST latency (p50/p99, sequential) and throughput (8 concurrent
-//! clients), Zenoh telemetry at 500 Hz (received vs sent, gaps), and the gateway's RSS.
+//! clients), Zenoh telemetry at 500 Hz (messages, distinct ticks, repeats, ticks missed),
+//! and the gateway's RSS.
 //!
 //! `bench rss [N]` only POSTs N trajectories (default 100 000) and prints the gateway's RSS
 //! after the first thousand and at the end: the service keeps records of the newest ones
@@ -210,22 +211,26 @@ async fn main() {
         tokio::time::sleep(Duration::from_millis(500)).await;
         while sub.try_recv().ok().flatten().is_some() {}
         let t = Instant::now();
-        let (mut n, mut first, mut last) = (0u64, None, 0u64);
+        let mut seqs = std::collections::BTreeSet::new();
+        let mut n = 0u64;
         while t.elapsed() < Duration::from_secs(5) {
             if let Ok(Ok(s)) =
                 tokio::time::timeout(Duration::from_millis(100), sub.recv_async()).await
             {
                 let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
-                let seq = v["seq"].as_u64().unwrap();
-                first.get_or_insert(seq);
-                last = seq;
+                seqs.insert(v["seq"].as_u64().unwrap());
                 n += 1;
             }
         }
-        let span_ticks = last - first.unwrap_or(last);
+        // Each tick at most once: distinct ticks = messages; missed = ticks in the span not seen.
+        let (first, last) = (seqs.first().copied().unwrap_or(0), seqs.last().copied().unwrap_or(0));
+        let span = last - first + 1;
         println!(
-            "  Zenoh telemetry at 500 Hz: {n} received in 5 s ({:.0}/s), covering {span_ticks} control ticks",
-            n as f64 / 5.0
+            "  Zenoh telemetry at 500 Hz: {n} received in 5 s ({:.0}/s), {} distinct ticks, {} repeated, {} of {span} ticks in the span missed",
+            n as f64 / 5.0,
+            seqs.len(),
+            n - seqs.len() as u64,
+            span - seqs.len() as u64
         );
         println!("  RSS {} KiB", rss_kib(gw.child.id()));
         session.close().await.unwrap();
