@@ -154,12 +154,24 @@ impl CanBackend {
     }
 }
 
+/// Zero torque and Estop to both drives. Unlike a torque command, an Estop must not be lost
+/// to a full kernel queue (`ENOBUFS`): each frame is tried again every millisecond, for up
+/// to [`ESTOP_ATTEMPTS`] ms, while the queue drains.
 fn stop_all(socket: &CanSocket, nodes: [u8; 2]) {
     for n in nodes {
-        let _ = socket.write_frame(&ODrive.torque::<CanFrame>(n, 0.0));
-        let _ = socket.write_frame(&ODrive.estop::<CanFrame>(n));
+        for frame in [ODrive.torque::<CanFrame>(n, 0.0), ODrive.estop::<CanFrame>(n)] {
+            for _ in 0..ESTOP_ATTEMPTS {
+                if socket.write_frame(&frame).is_ok() {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
     }
 }
+
+/// How often [`stop_all`] tries each frame.
+const ESTOP_ATTEMPTS: usize = 20;
 
 /// The kernel's receive time of a frame as an `Instant`: its age on the wall clock taken
 /// from `now` (a stepped wall clock or a missing timestamp falls back to `now`).

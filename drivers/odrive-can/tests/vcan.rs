@@ -64,8 +64,11 @@ fn our_frames_cross_the_kernel_bus_intact() {
 #[test]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 fn a_candump_capture_decodes_to_the_commanded_torques() {
-    let mut dump =
-        Command::new("candump").args(["-L", &iface()]).stdout(Stdio::piped()).spawn().unwrap();
+    let mut dump = Command::new("candump")
+        .args(["-L", "-r", "8388608", &iface()])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
     std::thread::sleep(Duration::from_millis(300));
     let tx = open();
     let p = ODrive;

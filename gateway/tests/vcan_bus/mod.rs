@@ -59,10 +59,18 @@ pub fn sends_fail(iface: &str, fail: bool) {
 }
 
 /// candump -L on `iface`, its lines collected as they come.
+/// candump's receive buffer, bytes (it forces it as root): the default holds about 200
+/// frames, a tenth of a second of this bus, and a TCG stall of candump longer than that
+/// drops frames from the capture.
+const CANDUMP_BUFFER: &str = "8388608";
+
 pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
     let capture = Arc::new(Mutex::new(Vec::<String>::new()));
-    let mut dump =
-        Command::new("candump").args(["-L", iface]).stdout(Stdio::piped()).spawn().unwrap();
+    let mut dump = Command::new("candump")
+        .args(["-L", "-r", CANDUMP_BUFFER, iface])
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
     let (out, lines) = (dump.stdout.take().unwrap(), capture.clone());
     std::thread::spawn(move || {
         for l in BufReader::new(out).lines().map_while(Result::ok) {
