@@ -75,6 +75,45 @@ pub struct Config {
     /// The MAVLink ground-station link (optional).
     #[serde(default)]
     pub ground_station: Option<GroundStationConfig>,
+    /// ROS 2 over rmw_zenoh (optional).
+    #[serde(default)]
+    pub ros2: Option<Ros2Config>,
+}
+
+/// The gateway as a ROS 2 node on rmw_zenoh (`[ros2]`): on the `[zenoh]` session, which must
+/// reach the ROS graph's router (`rmw_zenohd`, `tcp/127.0.0.1:7447` by default); off with
+/// `zenoh.enabled = false`, like everything on Zenoh.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Config {
+    /// `ROS_DOMAIN_ID`.
+    pub domain_id: u32,
+    /// The node's namespace, absolute (e.g. `/rover1`); relative topic names resolve in it.
+    pub namespace: String,
+    /// The node's name.
+    pub node_name: String,
+    /// Rate of the odometry and tracking topics, Hz (decimated by tick, as telemetry).
+    pub rate_hz: f64,
+    /// `header.frame_id` of the odometry (the world-fixed frame); paths must be in it.
+    pub odom_frame: String,
+    /// `child_frame_id` of the odometry (the rover).
+    pub base_frame: String,
+    /// Topic names, relative to the namespace unless they start with `/`.
+    pub topics: Ros2Topics,
+}
+
+/// The ROS 2 topics (`[ros2.topics]`).
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Ros2Topics {
+    /// `nav_msgs/msg/Odometry` out.
+    pub odom: String,
+    /// `std_msgs/msg/Float64MultiArray` out: tracking errors, estimates and torques.
+    pub tracking: String,
+    /// `geometry_msgs/msg/Twist` or `TwistStamped` in: teleop.
+    pub cmd_vel: String,
+    /// `nav_msgs/msg/Path` in: a waypoint path to track.
+    pub plan: String,
 }
 
 /// A MAVLink link's own end: connection string, our ids, signing.
@@ -459,6 +498,46 @@ impl Config {
         Ok(config)
     }
 
+    fn validate_ros2(&self, r: &Ros2Config) -> Result<(), ConfigError> {
+        use crate::ros2::graph::is_valid_name;
+        let bad = |field: &str, value: &str, allowed: &str| ConfigError {
+            field: field.into(),
+            value: format!("{value:?}"),
+            allowed: allowed.into(),
+        };
+        // ROS 2 keeps domain ids in 0–232 (DDS port arithmetic; rmw_zenoh follows).
+        check("ros2.domain_id", f64::from(r.domain_id), 0.0, 232.0)?;
+        check("ros2.rate_hz", r.rate_hz, 0.1, self.control.rate_hz)?;
+        const TOKENS: &str = "letters, digits and '_' (no leading digit)";
+        if !is_valid_name(&r.namespace, true) {
+            let allowed = format!("'/' or '/'-separated names of {TOKENS}, from '/'");
+            return Err(bad("ros2.namespace", &r.namespace, &allowed));
+        }
+        if r.node_name.contains('/') || !is_valid_name(&r.node_name, false) {
+            return Err(bad("ros2.node_name", &r.node_name, &format!("a name of {TOKENS}")));
+        }
+        let t = &r.topics;
+        for (field, name) in [
+            ("ros2.topics.odom", &t.odom),
+            ("ros2.topics.tracking", &t.tracking),
+            ("ros2.topics.cmd_vel", &t.cmd_vel),
+            ("ros2.topics.plan", &t.plan),
+        ] {
+            if !is_valid_name(name, false) {
+                let allowed = format!("a topic name: '/'-separated names of {TOKENS}");
+                return Err(bad(field, name, &allowed));
+            }
+        }
+        for (field, frame) in
+            [("ros2.odom_frame", &r.odom_frame), ("ros2.base_frame", &r.base_frame)]
+        {
+            if frame.is_empty() {
+                return Err(bad(field, frame, "a frame id such as odom or base_link"));
+            }
+        }
+        Ok(())
+    }
+
     /// Checks every value; the error names the field, the value and the range.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |field: &str, value: String, allowed: &str| ConfigError {
@@ -561,6 +640,9 @@ impl Config {
                  http.token set, the Zenoh keys ugv/<id>/reference, teleop and cmd must not be \
                  open to anyone",
             ));
+        }
+        if let Some(r) = &self.ros2 {
+            self.validate_ros2(r)?;
         }
         for (i, e) in z.connect.iter().chain(&z.listen).enumerate() {
             if !e.contains('/') {

@@ -18,6 +18,7 @@ pub mod http_server;
 pub mod openapi;
 pub mod params;
 pub mod plan_path;
+pub mod ros2;
 pub mod runtime;
 pub mod service;
 pub mod supervisor;

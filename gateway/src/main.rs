@@ -135,11 +135,15 @@ async fn serve(
             service.clone(),
             serde_json::to_string(&public)?,
             config.http.body_limit_bytes,
+            config.ros2.as_ref(),
         )
         .await?;
         tracing::info!(listen = ?config.zenoh.listen, connect = ?config.zenoh.connect, "Zenoh {} session open", config.zenoh.mode);
         Some(link)
     } else {
+        if config.ros2.is_some() {
+            tracing::warn!("[ros2] is off: it runs on Zenoh, and zenoh.enabled = false");
+        }
         None
     };
     if let Some(gcs) = &config.ground_station {

@@ -13,7 +13,8 @@
 //!   decimated by tick number to `telemetry_rate_hz` (as the SSE stream), congestion control
 //!   *drop*; and `status` (the mode transition) on every supervisor change;
 //! - sets the Encoding `application/json` on every publication and reply;
-//! - holds the liveliness token `alive`.
+//! - holds the liveliness token `alive`;
+//! - with `[ros2]`, is also a ROS 2 node on rmw_zenoh ([`crate::ros2`]).
 //!
 //! Peer mode with multicast scouting off by default; routers and listen endpoints come from
 //! the configuration. Several gateways share one network under their own ids.
@@ -63,6 +64,7 @@ pub async fn start(
     app: Arc<Service>,
     config_json: String,
     body_limit: usize,
+    ros2: Option<&crate::config::Ros2Config>,
 ) -> anyhow::Result<ZenohLink> {
     let mut zc = match &cfg.config_file {
         Some(path) => zenoh::Config::from_file(path)
@@ -118,12 +120,12 @@ pub async fn start(
         let errors = errors.clone();
         move |body: ErrorBody| {
             let errors = errors.clone();
-            async move {
-                tracing::warn!(error = body.error, detail = %body.detail, "rejected a Zenoh message");
-                let _ = errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
-            }
+            async move { report(&errors, body).await }
         }
     };
+    if let Some(ros2) = ros2 {
+        tasks.extend(crate::ros2::start(&session, ros2, app.clone(), errors.clone()).await?);
+    }
 
     // reference (replace) and reference/queue
     for (key, mode) in [("reference", SubmitMode::Replace), ("reference/queue", SubmitMode::Queue)]
@@ -298,6 +300,12 @@ pub async fn start(
         std::future::pending::<()>().await;
     }));
     Ok(ZenohLink { session, tasks })
+}
+
+/// Logs a rejected message and answers it on `ugv/<id>/errors`.
+pub(crate) async fn report(errors: &zenoh::pubsub::Publisher<'_>, body: ErrorBody) {
+    tracing::warn!(error = body.error, detail = %body.detail, "rejected a Zenoh message");
+    let _ = errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
 }
 
 /// What `ugv/<id>/state` answers: whose state, and the state (null before the first tick).

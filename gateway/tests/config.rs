@@ -83,6 +83,13 @@ fn bad_configs_name_field_value_and_range() {
             ("# realtime_priority = 50", "realtime_priority = 0"),
             "control.realtime_priority = 0 is out of range: must be in [1, 99]",
         ),
+        (
+            ("namespace = \"/rover1\"", "namespace = \"rover1\""),
+            "ros2.namespace = \"rover1\" is out of range: must be '/' or '/'-separated names",
+        ),
+        (("odom = \"odom\"", "odom = \"odom-2\""), "ros2.topics.odom = \"odom-2\""),
+        (("node_name = \"ugv_gateway\"", "node_name = \"a/b\""), "ros2.node_name = \"a/b\""),
+        (("domain_id = 0", "domain_id = 300"), "ros2.domain_id = 300 is out of range"),
     ];
     for ((from, to), needle) in cases {
         let (ok, out) = check(&config_text(&[(from, to)]), None);
@@ -139,6 +146,8 @@ fn every_range_message_reads_field_value_then_range() {
         ("sim", "limits.tracking.max_heading_error_rad", Float(1e9)),
         ("sim", "limits.tracking.grace_s", Float(1e9)),
         ("sim", "zenoh.telemetry_rate_hz", Float(1e9)),
+        ("sim", "ros2.domain_id", Integer(233)),
+        ("sim", "ros2.rate_hz", Float(501.0)),
         ("sim", "backend.rate_hz", Float(1.0)),
         ("sim", "backend.tau_d_nm", toml::Value::Array(vec![Float(0.0), Float(1e9)])),
         ("sim", "backend.x_m", Float(1e9)),

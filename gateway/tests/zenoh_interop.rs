@@ -99,8 +99,8 @@ fn a_duplicate_robot_id_is_refused_at_start() {
 
 /// `zenoh.config_file` = the shipped `configs/zenoh-acl.json5` (its paths pointed at a test
 /// certificate and test users), with `http.token` set: the link is TLS; a peer without
-/// credentials cannot join; a `dashboard` user reads telemetry but its `arm` never arrives;
-/// an `operator` arms.
+/// credentials cannot join; a `dashboard` user reads telemetry but its `arm`, its `submit`
+/// query and its ROS 2 `plan` never arrive; an `operator`'s do.
 #[test]
 fn access_control_over_tls_lets_a_dashboard_watch_and_only_an_operator_arm() {
     let dir = temp_dir("zenoh-acl");
@@ -152,11 +152,26 @@ fn access_control_over_tls_lets_a_dashboard_watch_and_only_an_operator_arm() {
     assert_eq!(r["dashboard"]["mode_after"], "disarmed", "the dashboard's arm arrived: {r}");
     assert_eq!(r["operator"]["mode_before"], "disarmed", "{r}");
     assert_eq!(r["operator"]["mode_after"], "armed", "the operator's arm: {r}");
+    // A trajectory submitted as a query, and a ROS 2 plan: the dashboard's never arrive.
+    let d = &r["dashboard"];
+    assert_eq!(d["submitted"], serde_json::json!([]), "the dashboard submitted: {r}");
+    assert_eq!(
+        (&d["trajectory_after_submit"], &d["trajectory_after_plan"]),
+        (&0.into(), &0.into()),
+        "{r}"
+    );
+    let o = &r["operator"];
+    assert_eq!(o["submitted"], serde_json::json!([1]), "the operator's submit: {r}");
+    assert_eq!(
+        (&o["trajectory_after_submit"], &o["trajectory_after_plan"]),
+        (&1.into(), &2.into()),
+        "{r}"
+    );
     drop(gw);
 }
 
-/// What a fleet relies on (`tests/zenoh/semantics_peer.py`): telemetry at 500 Hz and 50 Hz
-/// from one control loop each at 500 Hz — each tick at most once, gaps exactly the
+/// What a fleet relies on (`tests/zenoh/semantics_peer.py`): telemetry at 500, 50 and
+/// 200 Hz from one control loop each at 500 Hz — each tick at most once, gaps exactly the
 /// decimation's —, JSON Encodings, wildcard queries answered once per robot under its own
 /// key, a trajectory submitted as a query, teleop while disarmed refused on `errors`, and
 /// `cmd stop` bringing the rover to rest.
@@ -179,10 +194,18 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
             (listen, &format!("listen = [\"tcp/127.0.0.1:{pb}\"]")),
         ],
     );
+    let pc = free_port();
+    let c = Gateway::start(
+        "zenoh-fleet-c",
+        &[
+            ("robot_id = \"rover1\"", "robot_id = \"rover3\""),
+            (listen, &format!("listen = [\"tcp/127.0.0.1:{pc}\"]")),
+            (rate, "telemetry_rate_hz = 200.0"),
+        ],
+    );
     let out = Command::new(python())
         .arg(workspace().join("tests/zenoh/semantics_peer.py"))
-        .arg(format!("tcp/127.0.0.1:{pa}"))
-        .arg(format!("tcp/127.0.0.1:{pb}"))
+        .args([pa, pb, pc].map(|p| format!("tcp/127.0.0.1:{p}")))
         .output()
         .unwrap();
     assert!(
@@ -191,6 +214,7 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
         String::from_utf8_lossy(&out.stderr)
     );
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    // 500 Hz (every tick), 50 Hz (every 10th) and 200 Hz (a 500 Hz loop: gaps of 2 and 3).
     for (robot, spacing) in [("rover1", 1), ("rover2", 10)] {
         let seqs: Vec<u64> = serde_json::from_value(r["seqs"][robot].clone()).unwrap();
         let mut distinct = seqs.clone();
@@ -206,11 +230,27 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
         assert!(gaps.iter().all(|&g| g >= spacing && g % spacing == 0), "{robot}: gaps {gaps:?}");
         assert!(seqs.len() as u64 >= 2 * 500 / spacing * 8 / 10, "{robot}: {} in 2 s", seqs.len());
     }
+    // 200 Hz of a 500 Hz loop: the ticks where ⌊0.4·seq⌋ changes, gaps 2 and 3 only.
+    let seqs: Vec<u64> = serde_json::from_value(r["seqs"]["rover3"].clone()).unwrap();
+    let gaps: Vec<u64> = seqs.windows(2).map(|w| w[1] - w[0]).collect();
+    println!("rover3: {} messages at 200 Hz, gaps {:?}", seqs.len(), {
+        let mut g = gaps.clone();
+        g.sort();
+        g.dedup();
+        g
+    });
+    assert!(gaps.iter().all(|&g| g == 2 || g == 3), "rover3: gaps {gaps:?}");
+    assert!(seqs.windows(2).all(|w| (w[1] as f64 * 0.4).floor() > (w[0] as f64 * 0.4).floor()));
+    assert!(seqs.len() >= 2 * 200 * 8 / 10, "rover3: {} in 2 s", seqs.len());
     assert_eq!(r["encodings"]["telemetry"], "application/json", "{r}");
     let states = r["state_replies"].as_array().unwrap();
     let mut keys: Vec<&str> = states.iter().map(|s| s["key"].as_str().unwrap()).collect();
     keys.sort();
-    assert_eq!(keys, ["ugv/rover1/state", "ugv/rover2/state"], "one reply per robot: {r}");
+    assert_eq!(
+        keys,
+        ["ugv/rover1/state", "ugv/rover2/state", "ugv/rover3/state"],
+        "one reply per robot: {r}"
+    );
     for s in states {
         assert_eq!(s["encoding"], "application/json");
         assert_eq!(
@@ -219,7 +259,7 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
         );
     }
     let all = r["all_replies"].as_array().unwrap();
-    for robot in ["rover1", "rover2"] {
+    for robot in ["rover1", "rover2", "rover3"] {
         for name in ["state", "config"] {
             assert!(all.contains(&serde_json::json!(format!("ugv/{robot}/{name}"))), "{all:?}");
         }
@@ -245,5 +285,5 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
         "{r}"
     );
     assert!(r["stopped"]["v_mps"].as_f64().unwrap().abs() < 0.01, "cmd stop: at rest: {r}");
-    drop((a, b));
+    drop((a, b, c));
 }

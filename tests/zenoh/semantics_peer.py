@@ -1,9 +1,9 @@
 """Zenoh semantics a fleet relies on, checked by a third-party peer (eclipse-zenoh, the
 Python client) against two gateways: used by gateway/tests/zenoh_interop.rs.
 
-    python semantics_peer.py ENDPOINT ENDPOINT
+    python semantics_peer.py ENDPOINT...
 
-Prints one JSON object: per robot, the telemetry seqs seen in 2 s (to check each tick comes
+Prints one JSON object: per robot (rover1 and rover2 are driven), the telemetry seqs seen in 2 s (to check each tick comes
 at most once, decimated), the Encoding of each kind of payload, the replies of wildcard
 queries, a trajectory submitted as a query (and a bad one), teleop while disarmed, and the
 controlled stop by `cmd stop`.
@@ -22,11 +22,11 @@ def main():
     conf.insert_json5("connect/endpoints", json.dumps(sys.argv[1:]))
     conf.insert_json5("scouting/multicast/enabled", "false")
     session = zenoh.open(conf)
-    out = {"seqs": {"rover1": [], "rover2": []}, "encodings": {}, "errors": []}
+    out = {"seqs": {}, "encodings": {}, "errors": []}
 
     def on_telemetry(sample):
         robot = str(sample.key_expr).split("/")[1]
-        out["seqs"][robot].append(json.loads(sample.payload.to_bytes())["seq"])
+        out["seqs"].setdefault(robot, []).append(json.loads(sample.payload.to_bytes())["seq"])
         out["encodings"]["telemetry"] = str(sample.encoding)
 
     def on_error(sample):
