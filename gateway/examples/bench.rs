@@ -5,8 +5,11 @@
 //! For control rates of 500 Hz and 1 kHz, on the embedded simulator while tracking a
 //! circle: tick-period jitter (p50/p99 from the gateway's histogram, and max), overruns,
 //! HTTP trajectory POST latency (p50/p99, sequential) and throughput (8 concurrent
-//! clients), Zenoh telemetry at 500 Hz (messages, distinct ticks, repeats, ticks missed),
-//! and the gateway's RSS.
+//! clients), Zenoh telemetry at 500 Hz to two subscribers at once (messages, distinct
+//! ticks, repeats, ticks missed), ROS 2 odometry to a Python rmw_zenoh-style subscriber
+//! (`tests/zenoh/odom_rate.py`: rate, latency), the MCAP recorder at the control rate
+//! (messages/s, MB/s, drops), the tick's p99 compute time with recording on and off, and
+//! the gateway's RSS.
 //!
 //! `bench rss [N]` only POSTs N trajectories (default 100 000) and prints the gateway's RSS
 //! after the first thousand and at the end: the service keeps records of the newest ones
@@ -37,13 +40,20 @@ impl Drop for Gateway {
     }
 }
 
-fn start(rate_hz: u32) -> Gateway {
+fn recordings_dir() -> std::path::PathBuf {
+    std::env::temp_dir().join("ugv-bench-recordings")
+}
+
+fn start(rate_hz: u32, recording: bool) -> Gateway {
     let zport = free_port();
+    let _ = std::fs::remove_dir_all(recordings_dir());
+    let dir = format!("dir = {:?}", recordings_dir().to_str().unwrap());
     let text = std::fs::read_to_string("configs/sim.toml")
         .expect("run from the workspace root")
         .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
         .replace("rate_hz = 500\n", &format!("rate_hz = {rate_hz}\n"))
         .replace("telemetry_rate_hz = 50.0", "telemetry_rate_hz = 500.0")
+        .replace("enabled = true\ndir = \"recordings\"", &format!("enabled = {recording}\n{dir}"))
         .replace(
             "listen = [\"tcp/127.0.0.1:7447\"]",
             &format!("listen = [\"tcp/127.0.0.1:{zport}\"]"),
@@ -93,7 +103,7 @@ const PATH: &str = r#"{"kind": "waypoints", "start_from_current_pose": true, "po
 
 /// RSS after the first thousand POSTs and after `n`.
 async fn rss_over_posts(http: &reqwest::Client, n: usize) {
-    let gw = start(500);
+    let gw = start(500, false);
     let line = r#"{"kind": "waypoints", "start_from_current_pose": true, "points": [{"x_m": 0.5, "y_m": 0}, {"x_m": 1, "y_m": 0.2}]}"#;
     let mut warm = 0;
     let t = Instant::now();
@@ -128,7 +138,7 @@ async fn main() {
         return;
     }
     for rate in [500, 1000] {
-        let gw = start(rate);
+        let gw = start(rate, true);
         let post = |path: &str, body: &'static str| {
             http.post(format!("{}{path}", gw.base))
                 .header("content-type", "application/json")
@@ -136,12 +146,7 @@ async fn main() {
                 .body(body)
                 .send()
         };
-        post(
-            "/v1/trajectories",
-            r#"{"kind": "primitive", "shape": "circle", "radius_m": 2, "duration_s": 600}"#,
-        )
-        .await
-        .unwrap();
+        post("/v1/trajectories", CIRCLE).await.unwrap();
         post("/v1/arm", "").await.unwrap();
         tokio::time::sleep(Duration::from_secs(10)).await;
         let m =
@@ -157,6 +162,7 @@ async fn main() {
             ugv_gateway::telemetry::metric(&m, "ugv_tick_compute_seconds") * 1e6,
         );
         if rate != 500 {
+            report_recorder(&http, &gw).await;
             println!("  RSS {} KiB", rss_kib(gw.child.id()));
             continue;
         }
@@ -201,38 +207,123 @@ async fn main() {
             done.load(Ordering::Relaxed) as f64 / t.elapsed().as_secs_f64()
         );
 
-        // Zenoh: telemetry at 500 Hz for 5 s.
-        let mut zc = zenoh::Config::default();
-        zc.insert_json5("mode", "\"peer\"").unwrap();
-        zc.insert_json5("connect/endpoints", &format!("[\"{}\"]", gw.zenoh)).unwrap();
-        zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
-        let session = zenoh::open(zc).await.unwrap();
-        let sub = session.declare_subscriber("ugv/rover1/telemetry").await.unwrap();
-        tokio::time::sleep(Duration::from_millis(500)).await;
-        while sub.try_recv().ok().flatten().is_some() {}
-        let t = Instant::now();
-        let mut seqs = std::collections::BTreeSet::new();
-        let mut n = 0u64;
-        while t.elapsed() < Duration::from_secs(5) {
-            if let Ok(Ok(s)) =
-                tokio::time::timeout(Duration::from_millis(100), sub.recv_async()).await
-            {
-                let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
-                seqs.insert(v["seq"].as_u64().unwrap());
-                n += 1;
-            }
+        // Zenoh: telemetry at 500 Hz for 5 s to two subscribers at once.
+        let (a, b) = tokio::join!(zenoh_telemetry(&gw.zenoh, 5.0), zenoh_telemetry(&gw.zenoh, 5.0));
+        for (name, t) in [("first", &a), ("second", &b)] {
+            // Each tick at most once: distinct ticks = messages; missed = ticks in the span not seen.
+            let (first, last) =
+                (t.seqs.first().copied().unwrap_or(0), t.seqs.last().copied().unwrap_or(0));
+            let span = last - first + 1;
+            println!(
+                "  Zenoh telemetry at 500 Hz, {name} of two subscribers: {} received in 5 s ({:.0}/s), {} distinct ticks, {} repeated, {} of {span} ticks in the span missed",
+                t.messages,
+                t.messages as f64 / 5.0,
+                t.seqs.len(),
+                t.messages - t.seqs.len() as u64,
+                span - t.seqs.len() as u64
+            );
         }
-        // Each tick at most once: distinct ticks = messages; missed = ticks in the span not seen.
-        let (first, last) = (seqs.first().copied().unwrap_or(0), seqs.last().copied().unwrap_or(0));
-        let span = last - first + 1;
+        let on = a.compute_p99_us();
+
+        // ROS 2 odometry (50 Hz) to a Python subscriber.
+        let odom = Command::new("target/pyenv/bin/python")
+            .args(["tests/zenoh/odom_rate.py", &gw.zenoh, "5"])
+            .output()
+            .expect("target/pyenv (tests/run.sh makes it)");
         println!(
-            "  Zenoh telemetry at 500 Hz: {n} received in 5 s ({:.0}/s), {} distinct ticks, {} repeated, {} of {span} ticks in the span missed",
-            n as f64 / 5.0,
-            seqs.len(),
-            n - seqs.len() as u64,
-            span - seqs.len() as u64
+            "  ROS 2 /rover1/odom to Python (rosbags decode): {}",
+            String::from_utf8_lossy(&odom.stdout).trim()
         );
+        report_recorder(&http, &gw).await;
         println!("  RSS {} KiB", rss_kib(gw.child.id()));
-        session.close().await.unwrap();
+        drop(gw);
+
+        // The tick's compute time with the recorder off, the same load otherwise.
+        let gw = start(rate, false);
+        post_to(&http, &gw, "/v1/trajectories", CIRCLE).await;
+        post_to(&http, &gw, "/v1/arm", "").await;
+        tokio::time::sleep(Duration::from_secs(2)).await;
+        let off = zenoh_telemetry(&gw.zenoh, 5.0).await.compute_p99_us();
+        println!(
+            "  tick compute p99 (from 2 500 ticks' compute_s): recording on {on:.1} us, off {off:.1} us"
+        );
     }
+}
+
+/// What a Zenoh telemetry subscriber saw.
+struct Seen {
+    messages: u64,
+    seqs: std::collections::BTreeSet<u64>,
+    compute_s: Vec<f64>,
+}
+
+impl Seen {
+    fn compute_p99_us(&self) -> f64 {
+        let mut c = self.compute_s.clone();
+        c.sort_by(f64::total_cmp);
+        percentile(&c, 0.99) * 1e6
+    }
+}
+
+/// `seconds` of `ugv/rover1/telemetry` on a session of its own.
+async fn zenoh_telemetry(endpoint: &str, seconds: f64) -> Seen {
+    let mut zc = zenoh::Config::default();
+    zc.insert_json5("mode", "\"peer\"").unwrap();
+    zc.insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]")).unwrap();
+    zc.insert_json5("scouting/multicast/enabled", "false").unwrap();
+    let session = zenoh::open(zc).await.unwrap();
+    let sub = session.declare_subscriber("ugv/rover1/telemetry").await.unwrap();
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    while sub.try_recv().ok().flatten().is_some() {}
+    let t = Instant::now();
+    let mut seen = Seen { messages: 0, seqs: Default::default(), compute_s: Vec::new() };
+    while t.elapsed() < Duration::from_secs_f64(seconds) {
+        if let Ok(Ok(s)) = tokio::time::timeout(Duration::from_millis(100), sub.recv_async()).await
+        {
+            let v: serde_json::Value = serde_json::from_slice(&s.payload().to_bytes()).unwrap();
+            seen.seqs.insert(v["seq"].as_u64().unwrap());
+            seen.compute_s.push(v["compute_s"].as_f64().unwrap());
+            seen.messages += 1;
+        }
+    }
+    session.close().await.unwrap();
+    seen
+}
+
+/// The recorder over 5 s at the control rate: messages/s and MB/s written, records dropped.
+async fn report_recorder(http: &reqwest::Client, gw: &Gateway) {
+    let metrics = || async {
+        let m =
+            http.get(format!("{}/metrics", gw.base)).send().await.unwrap().text().await.unwrap();
+        let size: u64 = std::fs::read_dir(recordings_dir())
+            .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
+            .unwrap_or(0);
+        (
+            ugv_gateway::telemetry::metric(&m, "ugv_recording_written_total"),
+            size,
+            ugv_gateway::telemetry::metric(&m, "ugv_recording_dropped_total"),
+        )
+    };
+    let (n0, b0, _) = metrics().await;
+    let t = Instant::now();
+    tokio::time::sleep(Duration::from_secs(5)).await;
+    let (n1, b1, dropped) = metrics().await;
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "  MCAP recorder: {:.0} messages/s, {:.2} MB/s written, {dropped} records dropped",
+        (n1 - n0) / secs,
+        (b1 - b0) as f64 / secs / 1e6
+    );
+}
+
+const CIRCLE: &str =
+    r#"{"kind": "primitive", "shape": "circle", "radius_m": 2, "duration_s": 600}"#;
+
+async fn post_to(http: &reqwest::Client, gw: &Gateway, path: &str, body: &'static str) {
+    http.post(format!("{}{path}", gw.base))
+        .header("content-type", "application/json")
+        .body(body)
+        .send()
+        .await
+        .unwrap();
 }

@@ -78,6 +78,12 @@ pub struct Config {
     /// ROS 2 over rmw_zenoh (optional).
     #[serde(default)]
     pub ros2: Option<Ros2Config>,
+    /// Every arming to MCAP (optional).
+    #[serde(default)]
+    pub recording: Option<crate::recording::RecordingConfig>,
+    /// Foxglove live (optional).
+    #[serde(default)]
+    pub foxglove: Option<crate::foxglove_live::FoxgloveConfig>,
 }
 
 /// The gateway as a ROS 2 node on rmw_zenoh (`[ros2]`): on the `[zenoh]` session, which must
@@ -643,6 +649,23 @@ impl Config {
         }
         if let Some(r) = &self.ros2 {
             self.validate_ros2(r)?;
+        }
+        if let Some(f) = &self.foxglove {
+            check("foxglove.rate_hz", f.rate_hz, 0.1, self.control.rate_hz)?;
+            if !f.bind.ip().is_loopback() && !f.allow_network {
+                return Err(bad(
+                    "foxglove.bind",
+                    f.bind.to_string(),
+                    "a loopback address, or foxglove.allow_network = true (the server has no \
+                     authentication: anyone who reaches it reads the telemetry)",
+                ));
+            }
+        }
+        if let Some(r) = &self.recording {
+            check("recording.max_files", r.max_files as f64, 1.0, 1e5)?;
+            // Each file's share of the bound holds at least a couple of seconds of telemetry.
+            let least = 1e6 * r.max_files as f64;
+            check("recording.max_bytes", r.max_bytes as f64, least, 1e15)?;
         }
         for (i, e) in z.connect.iter().chain(&z.listen).enumerate() {
             if !e.contains('/') {

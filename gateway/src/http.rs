@@ -435,7 +435,7 @@ async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     let latest = *app.service.hub.latest.borrow();
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        metrics_text(latest.as_ref(), &app.service.hub.faults),
+        metrics_text(latest.as_ref(), &app.service.hub.faults, &app.service.hub.recording),
     )
 }
 
@@ -504,10 +504,17 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         ParamChanges,
         PlanPath,
         Mode,
-        SubmitMode
+        SubmitMode,
+        crate::supervisor::Transition,
+        crate::events::ServiceEvent
     ))
 )]
 struct ApiDoc;
+
+/// The OpenAPI document (without security schemes): the recorder's schemas come from it.
+pub fn api_document() -> serde_json::Value {
+    crate::openapi::document(&<ApiDoc as utoipa::OpenApi>::openapi(), false)
+}
 
 /// The OpenAPI document of this API, generated from its types.
 async fn openapi(State(app): State<Arc<App>>) -> impl IntoResponse {

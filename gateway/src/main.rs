@@ -121,6 +121,22 @@ async fn serve(
         l.max_start_offset_m,
         Params::new(config.clone(), params_file),
     );
+    let recorder = match &config.recording {
+        Some(r) if r.enabled => {
+            let recorder = ugv_gateway::recording::start(r, &config.robot_id, &service.hub)?;
+            tracing::info!(dir = %r.dir.display(), "recording every arming to MCAP");
+            Some(recorder)
+        }
+        _ => None,
+    };
+    let foxglove = match &config.foxglove {
+        Some(f) if f.enabled => {
+            let live = ugv_gateway::foxglove_live::start(f, &service.hub).await?;
+            tracing::info!("Foxglove live on ws://{}:{}", f.bind.ip(), live.port());
+            Some(live)
+        }
+        _ => None,
+    };
     let app = http::App::new(service.clone(), config.http.token.clone());
     let zenoh = if config.zenoh.enabled {
         let public = ugv_gateway::zenoh_link::PublicConfig {
@@ -212,6 +228,8 @@ async fn serve(
     while let Some(t) = shared.transitions.pop() {
         tracing::info!(from = ?t.from, to = ?t.to, reason = ?t.reason, "mode change");
     }
+    drop(recorder); // finishes the open file
+    drop(foxglove);
     match joined {
         Some(Ok(())) if !died => {
             tracing::info!("stopped");

@@ -21,6 +21,7 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{Mutex, Semaphore, oneshot};
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
+use crate::events::ServiceEvent;
 use crate::handoff::{Rejection, Reply, Request, Shared, TeleopMessage};
 use crate::params::{ParamError, ParamView, Params};
 use crate::plan_path::PlanPath;
@@ -158,7 +159,7 @@ pub struct CurrentTrajectory {
 }
 
 /// How a new trajectory relates to the active one.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Deserialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum SubmitMode {
     /// Replace it now.
@@ -399,6 +400,7 @@ impl Service {
             }
         }
         self.published(tick).await;
+        self.record(ServiceEvent::Reference { id, mode, request: request.clone() });
         tracing::info!(
             id,
             kind = info.kind,
@@ -438,6 +440,12 @@ impl Service {
 
     /// A controlled stop of the current trajectory (or teleop stream); the mode then.
     pub fn stop(&self) -> Result<Mode, ServiceError> {
+        let stopped = self.stop_now();
+        self.record_command("stop", &stopped);
+        stopped
+    }
+
+    fn stop_now(&self) -> Result<Mode, ServiceError> {
         let t = (*self.hub.latest.borrow()).ok_or(ServiceError::NoTrajectory)?;
         if t.trajectory_id == 0 && t.mode != Mode::Tracking {
             return Err(ServiceError::NoTrajectory);
@@ -446,8 +454,32 @@ impl Service {
         Ok(t.mode)
     }
 
+    /// For the record (`recording`): what the service took.
+    fn record(&self, event: ServiceEvent) {
+        let _ = self.hub.events.send(event);
+    }
+
+    fn record_command(&self, command: &'static str, result: &Result<Mode, ServiceError>) {
+        let result = match result {
+            Ok(mode) => format!("ok: {mode:?}"),
+            Err(e) => e.to_string(),
+        };
+        self.record(ServiceEvent::Command { command, result });
+    }
+
     /// A mode command and the control loop's answer.
     pub async fn command(&self, command: ModeCommand) -> Result<Mode, ServiceError> {
+        let answer = self.command_now(command).await;
+        let name = match command {
+            ModeCommand::Arm => "arm",
+            ModeCommand::Disarm => "disarm",
+            ModeCommand::Reset => "reset",
+        };
+        self.record_command(name, &answer);
+        answer
+    }
+
+    async fn command_now(&self, command: ModeCommand) -> Result<Mode, ServiceError> {
         let (tx, rx) = oneshot::channel();
         let make: fn(Reply) -> Request = match command {
             ModeCommand::Arm => Request::Arm,
@@ -465,6 +497,12 @@ impl Service {
     /// The latched e-stop, by the path no request can delay; answered once the control
     /// thread has zeroed the torque.
     pub async fn estop(&self) -> Result<Mode, ServiceError> {
+        let answer = self.estop_now().await;
+        self.record_command("estop", &answer);
+        answer
+    }
+
+    async fn estop_now(&self) -> Result<Mode, ServiceError> {
         let n = self.shared.request_estop();
         let deadline = Instant::now() + ANSWER_WITHIN;
         while !self.shared.estop_done(n) {
@@ -516,6 +554,7 @@ impl Service {
             }));
         }
         let _ = self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
+        self.record(ServiceEvent::Teleop { setpoint: sp });
         Ok(())
     }
 }

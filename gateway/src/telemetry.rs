@@ -172,6 +172,10 @@ pub struct Hub {
     pub transitions: broadcast::Sender<Transition>,
     /// Fault counters.
     pub faults: Arc<FaultCounts>,
+    /// What the service took, from any source.
+    pub events: broadcast::Sender<crate::events::ServiceEvent>,
+    /// The recorder's counters (zero while not recording).
+    pub recording: Arc<crate::recording::RecordingCounts>,
 }
 
 /// Starts the drain task.
@@ -186,6 +190,8 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
         ticks: ticks.clone(),
         transitions: transitions.clone(),
         faults: faults.clone(),
+        events: broadcast::channel(256).0,
+        recording: Arc::default(),
     };
     tokio::spawn(async move {
         let mut interval = tokio::time::interval(Duration::from_millis(2));
@@ -231,7 +237,11 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
 }
 
 /// The Prometheus text exposition of the newest tick and the counters.
-pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
+pub fn metrics_text(
+    t: Option<&Telemetry>,
+    faults: &FaultCounts,
+    recording: &crate::recording::RecordingCounts,
+) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let mut gauge = |name: &str, help: &str, v: f64| {
@@ -278,6 +288,15 @@ pub fn metrics_text(t: Option<&Telemetry>, faults: &FaultCounts) -> String {
             t.link.dropped_commands,
         );
     }
+    let load = |c: &AtomicU64| c.load(Ordering::Relaxed);
+    counter("ugv_recording_written_total", "Records written to MCAP", "", load(&recording.written));
+    counter(
+        "ugv_recording_dropped_total",
+        "Records the recorder missed (it fell behind, or its queue was full)",
+        "",
+        load(&recording.dropped),
+    );
+    counter("ugv_recording_files_total", "MCAP files finished", "", load(&recording.files));
     let _ = writeln!(
         s,
         "# HELP ugv_faults_total Faults and e-stops latched, by reason\n# TYPE ugv_faults_total counter"

@@ -82,6 +82,9 @@ fn ros2_tools_list_echo_and_drive_the_gateway() {
             (d["odom_xy"][i].as_f64().unwrap(), d["state_xy"][i].as_f64().unwrap());
         assert!((odom_xy - state_xy).abs() < 0.05, "odometry {odom_xy} vs state {state_xy}: {d}");
     }
+    // Without the attachment, or under another type hash: not taken (the first is said).
+    assert_eq!(r["not_taken_vr_mps"].as_f64(), Some(0.0), "{r}");
+    assert!(errors.iter().any(|e| e["error"] == "invalid_attachment"), "{errors:?}");
     // The stream stops: the teleop deadline stops the rover.
     let a = &r["after_deadline"];
     assert!(f(a, "vr_mps") == 0.0 && f(a, "v_mps").abs() < 0.05, "{a}");

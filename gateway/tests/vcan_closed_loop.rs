@@ -128,8 +128,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     assert!(Command::new("cansend").args([&iface, "022#"]).status().unwrap().success());
     let s = wait_for(&gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let lines = capture.lock().unwrap().clone();
+    let lines = caught_up(&capture, Duration::from_millis(300)).await;
     let after: Vec<_> = lines[before..].iter().filter_map(|l| parse(l)).collect();
     let estop_at =
         after.iter().position(|(_, id, _)| *id == 0x022).expect("the injected Estop on the bus");
@@ -231,8 +230,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
     // On the bus: the plant's heartbeats (10 Hz) are what falls silent first past the
     // timeout; from its last one to our Estop.
-    tokio::time::sleep(Duration::from_millis(300)).await;
-    let lines = capture.lock().unwrap().clone();
+    let lines = caught_up(&capture, Duration::from_millis(300)).await;
     let parsed = |lines: &[String]| lines.iter().filter_map(|l| parse(l)).collect::<Vec<_>>();
     let (earlier, later) = (parsed(&lines[..before]), parsed(&lines[before..]));
     let estop = later
@@ -302,8 +300,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
             "a fault at a rate the machine held ({overrun_share:.2} of ticks overran): {s}"
         );
         let from = capture.lock().unwrap().len();
-        tokio::time::sleep(Duration::from_millis(200)).await;
-        let torques: Vec<_> = capture.lock().unwrap()[from..]
+        let torques: Vec<_> = caught_up(&capture, Duration::from_millis(200)).await[from..]
             .iter()
             .filter_map(|l| parse(l))
             .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
@@ -325,11 +322,10 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     sends_fail(&iface, true);
     std::thread::sleep(Duration::from_millis(100));
     sends_fail(&iface, false);
-    tokio::time::sleep(Duration::from_millis(300)).await;
+    let lines = caught_up(&capture, Duration::from_millis(300)).await;
     let s = state(&gw).await;
     assert_eq!(s["mode"], mode, "ENOBUFS is not a fault: {s}");
-    let frames: Vec<_> =
-        capture.lock().unwrap()[before..].iter().filter_map(|l| parse(l)).collect();
+    let frames: Vec<_> = lines[before..].iter().filter_map(|l| parse(l)).collect();
     let gap = frames
         .windows(2)
         .enumerate()

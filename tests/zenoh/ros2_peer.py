@@ -152,12 +152,22 @@ def main():
         time.sleep(0.05)
     state = http(base, "GET", "/v1/state")
     last = samples["/rover1/odom"][-1]["message"]
+    # A Twist without the attachment, and one under another type hash: neither is taken.
+    time.sleep(1.0)  # the stream above ends: the deadline stops the rover
+    reverse = Twist(linear=Vector3(x=-0.3, y=0.0, z=0.0), angular=Vector3(x=0.0, y=0.0, z=0.0))
+    other_hash = twist.key.rsplit("/", 1)[0] + "/RIHS01_" + "0" * 64
+    for _ in range(10):
+        session.put(twist.key, bytes(TYPES.serialize_cdr(reverse, "geometry_msgs/msg/Twist")))
+        session.put(other_hash, bytes(TYPES.serialize_cdr(reverse, "geometry_msgs/msg/Twist")),
+                    attachment=struct.pack("<qqB", 99, time.time_ns(), 16) + twist.gid)
+        time.sleep(0.05)
+    out["not_taken_vr_mps"] = http(base, "GET", "/v1/state")["vr_mps"]
     out["driving"] = {"mode": state["mode"], "v_mps": state["v_mps"], "vr_mps": state["vr_mps"],
                       "omegar_radps": state["omegar_radps"],
                       "odom_v": last.twist.twist.linear.x, "odom_xy": [last.pose.pose.position.x, last.pose.pose.position.y],
                       "state_xy": [state["x_m"], state["y_m"]]}
-    # Publishing stops: the teleop deadline stops the rover.
-    time.sleep(2.5)
+    # Publishing stopped: the teleop deadline stopped the rover.
+    time.sleep(1.5)
     out["after_deadline"] = {k: http(base, "GET", "/v1/state")[k] for k in ("mode", "v_mps", "vr_mps")}
 
     # TwistStamped on the same topic drives too.

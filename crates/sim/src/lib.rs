@@ -6,6 +6,7 @@ pub mod accuracy;
 pub mod cli;
 pub mod csv_out;
 pub mod figures;
+pub mod mcap_out;
 pub mod run;
 pub mod scenario;
 pub mod table4;

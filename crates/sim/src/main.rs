@@ -10,7 +10,7 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
-use ugv_sim::{accuracy, cli, csv_out, figures, run, table4};
+use ugv_sim::{accuracy, cli, csv_out, figures, mcap_out, run, table4};
 
 #[derive(Parser)]
 #[command(version, about = "Closed-loop simulator of the dual-loop adaptive UGV controller")]
@@ -28,7 +28,10 @@ enum Command {
         /// Write the samples here as CSV.
         #[arg(long)]
         csv: Option<PathBuf>,
-        /// Spacing of CSV rows, s (default: the scenario's, 0.01 s).
+        /// Write the samples here as MCAP (the gateway recording's `/telemetry` fields).
+        #[arg(long)]
+        mcap: Option<PathBuf>,
+        /// Spacing of CSV rows and MCAP messages, s (default: the scenario's, 0.01 s).
         #[arg(long)]
         sample_every: Option<f64>,
         /// Track a trajectory request (the planner's JSON schema, e.g. configs/paths/*.json)
@@ -72,7 +75,7 @@ enum Command {
 
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
-        Command::Run { scenario, csv, sample_every, path } => {
+        Command::Run { scenario, csv, mcap, sample_every, path } => {
             let mut s = scenario.scenario()?;
             if let Some(every) = sample_every {
                 s.run.sample_every_s = every;
@@ -105,6 +108,13 @@ fn main() -> anyhow::Result<()> {
                 let mut w = std::io::BufWriter::new(file);
                 csv_out::write(&mut w, &result.samples)?;
                 w.flush()?;
+            }
+            if let Some(path) = mcap {
+                let file = std::fs::File::create(&path)
+                    .with_context(|| format!("creating {}", path.display()))?;
+                let what = format!("{s:?}");
+                mcap_out::write(std::io::BufWriter::new(file), &result.samples, &what)
+                    .with_context(|| format!("writing {}", path.display()))?;
             }
             Ok(())
         }

@@ -237,3 +237,55 @@ fn a_bad_path_file_is_named_with_its_field() {
     .unwrap();
     fails_naming(&["run", "--path", file.to_str().unwrap()], &["bad.json", "points[1]", "repeats"]);
 }
+
+/// `ugv-sim run --mcap`: the run as MCAP, read by the `mcap` package from PyPI
+/// (`tests/recording/read_mcap.py`, also validating each message against its JSON Schema),
+/// with the same samples as the CSV of the same run. Needs the venv `tests/run.sh` makes
+/// (or `UGV_PYTHON`).
+#[test]
+fn a_run_written_as_mcap_reads_back_in_python_with_the_csvs_values() {
+    let dir = scratch("mcap");
+    let (csv, mcap) = (dir.join("run.csv"), dir.join("run.mcap"));
+    let out = ugv_sim(&[
+        "run",
+        "--preset",
+        "fitted",
+        "--horizon",
+        "10",
+        "--sample-every",
+        "0.01",
+        "--csv",
+        csv.to_str().unwrap(),
+        "--mcap",
+        mcap.to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let python = std::env::var_os("UGV_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join("target/pyenv/bin/python"));
+    let read = Command::new(python)
+        .arg(workspace().join("tests/recording/read_mcap.py"))
+        .arg(&mcap)
+        .output()
+        .expect("the Python reader starts");
+    assert!(read.status.success(), "{}", String::from_utf8_lossy(&read.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&read.stdout).unwrap();
+    assert_eq!(
+        r["channels"],
+        serde_json::json!([["/telemetry", "json", "ugv.SimTelemetry", "jsonschema"]])
+    );
+    assert_eq!(r["invalid"], serde_json::json!([]));
+    let (_, rows) = parse_csv(&std::fs::read_to_string(&csv).unwrap());
+    assert_eq!(r["counts"]["/telemetry"].as_u64(), Some(rows.len() as u64));
+    let last = rows.last().unwrap();
+    for (key, column) in [("t_s", 0), ("x_m", 1), ("y_m", 2), ("xe_m", 9), ("estimate_nm", 16)] {
+        let got = &r["last"][key];
+        let got = got.as_f64().or_else(|| got[0].as_f64()).unwrap();
+        assert!(
+            (got - last[column]).abs() <= 1e-12 * (1.0 + got.abs()),
+            "{key}: {got} vs {}",
+            last[column]
+        );
+    }
+    assert!(r["metadata"]["ugv-sim"]["scenario"].as_str().unwrap().contains("horizon_s: 10.0"));
+}

@@ -11,7 +11,9 @@
 //!   `ugv/<id>/errors`) and `nav_msgs/msg/Path` on `<ns>/plan` as a waypoint path (positions
 //!   in `odom_frame`, default limits), replacing the active trajectory;
 //! - holds the liveliness tokens of the node and each endpoint, so `ros2 topic list`, `echo`
-//!   and `pub` find them, and sends rmw_zenoh's attachment with every sample.
+//!   and `pub` find them, and sends rmw_zenoh's attachment with every sample; like rmw_zenoh,
+//!   takes no sample without one (answered on `errors`), nor one of another type hash (its key
+//!   is not ours).
 //!
 //! With `http.token` set, the session must be authenticated as for every Zenoh command.
 
@@ -33,7 +35,7 @@ use crate::config::Ros2Config;
 use crate::decimation::Decimator;
 use crate::service::{Service, SubmitMode};
 use crate::telemetry::StateReport;
-use attachment::Sequence;
+use attachment::{Attachment, Sequence};
 use graph::{Endpoint, Node, Role, gid, resolve};
 use messages::*;
 
@@ -143,8 +145,17 @@ pub async fn start(
         let (app, errors, odom_frame) = (app.clone(), errors.clone(), cfg.odom_frame.clone());
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
+                // As rmw_zenoh's own subscriptions: no sample without its attachment.
+                let attachment = sample.attachment().map(|a| a.to_bytes());
+                let attached = Attachment::from_bytes(attachment.as_deref().unwrap_or_default());
                 let payload = sample.payload().to_bytes();
-                if let Err(body) = receive(kind, &payload, &app, &odom_frame).await {
+                let taken = match attached {
+                    Ok(_) => receive(kind, &payload, &app, &odom_frame).await,
+                    Err(detail) => {
+                        Err(ErrorBody { error: "invalid_attachment", detail, field: None })
+                    }
+                };
+                if let Err(body) = taken {
                     crate::zenoh_link::report(&errors, body).await;
                 }
             }

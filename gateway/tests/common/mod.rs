@@ -22,8 +22,11 @@ pub fn workspace() -> PathBuf {
 
 /// The shipped sim config with `edits` applied (pairs of exact text and its replacement).
 pub fn config_text(edits: &[(&str, &str)]) -> String {
-    let mut text =
+    let text =
         std::fs::read_to_string(workspace().join("configs/sim.toml")).expect("configs/sim.toml");
+    // Recording off unless a test turns it on (an edit of RECORDING_OFF): tests run side by
+    // side on two cores, and only the recording tests need it.
+    let mut text = without_recording(&text);
     for (from, to) in edits {
         assert!(text.contains(from), "config has no {from:?}");
         text = text.replace(from, to);
@@ -33,6 +36,22 @@ pub fn config_text(edits: &[(&str, &str)]) -> String {
     let zenoh = format!("listen = [\"tcp/127.0.0.1:{}\"]", free_port());
     text = text.replace("listen = [\"tcp/127.0.0.1:7447\"]", &zenoh);
     text
+}
+
+/// What `config_text` leaves of the shipped `[recording]`: off.
+pub const RECORDING_OFF: &str = "[recording]\nenabled = false";
+
+/// `text` with its `[recording]` off.
+pub fn without_recording(text: &str) -> String {
+    let on = "enabled = true\n";
+    let at = text.find("[recording]").expect("a [recording] section");
+    let line = text[at..].find('\n').map_or(at, |n| at + n + 1);
+    assert!(text[line..].starts_with(on), "[recording] starts with {on:?}");
+    let mut out = text[..at].to_string();
+    out.push_str(RECORDING_OFF);
+    out.push('\n');
+    out.push_str(&text[line + on.len()..]);
+    out
 }
 
 /// A loopback TCP port nobody listens on right now.
@@ -56,7 +75,7 @@ pub fn free_udp_port() -> u16 {
 pub fn mavlink_config(rover_port: u16, gcs_port: u16) -> String {
     let text = std::fs::read_to_string(workspace().join("configs/mavlink.toml"))
         .expect("configs/mavlink.toml");
-    let out = text
+    let out = without_recording(&text)
         .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
         .replace("udpout:127.0.0.1:14541", &format!("udpout:127.0.0.1:{rover_port}"))
         .replace("udpin:127.0.0.1:14550", &format!("udpin:127.0.0.1:{gcs_port}"))

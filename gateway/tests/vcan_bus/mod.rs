@@ -13,7 +13,8 @@ use crate::common::*;
 /// `configs/vcan.toml` on `iface`, HTTP on port 0, no Zenoh, TCG-tolerant timeouts.
 pub fn config(iface: &str) -> String {
     let text = std::fs::read_to_string(workspace().join("configs/vcan.toml")).unwrap();
-    text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
+    without_recording(&text)
+        .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
         .replace("iface = \"vcan0\"", &format!("iface = \"{iface}\""))
         .replace("[zenoh]\nenabled = true", "[zenoh]\nenabled = false")
         // Under QEMU/TCG everything runs several times slower: a looser state watchdog.
@@ -58,12 +59,12 @@ pub fn sends_fail(iface: &str, fail: bool) {
     assert!(ok, "tc {args}");
 }
 
-/// candump -L on `iface`, its lines collected as they come.
 /// candump's receive buffer, bytes (it forces it as root): the default holds about 200
 /// frames, a tenth of a second of this bus, and a TCG stall of candump longer than that
-/// drops frames from the capture.
+/// drops frames from the capture. With this one it lags instead: see [`caught_up`].
 const CANDUMP_BUFFER: &str = "8388608";
 
+/// candump -L on `iface`, its lines collected as they come.
 pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
     let capture = Arc::new(Mutex::new(Vec::<String>::new()));
     let mut dump = Command::new("candump")
@@ -78,6 +79,25 @@ pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
         }
     });
     (dump, capture)
+}
+
+/// The capture once candump has caught up with the bus `settle` from now (a frame stamped
+/// later is in it): candump may lag a TCG stall behind, and a capture read before it caught
+/// up misses the newest frames. Something is always on the bus: our torque frames go out
+/// every tick, armed or not.
+pub async fn caught_up(capture: &Mutex<Vec<String>>, settle: Duration) -> Vec<String> {
+    let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap();
+    let until = (now + settle).as_secs_f64();
+    let deadline = std::time::Instant::now() + settle + Duration::from_secs(10);
+    tokio::time::sleep(settle).await;
+    loop {
+        let lines = capture.lock().unwrap().clone();
+        let newest = lines.iter().rev().find_map(|l| parse(l)).map(|f| f.0);
+        if newest.is_some_and(|t| t >= until) || std::time::Instant::now() > deadline {
+            return lines;
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
 }
 
 /// Reset from a latched fault, start a straight line and arm; returns once moving.

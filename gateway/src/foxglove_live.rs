@@ -1,0 +1,117 @@
+//! Foxglove live (`[foxglove]`): the Foxglove SDK's WebSocket server with the recording's
+//! channels — `/telemetry` (the `/v1/state` JSON: the state of eq. (1), the errors of
+//! eq. (5), estimates and torques; decimated by tick to `rate_hz`), `/transitions` and
+//! `/events` — each JSON with its JSON Schema, so Foxglove's "Open connection" to
+//! `ws://<bind>` plots the rover without configuration. Read-only: the server offers no
+//! client publishing, parameters or services, so it is no command door. Messages are
+//! serialized only while a client subscribes.
+//!
+//! The SDK speaks the `foxglove.sdk.v1` subprotocol (the message set of the older
+//! `foxglove.websocket.v1` under a new name); a client offering only the old name is
+//! refused by the SDK with a 400.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+use anyhow::anyhow;
+use foxglove::{
+    ChannelBuilder, Context, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,
+};
+use serde::Deserialize;
+use tokio::sync::broadcast::error::RecvError;
+
+use crate::decimation::Decimator;
+use crate::recording::{Schemas, transition_json};
+use crate::telemetry::{Hub, StateReport};
+
+/// `[foxglove]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FoxgloveConfig {
+    /// Serve at all.
+    pub enabled: bool,
+    /// Listen address (Foxglove's default is 127.0.0.1:8765).
+    pub bind: SocketAddr,
+    /// Rate of `/telemetry`, Hz.
+    pub rate_hz: f64,
+    /// Serve a non-loopback address although the server has no authentication (read-only
+    /// telemetry to anyone who can reach it).
+    #[serde(default)]
+    pub allow_network: bool,
+}
+
+/// The running server; dropping it stops it.
+pub struct FoxgloveLive {
+    server: Option<WebSocketServerHandle>,
+    task: tokio::task::JoinHandle<()>,
+    /// The server and the channels hold it weakly: it lives as long as this.
+    _context: Arc<Context>,
+}
+
+impl FoxgloveLive {
+    /// The port it listens on.
+    pub fn port(&self) -> u16 {
+        self.server.as_ref().map_or(0, WebSocketServerHandle::port)
+    }
+}
+
+impl Drop for FoxgloveLive {
+    fn drop(&mut self) {
+        self.task.abort();
+        if let Some(s) = self.server.take() {
+            drop(s.stop());
+        }
+    }
+}
+
+/// Starts the server and the task that feeds it from `hub`.
+pub async fn start(cfg: &FoxgloveConfig, hub: &Hub) -> anyhow::Result<FoxgloveLive> {
+    let ctx = Context::new();
+    let schemas = Schemas::of_the_api();
+    let channel = |topic: &str, name: &str, schema: &str| -> anyhow::Result<Arc<RawChannel>> {
+        ChannelBuilder::new(topic)
+            .context(&ctx)
+            .message_encoding("json")
+            .schema(Schema::new(name, "jsonschema", schema.as_bytes().to_vec()))
+            .build_raw()
+            .map_err(|e| anyhow!("foxglove channel {topic}: {e}"))
+    };
+    let telemetry = channel("/telemetry", "ugv.StateReport", &schemas.telemetry)?;
+    let transitions = channel("/transitions", "ugv.Transition", &schemas.transition)?;
+    let events = channel("/events", "ugv.ServiceEvent", &schemas.event)?;
+    let server = WebSocketServer::new()
+        .name("ugv-gateway")
+        .bind(cfg.bind.ip().to_string(), cfg.bind.port())
+        .context(&ctx)
+        .start()
+        .await
+        .map_err(|e| anyhow!("foxglove.bind {}: {e}", cfg.bind))?;
+    let (mut ticks, mut changes, mut taken) =
+        (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
+    let mut decimator = Decimator::new(cfg.rate_hz, hub.control_hz);
+    let task = tokio::spawn(async move {
+        loop {
+            tokio::select! {
+                t = ticks.recv() => match t {
+                    Ok(t) if decimator.keep(t.seq) && telemetry.has_sinks() => {
+                        let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
+                        telemetry.log(&json);
+                    }
+                    Err(RecvError::Closed) => break,
+                    _ => {}
+                },
+                t = changes.recv() => match t {
+                    Ok(t) => transitions.log(&transition_json(&t)),
+                    Err(RecvError::Closed) => break,
+                    Err(RecvError::Lagged(_)) => {}
+                },
+                e = taken.recv() => match e {
+                    Ok(e) => events.log(&serde_json::to_vec(&e).unwrap_or_default()),
+                    Err(RecvError::Closed) => break,
+                    Err(RecvError::Lagged(_)) => {}
+                },
+            }
+        }
+    });
+    Ok(FoxgloveLive { server: Some(server), task, _context: ctx })
+}

@@ -1,0 +1,438 @@
+//! Every arming recorded to one MCAP file (`[recording]`), for Foxglove and scripts:
+//!
+//! - `/telemetry`: every control tick's `GET /v1/state` JSON — the state of eq. (1), the
+//!   reference of eqs. (3)–(4), the errors of eq. (5), the estimates τ̂d and the torques;
+//! - `/transitions`: every supervisor transition with its reason and back-end fault;
+//! - `/events`: every reference accepted, mode command and teleop setpoint, from any source
+//!   (the last [`CARRIED`] taken while disarmed open the next file);
+//!
+//! each a JSON channel whose JSON Schema comes from the API's own OpenAPI types. A file opens
+//! when the rover arms and is finished (summary, footer, and the drop count as metadata) when
+//! it leaves the driving modes or the gateway stops. The tick itself does nothing new: it
+//! already pushes into the bounded lock-free telemetry queue; the recorder subscribes to what
+//! that queue fans out and hands each record to a writer thread through a bounded queue of
+//! its own, counting what it misses (`ugv_recording_dropped_total`). The writer ends a chunk
+//! every second, so a killed gateway leaves a file readable up to its last second. The
+//! directory is bounded: at most `max_files` files of at most `max_bytes / max_files` each
+//! (a longer arming continues in a new file), the oldest deleted first.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::fs::File;
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
+use serde::Deserialize;
+use tokio::sync::broadcast::error::RecvError;
+
+use crate::events::ServiceEvent;
+use crate::handoff::Telemetry;
+use crate::supervisor::Transition;
+use crate::telemetry::{Hub, StateReport};
+
+/// `[recording]`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RecordingConfig {
+    /// Record at all.
+    pub enabled: bool,
+    /// The directory the files go to (created if missing).
+    pub dir: PathBuf,
+    /// The most the directory's recordings may take, bytes.
+    pub max_bytes: u64,
+    /// The most files kept.
+    pub max_files: usize,
+}
+
+/// What the recorder counts (`/metrics`).
+#[derive(Debug, Default)]
+pub struct RecordingCounts {
+    /// Records written.
+    pub written: AtomicU64,
+    /// Records lost: the recorder fell behind the telemetry fan-out, or its queue was full.
+    pub dropped: AtomicU64,
+    /// Files finished.
+    pub files: AtomicU64,
+}
+
+/// Records between the fan-out and the writer thread: two seconds of ticks at 500 Hz.
+const QUEUE: usize = 1000;
+
+/// Events taken while disarmed that the next file starts with.
+const CARRIED: usize = 16;
+
+/// A chunk ends (and reaches the disk) at least this often.
+const FLUSH_EVERY: Duration = Duration::from_secs(1);
+
+/// Room kept in each file for its summary and footer besides the schemas it repeats, bytes.
+const SUMMARY_ROOM: u64 = 64 << 10;
+
+/// One record with the system time it was taken at.
+enum Entry {
+    Tick(u64, Box<Telemetry>),
+    Transition(u64, Transition),
+    Event(u64, ServiceEvent),
+    /// The gateway stops: finish the file.
+    Stop,
+}
+
+/// The running recorder; dropping it finishes the open file.
+pub struct Recorder {
+    queue: Option<SyncSender<Entry>>,
+    task: tokio::task::JoinHandle<()>,
+    writer: Option<std::thread::JoinHandle<()>>,
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        self.task.abort();
+        if let Some(q) = self.queue.take() {
+            let _ = q.send(Entry::Stop);
+        }
+        if let Some(w) = self.writer.take() {
+            let _ = w.join();
+        }
+    }
+}
+
+/// Starts recording `hub`'s ticks, transitions and events to `cfg.dir`.
+pub fn start(cfg: &RecordingConfig, robot_id: &str, hub: &Hub) -> anyhow::Result<Recorder> {
+    std::fs::create_dir_all(&cfg.dir)
+        .with_context(|| format!("recording.dir {}: cannot create it", cfg.dir.display()))?;
+    let (queue, inbox) = sync_channel(QUEUE);
+    let counts = hub.recording.clone();
+    let files = Files::new(cfg, robot_id, counts.clone(), Schemas::of_the_api());
+    let writer = std::thread::Builder::new()
+        .name("recorder".into())
+        .spawn(move || write_all(files, inbox))
+        .context("starting the recorder thread")?;
+    let (mut ticks, mut transitions, mut events) =
+        (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
+    let sender = queue.clone();
+    let task = tokio::spawn(async move {
+        let push = |e: Entry| match sender.try_send(e) {
+            Ok(()) => true,
+            Err(TrySendError::Full(_)) => {
+                counts.dropped.fetch_add(1, Ordering::Relaxed);
+                true
+            }
+            Err(TrySendError::Disconnected(_)) => false,
+        };
+        loop {
+            let entry = tokio::select! {
+                t = ticks.recv() => t.map(|t| Entry::Tick(now_ns(), Box::new(t))),
+                t = transitions.recv() => t.map(|t| Entry::Transition(now_ns(), t)),
+                e = events.recv() => e.map(|e| Entry::Event(now_ns(), e)),
+            };
+            match entry {
+                Ok(e) => {
+                    if !push(e) {
+                        break;
+                    }
+                }
+                Err(RecvError::Lagged(n)) => {
+                    counts.dropped.fetch_add(n, Ordering::Relaxed);
+                }
+                Err(RecvError::Closed) => break,
+            }
+        }
+    });
+    Ok(Recorder { queue: Some(queue), task, writer: Some(writer) })
+}
+
+fn now_ns() -> u64 {
+    SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
+}
+
+/// The writer thread: every entry until the queue closes, then the open file finished.
+fn write_all(mut files: Files, inbox: Receiver<Entry>) {
+    loop {
+        match inbox.recv_timeout(FLUSH_EVERY) {
+            Ok(Entry::Stop) => break,
+            Ok(entry) => files.take(entry),
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => files.flush_if_due(),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+    }
+    files.close("the gateway stopped");
+}
+
+/// The JSON Schemas of the three channels, from the API's OpenAPI components.
+pub(crate) struct Schemas {
+    pub(crate) telemetry: String,
+    pub(crate) transition: String,
+    pub(crate) event: String,
+}
+
+impl Schemas {
+    pub(crate) fn of_the_api() -> Self {
+        let doc = crate::http::api_document();
+        let defs =
+            doc["components"]["schemas"].to_string().replace("#/components/schemas/", "#/$defs/");
+        let defs: serde_json::Value = serde_json::from_str(&defs).unwrap_or_default();
+        let schema = |name: &str| {
+            serde_json::json!({
+                "$schema": "https://json-schema.org/draft/2020-12/schema",
+                "$ref": format!("#/$defs/{name}"),
+                "$defs": defs,
+            })
+            .to_string()
+        };
+        Schemas {
+            telemetry: schema("StateReport"),
+            transition: schema("Transition"),
+            event: schema("ServiceEvent"),
+        }
+    }
+}
+
+/// One open file.
+struct Open {
+    writer: mcap::Writer<BufWriter<File>>,
+    path: PathBuf,
+    channels: [u16; 3],
+    /// Bytes on disk at the last flush, and written since.
+    flushed_bytes: u64,
+    pending_bytes: u64,
+    /// Kept free for the summary: the schemas again, and room.
+    reserve: u64,
+    last_flush: Instant,
+    sequence: u32,
+    /// Records lost before this file was opened (the count goes in its metadata as a delta).
+    dropped_at_open: u64,
+}
+
+/// The directory and the file being written.
+struct Files {
+    dir: PathBuf,
+    robot_id: String,
+    max_files: usize,
+    file_cap: u64,
+    counts: Arc<RecordingCounts>,
+    schemas: Schemas,
+    open: Option<Open>,
+    carried: VecDeque<(u64, ServiceEvent)>,
+}
+
+const TELEMETRY: usize = 0;
+const TRANSITIONS: usize = 1;
+const EVENTS: usize = 2;
+
+impl Files {
+    fn new(
+        cfg: &RecordingConfig,
+        robot_id: &str,
+        counts: Arc<RecordingCounts>,
+        schemas: Schemas,
+    ) -> Self {
+        Files {
+            dir: cfg.dir.clone(),
+            robot_id: robot_id.into(),
+            max_files: cfg.max_files,
+            file_cap: cfg.max_bytes / cfg.max_files as u64,
+            counts,
+            schemas,
+            open: None,
+            carried: VecDeque::new(),
+        }
+    }
+
+    fn take(&mut self, entry: Entry) {
+        match entry {
+            Entry::Tick(at, t) => {
+                if self.open.is_some() {
+                    let json = serde_json::to_vec(&StateReport::from(&*t)).unwrap_or_default();
+                    self.write(TELEMETRY, at, &json);
+                }
+            }
+            Entry::Transition(at, t) => {
+                if t.to.driving() && self.open.is_none() {
+                    self.open_new();
+                }
+                let json = transition_json(&t);
+                self.write(TRANSITIONS, at, &json);
+                if !t.to.driving() {
+                    self.close(&format!("{:?}", t.to));
+                }
+            }
+            Entry::Event(at, e) => {
+                if self.open.is_some() {
+                    let json = serde_json::to_vec(&e).unwrap_or_default();
+                    self.write(EVENTS, at, &json);
+                } else {
+                    if self.carried.len() == CARRIED {
+                        self.carried.pop_front();
+                    }
+                    self.carried.push_back((at, e));
+                }
+            }
+            Entry::Stop => {}
+        }
+    }
+
+    fn write(&mut self, channel: usize, at: u64, data: &[u8]) {
+        let Some(open) = &mut self.open else { return };
+        open.sequence += 1;
+        let header = mcap::records::MessageHeader {
+            channel_id: open.channels[channel],
+            sequence: open.sequence,
+            log_time: at,
+            publish_time: at,
+        };
+        if let Err(e) = open.writer.write_to_known_channel(&header, data) {
+            tracing::error!("recording to {}: {e}; closing it", open.path.display());
+            self.open = None;
+            return;
+        }
+        self.counts.written.fetch_add(1, Ordering::Relaxed);
+        // The message record: opcode, length, header (22 B) and the data.
+        open.pending_bytes += 9 + 22 + data.len() as u64;
+        if open.flushed_bytes + open.pending_bytes + open.reserve >= self.file_cap {
+            self.close("the file reached its share of recording.max_bytes");
+            self.open_new();
+        } else {
+            self.flush_if_due();
+        }
+    }
+
+    fn flush_if_due(&mut self) {
+        let Some(open) = &mut self.open else { return };
+        if open.last_flush.elapsed() < FLUSH_EVERY {
+            return;
+        }
+        open.last_flush = Instant::now();
+        if let Err(e) = open.writer.flush() {
+            tracing::error!("recording to {}: {e}", open.path.display());
+        }
+        open.flushed_bytes = std::fs::metadata(&open.path).map_or(0, |m| m.len());
+        open.pending_bytes = 0;
+    }
+
+    fn open_new(&mut self) {
+        self.prune();
+        let path = self.dir.join(file_name(&self.robot_id, SystemTime::now()));
+        match self.create(&path) {
+            Ok(open) => {
+                tracing::info!(file = %path.display(), "recording");
+                self.open = Some(open);
+                for (at, e) in std::mem::take(&mut self.carried) {
+                    let json = serde_json::to_vec(&e).unwrap_or_default();
+                    self.write(EVENTS, at, &json);
+                }
+            }
+            Err(e) => tracing::error!("recording to {}: {e:#}; not recording", path.display()),
+        }
+    }
+
+    fn create(&self, path: &Path) -> anyhow::Result<Open> {
+        let file = File::create(path)?;
+        let mut writer = mcap::WriteOptions::new()
+            .compression(None)
+            .profile("")
+            .library(concat!("ugv-gateway ", env!("CARGO_PKG_VERSION")))
+            .create(BufWriter::new(file))?;
+        let none = BTreeMap::new();
+        let mut channel = |name: &str, schema: &str, topic: &str| -> anyhow::Result<u16> {
+            let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
+            Ok(writer.add_channel(id, topic, "json", &none)?)
+        };
+        let channels = [
+            channel("ugv.StateReport", &self.schemas.telemetry, "/telemetry")?,
+            channel("ugv.Transition", &self.schemas.transition, "/transitions")?,
+            channel("ugv.ServiceEvent", &self.schemas.event, "/events")?,
+        ];
+        let s = &self.schemas;
+        let schema_bytes = (s.telemetry.len() + s.transition.len() + s.event.len()) as u64;
+        Ok(Open {
+            writer,
+            path: path.to_path_buf(),
+            channels,
+            flushed_bytes: 0,
+            pending_bytes: schema_bytes + 1024,
+            reserve: schema_bytes + SUMMARY_ROOM,
+            last_flush: Instant::now(),
+            sequence: 0,
+            dropped_at_open: self.counts.dropped.load(Ordering::Relaxed),
+        })
+    }
+
+    /// Finishes the open file, if any: the drop count as metadata, then summary and footer.
+    fn close(&mut self, why: &str) {
+        let Some(mut open) = self.open.take() else { return };
+        let dropped = self.counts.dropped.load(Ordering::Relaxed) - open.dropped_at_open;
+        let metadata = mcap::records::Metadata {
+            name: "ugv-gateway".into(),
+            metadata: BTreeMap::from([
+                ("robot_id".to_string(), self.robot_id.clone()),
+                ("dropped_records".to_string(), dropped.to_string()),
+                ("closed_because".to_string(), why.to_string()),
+            ]),
+        };
+        let finished = open.writer.write_metadata(&metadata).and_then(|()| open.writer.finish());
+        match finished {
+            Ok(_) => {
+                self.counts.files.fetch_add(1, Ordering::Relaxed);
+                tracing::info!(file = %open.path.display(), dropped, "recording finished: {why}");
+            }
+            Err(e) => tracing::error!("finishing {}: {e}", open.path.display()),
+        }
+    }
+
+    /// Deletes the oldest recordings until one more file fits in the bound.
+    fn prune(&self) {
+        let mut files = recordings(&self.dir);
+        while files.len() >= self.max_files {
+            let oldest = files.remove(0);
+            if let Err(e) = std::fs::remove_file(&oldest) {
+                tracing::error!("deleting the old recording {}: {e}", oldest.display());
+                return;
+            }
+        }
+    }
+}
+
+/// The recordings in `dir`, oldest first (their names sort by start time).
+pub fn recordings(dir: &Path) -> Vec<PathBuf> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|entries| {
+            entries
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort();
+    files
+}
+
+/// `<robot>-<UTC start, ms>.mcap`, with `-` for `:` (names that sort by time and copy
+/// anywhere).
+fn file_name(robot_id: &str, at: SystemTime) -> String {
+    let stamp = humantime::format_rfc3339_millis(at).to_string().replace(':', "-");
+    format!("{robot_id}-{stamp}.mcap")
+}
+
+/// A transition as JSON, its back-end fault included.
+pub(crate) fn transition_json(t: &Transition) -> Vec<u8> {
+    let mut v = serde_json::to_value(t).unwrap_or_default();
+    v["fault"] = serde_json::to_value(t.fault.map(|f| format!("{f:?}"))).unwrap_or_default();
+    serde_json::to_vec(&v).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn file_names_sort_by_start_time() {
+        let t0 = UNIX_EPOCH + Duration::from_millis(1_765_800_000_123);
+        let a = file_name("rover1", t0);
+        assert_eq!(a, "rover1-2025-12-15T12-00-00.123Z.mcap");
+        let b = file_name("rover1", t0 + Duration::from_secs(3600));
+        assert!(a < b);
+    }
+}

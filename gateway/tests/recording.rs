@@ -1,0 +1,170 @@
+//! Every arming recorded to MCAP, read back by the `mcap` package from PyPI
+//! (`tests/recording/read_mcap.py`): a waypoint run whole, a run cut by SIGKILL, and a
+//! directory that stays within its bound.
+//!
+//! Needs the Python peer: `tests/run.sh` installs it in `target/pyenv`; elsewhere set
+//! `UGV_PYTHON` to an interpreter with `mcap` and `jsonschema`.
+
+#![allow(clippy::unwrap_used)] // tests fail loudly
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use common::*;
+use serde_json::{Value, json};
+use ugv_gateway::recording::recordings;
+
+/// A gateway recording into a directory of its own, bounded by `max_bytes` and `max_files`.
+fn recording_gateway(name: &str, max_bytes: u64, max_files: usize) -> (Gateway, PathBuf) {
+    let dir = temp_dir(name).join("recordings");
+    let dir_line = format!("dir = {:?}", dir.to_str().unwrap());
+    let bytes_line = format!("max_bytes = {max_bytes}");
+    let files_line = format!("max_files = {max_files}");
+    let gw = Gateway::start(
+        name,
+        &[
+            (RECORDING_OFF, "[recording]\nenabled = true"),
+            ("dir = \"recordings\"", &dir_line),
+            ("max_bytes = 1073741824", &bytes_line),
+            ("max_files = 50", &files_line),
+        ],
+    );
+    (gw, dir)
+}
+
+fn read(file: &Path, killed: bool) -> Value {
+    let mut cmd = Command::new(python());
+    cmd.arg(workspace().join("tests/recording/read_mcap.py")).arg(file);
+    if killed {
+        cmd.arg("--killed");
+    }
+    let out = cmd.output().unwrap();
+    assert!(out.status.success(), "read_mcap.py failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn only_recording(dir: &Path) -> PathBuf {
+    let files = recordings(dir);
+    assert_eq!(files.len(), 1, "{files:?}");
+    files[0].clone()
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
+    let (gw, dir) = recording_gateway("rec-run", 1 << 30, 10);
+    let path = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1, "y_m": 0},
+                   {"x_m": 1.5, "y_m": 0.5}], "limits": {"max_speed_mps": 0.8}}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", path).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    let done =
+        wait_for(&gw, Duration::from_secs(30), "finished", |s| s["mode"] == "finished").await;
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let end = state(&gw).await;
+    assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    let r = read(&only_recording(&dir), false);
+    println!("recording: {r}");
+
+    let channel = |topic: &str, name: &str| json!([topic, "json", name, "jsonschema"]);
+    assert_eq!(
+        r["channels"],
+        json!([
+            channel("/events", "ugv.ServiceEvent"),
+            channel("/telemetry", "ugv.StateReport"),
+            channel("/transitions", "ugv.Transition")
+        ])
+    );
+    assert_eq!(r["invalid"], json!([]), "telemetry against its own JSON Schema");
+    // Every control tick from the arm to the disarm, none missed.
+    assert_eq!(r["telemetry_gaps"], json!([1]), "{}", r["telemetry_gaps"]);
+    assert_eq!(r["metadata"]["ugv-gateway"]["dropped_records"], "0");
+    let ticks = r["counts"]["/telemetry"].as_u64().unwrap();
+    let seconds = f(&done, "trajectory_elapsed_s");
+    assert!(ticks as f64 > seconds * 500.0, "{ticks} ticks for {seconds} s at 500 Hz");
+    let total: u64 = r["counts"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(r["statistics"].as_u64(), Some(total));
+    // The reference before the arm opens the file, then the commands and transitions.
+    assert_eq!(r["events"], json!(["reference:waypoints", "command:arm", "command:disarm"]));
+    let transitions: Vec<(String, String, String)> =
+        serde_json::from_value(r["transitions"].clone()).unwrap();
+    let modes: Vec<&str> = transitions.iter().map(|t| t.1.as_str()).collect();
+    assert_eq!(modes, ["armed", "tracking", "finished", "disarmed"], "{transitions:?}");
+    // Its last driving pose is where /v1/state says the rover ended.
+    let last = &r["driving_last"];
+    for key in ["x_m", "y_m", "theta_rad"] {
+        assert!((f(last, key) - f(&end, key)).abs() < 1e-3, "{key}: {last} vs {end}");
+    }
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_recording_files_total"), 1.0);
+    assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total"), 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_killed_gateway_leaves_its_recording_readable_up_to_the_last_second() {
+    let (mut gw, dir) = recording_gateway("rec-kill", 1 << 30, 10);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    tokio::time::sleep(Duration::from_secs(4)).await;
+    let before = f(&state(&gw).await, "seq");
+    gw.kill();
+    let r = read(&only_recording(&dir), true);
+    println!("after SIGKILL: {}", json!({"counts": r["counts"], "cut_off": r["cut_off"]}));
+    assert_eq!(r["metadata"], json!({}), "no summary: the writer was killed");
+    assert_eq!(r["telemetry_gaps"], json!([1]));
+    // Everything up to the last chunk: at most the last second (500 ticks) plus a margin lost.
+    let last = f(&r["last"], "seq");
+    assert!(last > before - 750.0, "the last recorded tick {last}, the last seen {before}");
+    assert!(r["counts"]["/telemetry"].as_u64().unwrap() > 1000, "{}", r["counts"]);
+    assert_eq!(r["events"][0], "reference:primitive");
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn the_recording_directory_never_exceeds_its_bound() {
+    // Three files of at most 1.33 MB (a few seconds of 500 Hz telemetry each); two old
+    // recordings are there first and go first.
+    let (max_bytes, max_files) = (4_000_000u64, 3);
+    let (gw, dir) = recording_gateway("rec-bound", max_bytes, max_files);
+    std::fs::create_dir_all(&dir).unwrap();
+    for old in ["rover1-2000-01-01T00-00-00.000Z.mcap", "rover1-2000-01-02T00-00-00.000Z.mcap"] {
+        std::fs::write(dir.join(old), vec![0u8; 1_000_000]).unwrap();
+    }
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.3, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(5)).await;
+    let (mut largest, mut most, mut names) = (0u64, 0usize, Vec::new());
+    let until = Instant::now() + Duration::from_secs(14);
+    while Instant::now() < until {
+        let files = recordings(&dir);
+        let bytes: u64 = files.iter().map(|p| std::fs::metadata(p).map_or(0, |m| m.len())).sum();
+        (largest, most) = (largest.max(bytes), most.max(files.len()));
+        for f in files {
+            if !names.contains(&f) {
+                names.push(f);
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    println!("bounded recording: at most {largest} B in {most} files; {} files seen", names.len());
+    assert!(largest <= max_bytes, "{largest} B in the directory, bound {max_bytes}");
+    assert!(most <= max_files, "{most} files, bound {max_files}");
+    assert!(names.len() >= 2 + 3, "the arming rolled over into new files: {names:?}");
+    let left = recordings(&dir);
+    assert!(left.iter().all(|p| !p.to_str().unwrap().contains("2000-01")), "{left:?}");
+    // Every file rolled over is finished and reads through its summary.
+    for file in &left {
+        let r = read(file, false);
+        assert!(
+            r["counts"]["/telemetry"].as_u64().unwrap() > 500,
+            "{}: {}",
+            file.display(),
+            r["counts"]
+        );
+        assert_eq!(r["telemetry_gaps"], json!([1]), "{}", file.display());
+    }
+}

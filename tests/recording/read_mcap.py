@@ -1,0 +1,75 @@
+"""Reads a gateway recording with the `mcap` package from PyPI (Foxglove's own Python
+reader, nothing of ours), as a script looking at a run would. Used by
+gateway/tests/recording.rs.
+
+    python read_mcap.py FILE [--killed]
+
+A finished file is read through its summary (make_reader: channels, schemas, statistics,
+metadata); a file whose writer was killed has no summary or footer, so --killed reads it
+record by record from the start (StreamReader) until the cut-off. Each /telemetry message
+is checked against its channel's JSON Schema (jsonschema). Prints one JSON object.
+"""
+
+import json
+import sys
+
+import jsonschema
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+
+
+def main():
+    path, killed = sys.argv[1], "--killed" in sys.argv
+    schemas, channels, metadata, messages = {}, {}, {}, []
+    cut_off = None
+    with open(path, "rb") as f:
+        if killed:
+            try:
+                for record in StreamReader(f, skip_magic=False).records:
+                    if isinstance(record, Schema):
+                        schemas[record.id] = record
+                    elif isinstance(record, Channel):
+                        channels[record.id] = record
+                    elif isinstance(record, Message):
+                        messages.append((channels[record.channel_id], record))
+            except (McapError, EOFError, ValueError) as e:
+                cut_off = type(e).__name__
+            summary = None
+        else:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            schemas, channels = summary.schemas, summary.channels
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            messages = [(c, m) for _, c, m in reader.iter_messages()]
+
+    by_topic = {}
+    for channel, m in messages:
+        by_topic.setdefault(channel.topic, []).append(json.loads(m.data))
+    telemetry = by_topic.get("/telemetry", [])
+    schema_of = {c.topic: schemas[c.schema_id] for c in channels.values()}
+    validator = jsonschema.Draft202012Validator(json.loads(schema_of["/telemetry"].data))
+    invalid = [str(e.message) for t in telemetry[:50] + telemetry[-50:] for e in validator.iter_errors(t)]
+    seqs = [t["seq"] for t in telemetry if "seq" in t]  # a simulated run has no ticks
+    out = {
+        "channels": sorted((c.topic, c.message_encoding, schema_of[c.topic].name, schema_of[c.topic].encoding)
+                           for c in channels.values()),
+        "counts": {topic: len(v) for topic, v in by_topic.items()},
+        "statistics": summary.statistics.message_count if summary else None,
+        "metadata": metadata,
+        "telemetry_gaps": sorted({b - a for a, b in zip(seqs, seqs[1:])}),
+        "first_seq": seqs[0] if seqs else None,
+        "last": telemetry[-1] if telemetry else None,
+        "driving_last": next((t for t in reversed(telemetry) if t.get("mode") in ("tracking", "finished")), None),
+        "invalid": invalid[:5],
+        "transitions": [(t["from"], t["to"], t["reason"]) for t in by_topic.get("/transitions", [])],
+        "events": [e["event"] + ":" + (e.get("command") or e.get("request", {}).get("kind") or "")
+                   for e in by_topic.get("/events", []) if e["event"] != "teleop"],
+        "cut_off": cut_off,
+    }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
