@@ -123,7 +123,8 @@ async fn serve(
     );
     let recorder = match &config.recording {
         Some(r) if r.enabled => {
-            let recorder = ugv_gateway::recording::start(r, &config.robot_id, &service.hub)?;
+            let ros2 = config.ros2.as_ref().filter(|_| config.zenoh.enabled);
+            let recorder = ugv_gateway::recording::start(r, &config.robot_id, ros2, &service.hub)?;
             tracing::info!(dir = %r.dir.display(), "recording every arming to MCAP");
             Some(recorder)
         }

@@ -6,7 +6,9 @@
 //! - `/events`: every reference accepted, mode command and teleop setpoint, from any source
 //!   (the last [`CARRIED`] taken while disarmed open the next file);
 //!
-//! each a JSON channel whose JSON Schema comes from the API's own OpenAPI types. A file opens
+//! each a JSON channel whose JSON Schema comes from the API's own OpenAPI types; with
+//! `[ros2]`, also the odometry topic (`nav_msgs/msg/Odometry` in CDR with its `ros2msg`
+//! schema, at `ros2.rate_hz`), as a ROS 2 bag would hold it. A file opens
 //! when the rover arms and is finished (summary, footer, and the drop count as metadata) when
 //! it leaves the driving modes or the gateway stops. The tick itself does nothing new: it
 //! already pushes into the bounded lock-free telemetry queue; the recorder subscribes to what
@@ -29,8 +31,11 @@ use anyhow::Context;
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 
+use crate::config::Ros2Config;
+use crate::decimation::Decimator;
 use crate::events::ServiceEvent;
 use crate::handoff::Telemetry;
+use crate::ros2::messages::{Odometry, RosMessage, Time, to_cdr};
 use crate::supervisor::Transition;
 use crate::telemetry::{Hub, StateReport};
 
@@ -100,12 +105,22 @@ impl Drop for Recorder {
 }
 
 /// Starts recording `hub`'s ticks, transitions and events to `cfg.dir`.
-pub fn start(cfg: &RecordingConfig, robot_id: &str, hub: &Hub) -> anyhow::Result<Recorder> {
+pub fn start(
+    cfg: &RecordingConfig,
+    robot_id: &str,
+    ros2: Option<&Ros2Config>,
+    hub: &Hub,
+) -> anyhow::Result<Recorder> {
     std::fs::create_dir_all(&cfg.dir)
         .with_context(|| format!("recording.dir {}: cannot create it", cfg.dir.display()))?;
     let (queue, inbox) = sync_channel(QUEUE);
     let counts = hub.recording.clone();
-    let files = Files::new(cfg, robot_id, counts.clone(), Schemas::of_the_api());
+    let odometry = ros2.map(|r| RosOdometry {
+        topic: crate::ros2::graph::resolve(&r.namespace, &r.topics.odom),
+        frames: (r.odom_frame.clone(), r.base_frame.clone()),
+        decimator: Decimator::new(r.rate_hz, hub.control_hz),
+    });
+    let files = Files::new(cfg, robot_id, counts.clone(), Schemas::of_the_api(), odometry);
     let writer = std::thread::Builder::new()
         .name("recorder".into())
         .spawn(move || write_all(files, inbox))
@@ -190,11 +205,18 @@ impl Schemas {
     }
 }
 
+/// The ROS 2 odometry topic, recorded as the ROS node publishes it.
+struct RosOdometry {
+    topic: String,
+    frames: (String, String),
+    decimator: Decimator,
+}
+
 /// One open file.
 struct Open {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
-    channels: [u16; 3],
+    channels: [u16; 4],
     /// Bytes on disk at the last flush, and written since.
     flushed_bytes: u64,
     pending_bytes: u64,
@@ -216,11 +238,13 @@ struct Files {
     schemas: Schemas,
     open: Option<Open>,
     carried: VecDeque<(u64, ServiceEvent)>,
+    odometry: Option<RosOdometry>,
 }
 
 const TELEMETRY: usize = 0;
 const TRANSITIONS: usize = 1;
 const EVENTS: usize = 2;
+const ODOMETRY: usize = 3;
 
 impl Files {
     fn new(
@@ -228,6 +252,7 @@ impl Files {
         robot_id: &str,
         counts: Arc<RecordingCounts>,
         schemas: Schemas,
+        odometry: Option<RosOdometry>,
     ) -> Self {
         Files {
             dir: cfg.dir.clone(),
@@ -238,6 +263,7 @@ impl Files {
             schemas,
             open: None,
             carried: VecDeque::new(),
+            odometry,
         }
     }
 
@@ -245,8 +271,18 @@ impl Files {
         match entry {
             Entry::Tick(at, t) => {
                 if self.open.is_some() {
-                    let json = serde_json::to_vec(&StateReport::from(&*t)).unwrap_or_default();
+                    let report = StateReport::from(&*t);
+                    let json = serde_json::to_vec(&report).unwrap_or_default();
                     self.write(TELEMETRY, at, &json);
+                    let odometry = self.odometry.as_mut().and_then(|o| {
+                        let stamp = Time::from_ns(at as i64);
+                        o.decimator
+                            .keep(t.seq)
+                            .then(|| to_cdr(&crate::ros2::odometry(&report, stamp, &o.frames)))
+                    });
+                    if let Some(cdr) = odometry {
+                        self.write(ODOMETRY, at, &cdr);
+                    }
                 }
             }
             Entry::Transition(at, t) => {
@@ -340,11 +376,17 @@ impl Files {
             let id = writer.add_schema(name, "jsonschema", schema.as_bytes())?;
             Ok(writer.add_channel(id, topic, "json", &none)?)
         };
-        let channels = [
+        let mut channels = [
             channel("ugv.StateReport", &self.schemas.telemetry, "/telemetry")?,
             channel("ugv.Transition", &self.schemas.transition, "/transitions")?,
             channel("ugv.ServiceEvent", &self.schemas.event, "/events")?,
+            0,
         ];
+        if let Some(o) = &self.odometry {
+            let def = crate::ros2::ODOMETRY_MSGDEF.as_bytes();
+            let schema = writer.add_schema(Odometry::NAME, "ros2msg", def)?;
+            channels[ODOMETRY] = writer.add_channel(schema, &o.topic, "cdr", &none)?;
+        }
         let s = &self.schemas;
         let schema_bytes = (s.telemetry.len() + s.transition.len() + s.event.len()) as u64;
         Ok(Open {

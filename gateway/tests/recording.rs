@@ -73,6 +73,7 @@ async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
         r["channels"],
         json!([
             channel("/events", "ugv.ServiceEvent"),
+            json!(["/rover1/odom", "cdr", "nav_msgs/msg/Odometry", "ros2msg"]),
             channel("/telemetry", "ugv.StateReport"),
             channel("/transitions", "ugv.Transition")
         ])
@@ -84,8 +85,19 @@ async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
     let ticks = r["counts"]["/telemetry"].as_u64().unwrap();
     let seconds = f(&done, "trajectory_elapsed_s");
     assert!(ticks as f64 > seconds * 500.0, "{ticks} ticks for {seconds} s at 500 Hz");
-    let total: u64 = r["counts"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
-    assert_eq!(r["statistics"].as_u64(), Some(total));
+    // The ROS 2 odometry as ROS tools decode it: at ros2.rate_hz (50 of 500 Hz), at rest
+    // where the telemetry ends.
+    let odometry = &r["odometry"];
+    let n = odometry["count"].as_u64().unwrap();
+    assert!(n.abs_diff(ticks / 10) <= 2, "{n} odometry messages for {ticks} ticks");
+    assert_eq!(odometry["frames"], json!([["odom", "base_link"]]));
+    for (i, key) in ["x_m", "y_m"].into_iter().enumerate() {
+        let (odom, telemetry) = (odometry["last_xy"][i].as_f64().unwrap(), f(&r["last"], key));
+        assert!((odom - telemetry).abs() < 1e-3, "{key}: odometry {odom}, telemetry {telemetry}");
+    }
+    let json_total: u64 =
+        r["counts"].as_object().unwrap().values().map(|v| v.as_u64().unwrap()).sum();
+    assert_eq!(r["statistics"].as_u64(), Some(json_total + n));
     // The reference before the arm opens the file, then the commands and transitions.
     assert_eq!(r["events"], json!(["reference:waypoints", "command:arm", "command:disarm"]));
     let transitions: Vec<(String, String, String)> =
@@ -156,15 +168,13 @@ async fn the_recording_directory_never_exceeds_its_bound() {
     assert!(names.len() >= 2 + 3, "the arming rolled over into new files: {names:?}");
     let left = recordings(&dir);
     assert!(left.iter().all(|p| !p.to_str().unwrap().contains("2000-01")), "{left:?}");
-    // Every file rolled over is finished and reads through its summary.
-    for file in &left {
+    // Every file is finished and reads through its summary; all but the newest (cut short
+    // by the disarm) were rolled over full.
+    for (i, file) in left.iter().enumerate() {
         let r = read(file, false);
-        assert!(
-            r["counts"]["/telemetry"].as_u64().unwrap() > 500,
-            "{}: {}",
-            file.display(),
-            r["counts"]
-        );
+        let least = if i + 1 < left.len() { 500 } else { 1 };
+        let n = r["counts"]["/telemetry"].as_u64().unwrap();
+        assert!(n >= least, "{}: {}", file.display(), r["counts"]);
         assert_eq!(r["telemetry_gaps"], json!([1]), "{}", file.display());
     }
 }

@@ -7,7 +7,8 @@ gateway/tests/recording.rs.
 A finished file is read through its summary (make_reader: channels, schemas, statistics,
 metadata); a file whose writer was killed has no summary or footer, so --killed reads it
 record by record from the start (StreamReader) until the cut-off. Each /telemetry message
-is checked against its channel's JSON Schema (jsonschema). Prints one JSON object.
+is checked against its channel's JSON Schema (jsonschema), and a ROS 2 channel (cdr with
+a ros2msg schema) is decoded as ROS tools decode it (mcap_ros2). Prints one JSON object.
 """
 
 import json
@@ -18,6 +19,7 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
+from mcap_ros2.decoder import DecoderFactory
 
 
 def main():
@@ -32,7 +34,7 @@ def main():
                         schemas[record.id] = record
                     elif isinstance(record, Channel):
                         channels[record.id] = record
-                    elif isinstance(record, Message):
+                    elif isinstance(record, Message) and channels[record.channel_id].message_encoding == "json":
                         messages.append((channels[record.channel_id], record))
             except (McapError, EOFError, ValueError) as e:
                 cut_off = type(e).__name__
@@ -42,7 +44,11 @@ def main():
             summary = reader.get_summary()
             schemas, channels = summary.schemas, summary.channels
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            messages = [(c, m) for _, c, m in reader.iter_messages()]
+            messages = [(c, m) for _, c, m in reader.iter_messages() if c.message_encoding == "json"]
+            f.seek(0)
+            ros = make_reader(f, decoder_factories=[DecoderFactory()])
+            ros_topics = [c.topic for c in channels.values() if c.message_encoding == "cdr"]
+            odometry = [(c.topic, d) for _, c, _, d in ros.iter_decoded_messages(topics=ros_topics)] if ros_topics else []
 
     by_topic = {}
     for channel, m in messages:
@@ -68,6 +74,13 @@ def main():
                    for e in by_topic.get("/events", []) if e["event"] != "teleop"],
         "cut_off": cut_off,
     }
+    if not killed:
+        out["odometry"] = {
+            "count": len(odometry),
+            "topics": sorted({t for t, _ in odometry}),
+            "last_xy": [odometry[-1][1].pose.pose.position.x, odometry[-1][1].pose.pose.position.y] if odometry else None,
+            "frames": sorted({(d.header.frame_id, d.child_frame_id) for _, d in odometry}),
+        }
     print(json.dumps(out))
 
 

@@ -52,6 +52,9 @@ pub const TRACKING_FIELDS: [&str; 9] = [
     "torque_left_nm",
 ];
 
+/// `nav_msgs/msg/Odometry` as MCAP's `ros2msg` schema: the `.msg` text with its dependencies.
+pub const ODOMETRY_MSGDEF: &str = include_str!("odometry.msg");
+
 /// History depth announced for every endpoint (KEEP_LAST, as rclcpp's default 10).
 const DEPTH: u32 = 10;
 
@@ -242,7 +245,7 @@ fn waypoints(path: &Path, odom_frame: &str) -> Result<TrajectoryRequest, ErrorBo
 }
 
 /// The odometry of one tick, stamped `stamp`; `frames` = (odom, base).
-fn odometry(s: &StateReport, stamp: Time, frames: &(String, String)) -> Odometry {
+pub(crate) fn odometry(s: &StateReport, stamp: Time, frames: &(String, String)) -> Odometry {
     Odometry {
         header: Header { stamp, frame_id: frames.0.clone() },
         child_frame_id: frames.1.clone(),
