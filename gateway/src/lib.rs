@@ -28,4 +28,5 @@ pub mod supervisor;
 pub mod systemd;
 pub mod telemetry;
 pub mod vehicle_mode;
+pub mod wire_json;
 pub mod zenoh_link;

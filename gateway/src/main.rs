@@ -8,7 +8,8 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
-use ugv_can_backend::{CanBackend, CanSettings, Geometry};
+use ugv_backend::WireTap;
+use ugv_can_backend::{CanBackend, CanSettings, Geometry, OdriveDrives};
 use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
@@ -86,7 +87,15 @@ async fn serve(
     params_file: Option<PathBuf>,
     inject: Option<runtime::Injection>,
 ) -> anyhow::Result<()> {
-    let backend = open_backend(&config)?;
+    let recording = config.recording.as_ref().filter(|r| r.enabled);
+    let (tap, wire) = match recording {
+        Some(_) => {
+            let (tap, inbox) = WireTap::bounded(ugv_gateway::recording::WIRE_QUEUE);
+            (tap, Some(inbox))
+        }
+        None => (WireTap::off(), None),
+    };
+    let backend = open_backend(&config, tap)?;
     let backend_name = backend.name();
     let shared = Shared::new();
     let l = &config.limits;
@@ -121,10 +130,11 @@ async fn serve(
         l.max_start_offset_m,
         Params::new(config.clone(), params_file),
     );
-    let recorder = match &config.recording {
-        Some(r) if r.enabled => {
+    let recorder = match recording {
+        Some(r) => {
             let ros2 = config.ros2.as_ref().filter(|_| config.zenoh.enabled);
-            let recorder = ugv_gateway::recording::start(r, &config.robot_id, ros2, &service.hub)?;
+            let recorder =
+                ugv_gateway::recording::start(r, &config.robot_id, ros2, &service.hub, wire)?;
             tracing::info!(dir = %r.dir.display(), "recording every arming to MCAP");
             Some(recorder)
         }
@@ -254,8 +264,8 @@ fn runtime_of_its_own(name: &str) -> anyhow::Result<tokio::runtime::Handle> {
     Ok(handle)
 }
 
-/// The configured back end.
-fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
+/// The configured back end, its raw traffic to `tap`.
+fn open_backend(config: &Config, tap: WireTap) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
     Ok(match &config.backend {
         BackendConfig::Sim(sim) => {
             let disturbance =
@@ -269,47 +279,52 @@ fn open_backend(config: &Config) -> anyhow::Result<Box<dyn ugv_backend::Backend>
             });
             Box::new(backend)
         }
-        BackendConfig::OdriveCan(c) => Box::new(
-            CanBackend::open(
-                CanSettings {
-                    iface: c.iface.clone(),
-                    nodes: [c.right_node, c.left_node],
-                    geometry: Geometry {
-                        wheel_radius_m: config.vehicle.wheel_radius_m,
-                        half_wheelbase_m: config.vehicle.half_wheelbase_m,
-                        gear_ratio: c.gear_ratio,
-                        direction: c.direction,
-                    },
-                    max_motor_torque_nm: c.max_motor_torque_nm,
-                    feedback_timeout_s: c.feedback_timeout_s,
+        BackendConfig::OdriveCan(c) => {
+            let settings = CanSettings {
+                iface: c.iface.clone(),
+                nodes: [c.right_node, c.left_node],
+                geometry: Geometry {
+                    wheel_radius_m: config.vehicle.wheel_radius_m,
+                    half_wheelbase_m: config.vehicle.half_wheelbase_m,
+                    gear_ratio: c.gear_ratio,
+                    direction: c.direction,
                 },
-                &runtime_of_its_own("can-receive")?,
+                max_motor_torque_nm: c.max_motor_torque_nm,
+                feedback_timeout_s: c.feedback_timeout_s,
+            };
+            let drives = OdriveDrives::new(&settings, std::time::Instant::now());
+            let runtime = runtime_of_its_own("can-receive")?;
+            Box::new(
+                CanBackend::open(drives, settings, &runtime, tap)
+                    .with_context(|| format!("opening CAN interface {}", c.iface))?,
             )
-            .with_context(|| format!("opening CAN interface {}", c.iface))?,
-        ),
+        }
         BackendConfig::Mavlink(m) => {
             let profile = ugv_mavlink::Profile::parse(&m.profile)
                 .with_context(|| format!("backend.profile {:?}", m.profile))?;
             Box::new(
-                MavlinkBackend::open(MavlinkSettings {
-                    link: m.link.settings(),
-                    setpoints: ugv_mavlink::Setpoints {
-                        profile,
-                        max_wheel_torque_nm: m.max_wheel_torque_nm,
-                        cruise_speed_mps: m.cruise_speed_mps,
-                        steering_horizon_s: m.steering_horizon_s,
-                        target_system: m.target_system,
-                        target_component: m.target_component,
+                MavlinkBackend::open_tapped(
+                    MavlinkSettings {
+                        link: m.link.settings(),
+                        setpoints: ugv_mavlink::Setpoints {
+                            profile,
+                            max_wheel_torque_nm: m.max_wheel_torque_nm,
+                            cruise_speed_mps: m.cruise_speed_mps,
+                            steering_horizon_s: m.steering_horizon_s,
+                            target_system: m.target_system,
+                            target_component: m.target_component,
+                        },
+                        heartbeat_timeout_s: m.heartbeat_timeout_s,
+                        state_timeout_s: m.state_timeout_s,
+                        ack_timeout_s: m.ack_timeout_s,
+                        command_retries: m.command_retries,
+                        arm_timeout_s: m.arm_timeout_s,
+                        keepalive_hz: m.keepalive_hz,
+                        max_setpoint_hz: m.max_setpoint_hz,
+                        set_mode: m.set_mode,
                     },
-                    heartbeat_timeout_s: m.heartbeat_timeout_s,
-                    state_timeout_s: m.state_timeout_s,
-                    ack_timeout_s: m.ack_timeout_s,
-                    command_retries: m.command_retries,
-                    arm_timeout_s: m.arm_timeout_s,
-                    keepalive_hz: m.keepalive_hz,
-                    max_setpoint_hz: m.max_setpoint_hz,
-                    set_mode: m.set_mode,
-                })
+                    tap,
+                )
                 .with_context(|| format!("opening MAVLink link {}", m.link.address))?,
             )
         }

@@ -8,12 +8,15 @@
 //!
 //! each a JSON channel whose JSON Schema comes from the API's own OpenAPI types; with
 //! `[ros2]`, also the odometry topic (`nav_msgs/msg/Odometry` in CDR with its `ros2msg`
-//! schema, at `ros2.rate_hz`), as a ROS 2 bag would hold it. A file opens
+//! schema, at `ros2.rate_hz`), as a ROS 2 bag would hold it; and the back end's raw traffic
+//! ([`crate::wire_json`]): `/can`, every frame on the bus with its kernel receive time, or
+//! `/mavlink`, every packet on the rover link, each channel added with its first record. A file opens
 //! when the rover arms and is finished (summary, footer, and the drop count as metadata) when
 //! it leaves the driving modes or the gateway stops. The tick itself does nothing new: it
 //! already pushes into the bounded lock-free telemetry queue; the recorder subscribes to what
 //! that queue fans out and hands each record to a writer thread through a bounded queue of
-//! its own, counting what it misses (`ugv_recording_dropped_total`). The writer ends a chunk
+//! its own, counting what it misses (`ugv_recording_dropped_total`); the back end's I/O
+//! threads likewise push into a bounded wire tap the writer drains. The writer ends a chunk
 //! every second, so a killed gateway leaves a file readable up to its last second. The
 //! directory is bounded: at most `max_files` files of at most `max_bytes / max_files` each
 //! (a longer arming continues in a new file), the oldest deleted first.
@@ -30,6 +33,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use anyhow::Context;
 use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
+use ugv_backend::WireInbox;
 
 use crate::config::Ros2Config;
 use crate::decimation::Decimator;
@@ -38,6 +42,7 @@ use crate::handoff::Telemetry;
 use crate::ros2::messages::{Odometry, RosMessage, Time, to_cdr};
 use crate::supervisor::Transition;
 use crate::telemetry::{Hub, StateReport};
+use crate::wire_json::{self, WireChannel};
 
 /// `[recording]`.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
@@ -69,6 +74,12 @@ const QUEUE: usize = 1000;
 
 /// Events taken while disarmed that the next file starts with.
 const CARRIED: usize = 16;
+
+/// The writer takes the wire tap's records at least this often.
+const WIRE_POLL: Duration = Duration::from_millis(20);
+
+/// Raw-traffic records between the back end and the writer: a second of a busy CAN bus.
+pub const WIRE_QUEUE: usize = 8192;
 
 /// A chunk ends (and reaches the disk) at least this often.
 const FLUSH_EVERY: Duration = Duration::from_secs(1);
@@ -104,12 +115,14 @@ impl Drop for Recorder {
     }
 }
 
-/// Starts recording `hub`'s ticks, transitions and events to `cfg.dir`.
+/// Starts recording `hub`'s ticks, transitions and events, and the back end's traffic from
+/// `wire`, to `cfg.dir`.
 pub fn start(
     cfg: &RecordingConfig,
     robot_id: &str,
     ros2: Option<&Ros2Config>,
     hub: &Hub,
+    wire: Option<WireInbox>,
 ) -> anyhow::Result<Recorder> {
     std::fs::create_dir_all(&cfg.dir)
         .with_context(|| format!("recording.dir {}: cannot create it", cfg.dir.display()))?;
@@ -123,7 +136,7 @@ pub fn start(
     let files = Files::new(cfg, robot_id, counts.clone(), Schemas::of_the_api(), odometry);
     let writer = std::thread::Builder::new()
         .name("recorder".into())
-        .spawn(move || write_all(files, inbox))
+        .spawn(move || write_all(files, inbox, wire))
         .context("starting the recorder thread")?;
     let (mut ticks, mut transitions, mut events) =
         (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
@@ -164,13 +177,16 @@ fn now_ns() -> u64 {
 }
 
 /// The writer thread: every entry until the queue closes, then the open file finished.
-fn write_all(mut files: Files, inbox: Receiver<Entry>) {
+fn write_all(mut files: Files, inbox: Receiver<Entry>, wire: Option<WireInbox>) {
     loop {
-        match inbox.recv_timeout(FLUSH_EVERY) {
+        match inbox.recv_timeout(WIRE_POLL) {
             Ok(Entry::Stop) => break,
             Ok(entry) => files.take(entry),
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => files.flush_if_due(),
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
+        }
+        if let Some(wire) = &wire {
+            files.take_wire(wire);
         }
     }
     files.close("the gateway stopped");
@@ -217,6 +233,8 @@ struct Open {
     writer: mcap::Writer<BufWriter<File>>,
     path: PathBuf,
     channels: [u16; 4],
+    /// `/can` and `/mavlink`, once their first record came.
+    wire_channels: [Option<u16>; 2],
     /// Bytes on disk at the last flush, and written since.
     flushed_bytes: u64,
     pending_bytes: u64,
@@ -310,11 +328,42 @@ impl Files {
         }
     }
 
+    /// The back end's traffic since the last call, into the open file (dropped unseen when
+    /// none is open: only armings are recorded).
+    fn take_wire(&mut self, wire: &WireInbox) {
+        self.counts.dropped.fetch_add(wire.take_missed(), Ordering::Relaxed);
+        while let Some(record) = wire.next() {
+            let Some(open) = &mut self.open else { continue };
+            let (channel, json) = wire_json::to_json(&record);
+            let slot = channel as usize;
+            let id = match open.wire_channels[slot] {
+                Some(id) => id,
+                None => match add_wire_channel(&mut open.writer, channel) {
+                    Ok(id) => {
+                        open.reserve += channel.schema().len() as u64;
+                        open.wire_channels[slot] = Some(id);
+                        id
+                    }
+                    Err(e) => {
+                        tracing::error!("recording {}: {e}", channel.topic());
+                        continue;
+                    }
+                },
+            };
+            self.write_to(id, record.at_ns, &json);
+        }
+    }
+
     fn write(&mut self, channel: usize, at: u64, data: &[u8]) {
+        let Some(open) = &self.open else { return };
+        self.write_to(open.channels[channel], at, data);
+    }
+
+    fn write_to(&mut self, channel_id: u16, at: u64, data: &[u8]) {
         let Some(open) = &mut self.open else { return };
         open.sequence += 1;
         let header = mcap::records::MessageHeader {
-            channel_id: open.channels[channel],
+            channel_id,
             sequence: open.sequence,
             log_time: at,
             publish_time: at,
@@ -393,6 +442,7 @@ impl Files {
             writer,
             path: path.to_path_buf(),
             channels,
+            wire_channels: [None; 2],
             flushed_bytes: 0,
             pending_bytes: schema_bytes + 1024,
             reserve: schema_bytes + SUMMARY_ROOM,
@@ -435,6 +485,16 @@ impl Files {
             }
         }
     }
+}
+
+/// A `/can` or `/mavlink` channel with its JSON Schema.
+fn add_wire_channel(
+    writer: &mut mcap::Writer<BufWriter<File>>,
+    channel: WireChannel,
+) -> mcap::McapResult<u16> {
+    let schema =
+        writer.add_schema(channel.schema_name(), "jsonschema", channel.schema().as_bytes())?;
+    writer.add_channel(schema, channel.topic(), "json", &BTreeMap::new())
 }
 
 /// The recordings in `dir`, oldest first (their names sort by start time).

@@ -1,6 +1,8 @@
 //! Every arming recorded to MCAP, read back by the `mcap` package from PyPI
-//! (`tests/recording/read_mcap.py`): a waypoint run whole, a run cut by SIGKILL, and a
-//! directory that stays within its bound.
+//! (`tests/recording/read_mcap.py`): a waypoint run whole, a run cut by SIGKILL, a
+//! directory that stays within its bound, and a run over MAVLink with the rover link's
+//! packets, decoded again by pymavlink. (The CAN frames of a run over vcan are checked
+//! against candump in `vcan_closed_loop.rs`.)
 //!
 //! Needs the Python peer: `tests/run.sh` installs it in `target/pyenv`; elsewhere set
 //! `UGV_PYTHON` to an interpreter with `mcap` and `jsonschema`.
@@ -19,20 +21,34 @@ use ugv_gateway::recording::recordings;
 
 /// A gateway recording into a directory of its own, bounded by `max_bytes` and `max_files`.
 fn recording_gateway(name: &str, max_bytes: u64, max_files: usize) -> (Gateway, PathBuf) {
+    recording_gateway_on(name, &config_text(&[]), max_bytes, max_files)
+}
+
+/// The same on the config `text`.
+fn recording_gateway_on(
+    name: &str,
+    text: &str,
+    max_bytes: u64,
+    max_files: usize,
+) -> (Gateway, PathBuf) {
     let dir = temp_dir(name).join("recordings");
     let dir_line = format!("dir = {:?}", dir.to_str().unwrap());
     let bytes_line = format!("max_bytes = {max_bytes}");
     let files_line = format!("max_files = {max_files}");
-    let gw = Gateway::start(
-        name,
-        &[
-            (RECORDING_OFF, "[recording]\nenabled = true"),
-            ("dir = \"recordings\"", &dir_line),
-            ("max_bytes = 1073741824", &bytes_line),
-            ("max_files = 50", &files_line),
-        ],
-    );
-    (gw, dir)
+    let mut text = text.to_string();
+    for (from, to) in [
+        (RECORDING_OFF, "[recording]\nenabled = true"),
+        ("max_bytes = 1073741824", &bytes_line),
+        ("max_files = 50", &files_line),
+    ] {
+        assert!(text.contains(from), "{from:?} in the config");
+        text = text.replacen(from, to, 1);
+    }
+    let section = text.find("[recording]").unwrap();
+    let at = section + text[section..].find("dir = ").unwrap();
+    let end = at + text[at..].find('\n').unwrap();
+    text.replace_range(at..end, &dir_line);
+    (Gateway::start_with_text(name, &text), dir)
 }
 
 fn read(file: &Path, killed: bool) -> Value {
@@ -177,4 +193,59 @@ async fn the_recording_directory_never_exceeds_its_bound() {
         assert!(n >= least, "{}: {}", file.display(), r["counts"]);
         assert_eq!(r["telemetry_gaps"], json!([1]), "{}", file.display());
     }
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_mavlink_run_records_the_rover_links_packets_as_pymavlink_reads_them() {
+    use ugv_mavlink::LinkSettings;
+    use ugv_mavlink::rover::{self, RoverSettings};
+    let port = free_udp_port();
+    let link = LinkSettings {
+        address: format!("udpin:127.0.0.1:{port}"),
+        system_id: 1,
+        component_id: 1,
+        signing: None,
+    };
+    let (rover, _thread) = rover::spawn(RoverSettings::paper(link));
+    let text = mavlink_config(port, free_udp_port());
+    let (gw, dir) = recording_gateway_on("rec-mavlink", &text, 1 << 30, 10);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(10)).await;
+    wait_for(&gw, Duration::from_secs(10), "tracking", |s| s["mode"] == "tracking").await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
+    tokio::time::sleep(Duration::from_millis(500)).await;
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+    let r = read(&only_recording(&dir), false);
+    println!("MAVLink recording: {}", r["mavlink"]);
+    let topics: Vec<&str> =
+        r["channels"].as_array().unwrap().iter().map(|c| c[0].as_str().unwrap()).collect();
+    assert!(topics.contains(&"/mavlink"), "{topics:?}");
+    assert!(
+        r["channels"].as_array().unwrap().contains(&json!([
+            "/mavlink",
+            "json",
+            "ugv.MavlinkPacket",
+            "jsonschema"
+        ])),
+        "{}",
+        r["channels"]
+    );
+    assert_eq!(r["invalid"], json!([]), "every channel against its JSON Schema");
+    let m = &r["mavlink"];
+    assert_eq!(m["mismatches"], json!([]), "pymavlink decodes our packets as we do");
+    let total = r["counts"]["/mavlink"].as_u64().unwrap();
+    assert_eq!(m["decoded_by_pymavlink"].as_u64(), Some(total));
+    // Both directions: our heartbeats, arm command and actuator setpoints; the rover's
+    // heartbeats, command answers and odometry (at 100 Hz over the ~2.5 s recorded).
+    let count = |dir: &str, name: &str| m["by_direction"][dir][name].as_u64().unwrap_or(0);
+    for name in ["HEARTBEAT", "SET_ACTUATOR_CONTROL_TARGET"] {
+        assert!(count("sent", name) > 0, "sent {name}: {m}");
+    }
+    for name in ["HEARTBEAT", "ODOMETRY"] {
+        assert!(count("received", name) > 0, "received {name}: {m}");
+    }
+    assert!(count("received", "ODOMETRY") > 150, "{m}");
+    assert_eq!(r["metadata"]["ugv-gateway"]["dropped_records"], "0");
 }

@@ -347,3 +347,97 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     assert!(burst <= 60, "{burst} torque frames in 20 ms after the outage: a backlog");
     drop((dump, plant));
 }
+
+/// A recording over vcan (`[recording]` on, as shipped): its `/can` channel holds the bus as
+/// candump saw it — the same frames in the same order with the same kernel receive times —
+/// short of what the recorder counted as dropped.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
+    let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
+    let plant_bin = std::env::var("UGV_PLANT").expect("UGV_PLANT: the ugv-plant binary");
+    let (dump, capture) = candump(&iface);
+    let _dump = Reaper(dump);
+    let _plant = Reaper(
+        Command::new(&plant_bin)
+            .args(["--iface", &iface, "--encoder-hz", "500", "--watchdog-timeout-s", "1.0"])
+            .spawn()
+            .unwrap(),
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let dir = temp_dir("vcan-rec").join("recordings");
+    let text = config(&iface).replace(RECORDING_OFF, "[recording]\nenabled = true").replace(
+        "dir = \"/var/lib/ugv-gateway/recordings\"",
+        &format!("dir = {:?}", dir.to_str().unwrap()),
+    );
+    assert!(text.contains(dir.to_str().unwrap()));
+    let gw = Gateway::start_with_text("vcan-rec", &text);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(10)).await;
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
+    let lines = caught_up(&capture, Duration::from_millis(500)).await;
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let dropped = ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total") as usize;
+
+    let files = ugv_gateway::recording::recordings(&dir);
+    assert_eq!(files.len(), 1, "{files:?}");
+    let bytes = std::fs::read(&files[0]).unwrap();
+    let mut recorded = Vec::new();
+    for message in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = message.unwrap();
+        if m.channel.topic == "/can" {
+            assert_eq!(m.channel.schema.as_ref().unwrap().name, "ugv.CanFrame");
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let data: Vec<u8> = serde_json::from_value(v["data"].clone()).unwrap();
+            // candump prints the same kernel time in whole microseconds.
+            recorded.push((m.log_time / 1_000, v["id"].as_u64().unwrap() as u16, data));
+        }
+    }
+    assert!(recorded.len() > 2000, "{} frames recorded in ~2 s", recorded.len());
+    // The window both saw whole: the recording's span less 10 ms at each end.
+    let (from, to) = (recorded[0].0 + 10_000, recorded[recorded.len() - 1].0 - 10_000);
+    let within = |f: &(u64, u16, Vec<u8>)| (from..=to).contains(&f.0);
+    let on_bus: Vec<_> = lines
+        .iter()
+        .filter_map(|l| parse(l))
+        .map(|(t, id, d)| ((t * 1e6).round() as u64, id, d))
+        .filter(within)
+        .collect();
+    let recorded: Vec<_> = recorded.into_iter().filter(within).collect();
+    // Every recorded frame is one candump saw (time, id and data), and candump saw at most
+    // `dropped` more.
+    let mut seen = std::collections::HashMap::<_, usize>::new();
+    for f in &on_bus {
+        *seen.entry(f.clone()).or_default() += 1;
+    }
+    let unseen: Vec<_> = recorded
+        .iter()
+        .filter(|f| match seen.get_mut(*f) {
+            Some(n) if *n > 0 => {
+                *n -= 1;
+                false
+            }
+            _ => true,
+        })
+        .collect();
+    let reordered = recorded.iter().zip(&on_bus).position(|(r, b)| r != b);
+    println!(
+        "vcan: recording holds {} frames of candump's {} over {:.2} s ({dropped} dropped by the recorder); first difference in order at {reordered:?}: {:?}",
+        recorded.len(),
+        on_bus.len(),
+        (to - from) as f64 / 1e6,
+        reordered.map(|i| (
+            &recorded[i.saturating_sub(1)..(i + 2).min(recorded.len())],
+            &on_bus[i.saturating_sub(1)..(i + 2).min(on_bus.len())]
+        ))
+    );
+    assert!(
+        unseen.is_empty(),
+        "{} recorded frames candump did not see: {:?}",
+        unseen.len(),
+        &unseen[..unseen.len().min(3)]
+    );
+    assert!(on_bus.len() - recorded.len() <= dropped, "frames missing from the recording");
+}

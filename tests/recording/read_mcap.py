@@ -22,6 +22,31 @@ from mcap.stream_reader import StreamReader
 from mcap_ros2.decoder import DecoderFactory
 
 
+def mavlink_summary(packets):
+    """The /mavlink channel by direction and name, each packet decoded again by pymavlink and
+    compared with our decoding: id, name, system id and every numeric field."""
+    from pymavlink.dialects.v20 import common
+
+    names = {}
+    mismatches = []
+    for p in packets:
+        names.setdefault(p["direction"], {}).setdefault(p["name"], 0)
+        names[p["direction"]][p["name"]] += 1
+        decoded = common.MAVLink(None).parse_buffer(bytes.fromhex(p["packet"])) or []
+        if len(decoded) != 1:
+            mismatches.append(f"{p['name']}: pymavlink decoded {len(decoded)} messages")
+            continue
+        m = decoded[0]
+        if (m.get_msgId(), m.get_type(), m.get_srcSystem()) != (p["message_id"], p["name"], p["system_id"]):
+            mismatches.append(f"{p['name']}: pymavlink reads {m.get_type()} from {m.get_srcSystem()}")
+            continue
+        for field in m.get_fieldnames():
+            ours, theirs = p["message"].get(field), getattr(m, field)
+            if isinstance(ours, (int, float)) and not isinstance(ours, bool) and abs(ours - theirs) > 1e-6 * max(1, abs(theirs)):
+                mismatches.append(f"{p['name']}.{field}: ours {ours}, pymavlink {theirs}")
+    return {"by_direction": names, "decoded_by_pymavlink": len(packets) - len(mismatches), "mismatches": mismatches[:5]}
+
+
 def main():
     path, killed = sys.argv[1], "--killed" in sys.argv
     schemas, channels, metadata, messages = {}, {}, {}, []
@@ -55,8 +80,10 @@ def main():
         by_topic.setdefault(channel.topic, []).append(json.loads(m.data))
     telemetry = by_topic.get("/telemetry", [])
     schema_of = {c.topic: schemas[c.schema_id] for c in channels.values()}
-    validator = jsonschema.Draft202012Validator(json.loads(schema_of["/telemetry"].data))
-    invalid = [str(e.message) for t in telemetry[:50] + telemetry[-50:] for e in validator.iter_errors(t)]
+    invalid = []
+    for topic, values in by_topic.items():
+        validator = jsonschema.Draft202012Validator(json.loads(schema_of[topic].data))
+        invalid += [f"{topic}: {e.message}" for v in values[:50] + values[-50:] for e in validator.iter_errors(v)]
     seqs = [t["seq"] for t in telemetry if "seq" in t]  # a simulated run has no ticks
     out = {
         "channels": sorted((c.topic, c.message_encoding, schema_of[c.topic].name, schema_of[c.topic].encoding)
@@ -74,6 +101,10 @@ def main():
                    for e in by_topic.get("/events", []) if e["event"] != "teleop"],
         "cut_off": cut_off,
     }
+    if "/mavlink" in by_topic:
+        out["mavlink"] = mavlink_summary(by_topic["/mavlink"])
+    if "/can" in by_topic:
+        out["can_ids"] = sorted({f["id"] for f in by_topic["/can"]})
     if not killed:
         out["odometry"] = {
             "count": len(odometry),

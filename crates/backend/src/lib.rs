@@ -8,10 +8,12 @@
 //! and exchange values with these methods through latest-value slots.
 
 mod slot;
+mod wire;
 
 use std::time::Instant;
 
 pub use slot::FaultSlot;
+pub use wire::{MAX_MAVLINK_PACKET, WireFrame, WireInbox, WireRecord, WireTap};
 
 use ugv_control::{State, WheelTorques};
 

@@ -1,41 +1,39 @@
 //! The SocketCAN back end: the gateway's [`Backend`] over two motor drives (left and right
-//! wheel) speaking a [`DriveProtocol`] (ODrive CAN Simple today).
+//! wheel) speaking any protocol that implements the sans-IO [`Drives`] layer — ODrive CAN
+//! Simple ([`OdriveDrives`]) today. This file is only the socket edge.
 //!
 //! A receive task on the Tokio runtime it is given (the gateway gives it one of its own; the
 //! `socketcan` crate's async socket) feeds every frame, stamped with the kernel's receive
-//! time (SO_TIMESTAMPNS), to the sans-IO [`monitor`]: states go to a lock-free latest-value
-//! slot, faults to the fault slot (a fatal one sends zero torque and Estop at once). The
-//! control thread's `command` first reads a socket that passes only Estops for our two
-//! drives — an Estop from anyone on the bus is fatal before the next torque frame, however
-//! late the receive task runs — then writes the two torque frames straight to a
-//! non-blocking socket (zero until both axes are confirmed in closed loop): when the kernel
-//! queue is full (`ENOBUFS`) the command is dropped and the next tick's newest one goes
-//! instead — never a backlog.
-//!
-//! The drives' watchdogs (`axis.config.enable_watchdog`, `watchdog_timeout` on ODrive) are
-//! fed only by this setpoint path: one torque frame per axis per control tick, armed or
-//! not, and nothing else we send is periodic. If the gateway dies, the frames stop and the
-//! drives go idle on their own within their timeout.
+//! time (SO_TIMESTAMPNS), and the passing time to the drives: states go to a lock-free
+//! latest-value slot, faults to the fault slot (a fatal one sends the drives' stop at once),
+//! frames they ask for go out. The control thread's `command` first reads a socket that
+//! passes only emergency stops for our two drives — one from anyone on the bus is fatal
+//! before the next setpoint, however late the receive task runs — then writes the tick's
+//! setpoint frames straight to a non-blocking socket: when the kernel queue is full
+//! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
+//! backlog. Both threads share the drives behind one mutex, held only to compute frames,
+//! never across a write or a wait.
 
+pub mod drives;
 pub mod monitor;
 pub mod odometry;
+pub mod odrive_drives;
 
-use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant, SystemTime};
 
 use socketcan::tokio::CanSocket as AsyncCanSocket;
-use socketcan::{CanFilter, CanFrame, CanSocket, Frame, Socket, SocketOptions};
+use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{
-    Backend, Command as BackendCommand, Fault, FaultKind, FaultSlot, LinkCounters, StateSample,
+    Backend, Command as BackendCommand, Fault, FaultSlot, LinkCounters, StateSample, WireFrame,
+    WireTap,
 };
-use ugv_control::WheelTorques;
-use ugv_odrive_can::DriveProtocol;
-use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
 
-use crate::monitor::Monitor;
+pub use drives::{Drives, Frames, Outcome};
 pub use odometry::Geometry;
+pub use odrive_drives::OdriveDrives;
 
 /// The receive socket's buffer: about 4 s of a saturated 1 Mbit/s bus.
 const RECEIVE_BUFFER_BYTES: libc::c_int = 8 << 20;
@@ -51,60 +49,47 @@ pub struct CanSettings {
     pub geometry: Geometry,
     /// Largest motor torque sent, N·m.
     pub max_motor_torque_nm: f64,
-    /// Heartbeats or encoder estimates older than this are a lost link, s.
+    /// Feedback older than this is a lost link, s.
     pub feedback_timeout_s: f64,
 }
 
-/// Counters and switches shared with the receive task.
+/// What the receive task shares with the control thread besides the drives.
 #[derive(Debug, Default)]
 struct Shared {
     fault: FaultSlot,
-    /// Why arming would be refused now (empty: ready).
-    not_ready: FaultSlot,
     stop: AtomicBool,
-    armed: AtomicBool,
-    /// Resets so far (the receive task opens its post-reset window on each).
-    resets: AtomicU64,
-    /// Armed and both axes confirmed in closed loop: torque may go out.
-    closed_loop: AtomicBool,
-    /// Frames that were malformed or not ours.
-    malformed: AtomicU64,
-    /// Encoder values rejected as non-finite or implausible.
-    bad_values: AtomicU64,
     /// Commands dropped because the kernel queue was full.
     dropped_commands: AtomicU64,
 }
 
-impl Shared {
-    fn set_readiness(&self, not_ready: Option<Fault>) {
-        match not_ready {
-            Some(f) => {
-                self.not_ready.raise(f);
-            }
-            None => self.not_ready.clear(),
-        }
-    }
-
-    fn set_counters(&self, c: LinkCounters) {
-        self.malformed.store(c.malformed, Ordering::Relaxed);
-        self.bad_values.store(c.bad_values, Ordering::Relaxed);
-    }
-}
-
-/// The back end.
-pub struct CanBackend {
+/// The back end over drives `D`.
+pub struct CanBackend<D: Drives> {
     socket: CanSocket,
-    /// Non-blocking, filtered to Estops addressed to our nodes.
+    /// Non-blocking, filtered to emergency stops addressed to our nodes.
     estops: CanSocket,
     settings: CanSettings,
+    name: &'static str,
+    drives: Arc<Mutex<D>>,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
     task: tokio::task::JoinHandle<()>,
 }
 
-impl CanBackend {
-    /// Opens the interface and starts the receive task on `runtime`.
-    pub fn open(settings: CanSettings, runtime: &tokio::runtime::Handle) -> std::io::Result<Self> {
+/// The drives, whoever panicked while holding them (their state stays consistent: every
+/// method finishes its update before it builds frames).
+fn lock<D>(drives: &Mutex<D>) -> MutexGuard<'_, D> {
+    drives.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+impl<D: Drives> CanBackend<D> {
+    /// Opens the interface and starts the receive task on `runtime`; every frame on the bus
+    /// goes to `tap` with its kernel receive time.
+    pub fn open(
+        mut drives: D,
+        settings: CanSettings,
+        runtime: &tokio::runtime::Handle,
+        tap: WireTap,
+    ) -> std::io::Result<Self> {
         let socket = CanSocket::open(&settings.iface)?;
         socket.set_nonblocking(true)?;
         let _context = runtime.enter();
@@ -120,58 +105,62 @@ impl CanBackend {
         }
         let estops = CanSocket::open(&settings.iface)?;
         estops.set_nonblocking(true)?;
-        let filters = settings
-            .nodes
-            .map(|n| CanFilter::new(ODrive.estop::<CanFrame>(n).raw_id(), libc::CAN_SFF_MASK));
+        let filters: Vec<CanFilter> =
+            drives.estop_filters().into_iter().map(|(id, mask)| CanFilter::new(id, mask)).collect();
         estops.set_filters(&filters)?;
-        let estop = CanSocket::open(&settings.iface)?;
+        let stop = CanSocket::open(&settings.iface)?;
+        let name = drives.name();
+        let opening = drives.open(Instant::now());
+        let drives = Arc::new(Mutex::new(drives));
         let (state_in, state_out) = triple_buffer(&None);
         let shared = Arc::new(Shared::default());
-        let task = runtime.spawn(receive(rx, estop, settings.clone(), state_in, shared.clone()));
-        let backend = CanBackend { socket, estops, settings, state: state_out, shared, task };
-        // Drives left in closed loop (by a gateway that died, or anyone) go idle.
-        for node in backend.settings.nodes {
-            backend.send(&ODrive.disable(node));
-        }
+        let task = runtime.spawn(receive(rx, stop, drives.clone(), state_in, shared.clone(), tap));
+        let backend =
+            CanBackend { socket, estops, settings, name, drives, state: state_out, shared, task };
+        backend.send(&opening);
         Ok(backend)
     }
 
-    /// Latches an Estop that anyone put on the bus for one of our drives since the last call.
+    /// Latches an emergency stop that anyone put on the bus for one of our drives since the
+    /// last call.
     fn take_estops(&self) {
         while let Ok(frame) = self.estops.read_frame() {
-            let ours = |n: u8| self.settings.nodes.contains(&n);
-            let estop = matches!(decode_command(&frame), Ok((n, Command::Estop)) if ours(n));
-            if estop && self.shared.fault.latch(FaultKind::DriveError) {
-                stop_all(&self.socket, self.settings.nodes);
+            let stop = {
+                let mut d = lock(&self.drives);
+                d.is_estop(&frame).then(|| d.stop())
+            };
+            if let Some(stop) = stop
+                && self.shared.fault.latch(ugv_backend::FaultKind::DriveError)
+            {
+                send_all(&self.socket, &stop);
             }
         }
     }
 
-    fn send(&self, f: &CanFrame) {
-        if self.socket.write_frame(f).is_err() {
-            self.shared.dropped_commands.fetch_add(1, Ordering::Relaxed);
-        }
-    }
-}
-
-/// Zero torque and Estop to both drives. Unlike a torque command, an Estop must not be lost
-/// to a full kernel queue (`ENOBUFS`): each frame is tried again every millisecond, for up
-/// to [`ESTOP_ATTEMPTS`] ms, while the queue drains.
-fn stop_all(socket: &CanSocket, nodes: [u8; 2]) {
-    for n in nodes {
-        for frame in [ODrive.torque::<CanFrame>(n, 0.0), ODrive.estop::<CanFrame>(n)] {
-            for _ in 0..ESTOP_ATTEMPTS {
-                if socket.write_frame(&frame).is_ok() {
-                    break;
-                }
-                std::thread::sleep(Duration::from_millis(1));
+    fn send(&self, frames: &Frames) {
+        for f in frames.iter() {
+            if self.socket.write_frame(f).is_err() {
+                self.shared.dropped_commands.fetch_add(1, Ordering::Relaxed);
             }
         }
     }
 }
 
-/// How often [`stop_all`] tries each frame.
-const ESTOP_ATTEMPTS: usize = 20;
+/// Frames that must not be lost to a full kernel queue (`ENOBUFS`): each is tried again
+/// every millisecond, for up to [`STOP_ATTEMPTS`] ms, while the queue drains.
+fn send_all(socket: &CanSocket, frames: &Frames) {
+    for frame in frames.iter() {
+        for _ in 0..STOP_ATTEMPTS {
+            if socket.write_frame(frame).is_ok() {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+}
+
+/// How often [`send_all`] tries each frame.
+const STOP_ATTEMPTS: usize = 20;
 
 /// The kernel's receive time of a frame as an `Instant`: its age on the wall clock taken
 /// from `now` (a stepped wall clock or a missing timestamp falls back to `now`).
@@ -184,68 +173,74 @@ fn kernel_instant(received: std::io::Result<SystemTime>, now: Instant) -> Instan
         .unwrap_or(now)
 }
 
-async fn receive(
+async fn receive<D: Drives>(
     rx: AsyncCanSocket,
-    estop: CanSocket,
-    s: CanSettings,
+    socket: CanSocket,
+    drives: Arc<Mutex<D>>,
     mut out: Input<Option<StateSample>>,
     shared: Arc<Shared>,
+    tap: WireTap,
 ) {
-    let timeout = Duration::from_secs_f64(s.feedback_timeout_s);
-    let mut monitor = Monitor::new(ODrive, s.nodes, s.geometry, timeout, Instant::now());
-    let (mut armed, mut resets) = (false, 0);
-    // Once fatal, stay quiet: our own Estop frames come back to this socket and must not
-    // trigger another round.
-    let raise = |f: Fault| {
-        if !f.fatal {
-            shared.fault.raise(f);
-        } else if shared.fault.latch(f.kind) {
-            stop_all(&estop, s.nodes);
-        }
-    };
     while !shared.stop.load(Ordering::Acquire) {
         let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
         let frame = read.await.ok().and_then(Result::ok);
         let now = Instant::now();
-        // The control thread's arm, disarm and reset, in the order it made them.
-        let (now_armed, now_resets) =
-            (shared.armed.load(Ordering::Acquire), shared.resets.load(Ordering::Acquire));
-        if now_resets != resets {
-            resets = now_resets;
-            monitor.reset(now);
+        if let (true, Some((frame, received))) = (tap.is_on(), &frame)
+            && let Some(wire) = wire_frame(frame)
+        {
+            tap.record(*received, wire);
         }
-        match (armed, now_armed) {
-            (false, true) => monitor.arm(now),
-            (true, false) => monitor.disarm(),
-            _ => {}
+        let (heard, polled, stop) = {
+            let mut d = lock(&drives);
+            let heard = frame
+                .map(|(f, received)| d.on_frame(now, kernel_instant(Ok(received), now), &f))
+                .unwrap_or_default();
+            let polled = d.poll(now);
+            let fatal = [heard.fault, polled.fault].into_iter().flatten().any(|f| f.fatal);
+            (heard, polled, fatal.then(|| d.stop()))
+        };
+        if let Some(state) = heard.state {
+            out.write(Some(state));
         }
-        armed = now_armed;
-        if let Some((frame, received)) = frame {
-            let o = monitor.handle(now, kernel_instant(Ok(received), now), &frame);
-            if let Some(state) = o.state {
-                out.write(Some(state));
+        // Once fatal, stay quiet: our own stop frames come back to this socket and must not
+        // trigger another round.
+        for f in [heard.fault, polled.fault].into_iter().flatten() {
+            if !f.fatal {
+                shared.fault.raise(f);
+            } else if shared.fault.latch(f.kind)
+                && let Some(stop) = &stop
+            {
+                send_all(&socket, stop);
             }
-            if let Some(f) = o.fault {
-                raise(f);
-            }
-            if let Some(node) = o.idle {
-                let _ = estop.write_frame(&ODrive.disable::<CanFrame>(node));
-            }
         }
-        match monitor.poll(now) {
-            Some(f) => raise(f),
-            None => shared.fault.clear_transient(),
+        if polled.fault.is_none() && heard.fault.is_none() {
+            shared.fault.clear_transient();
         }
-        shared.closed_loop.store(monitor.driving(), Ordering::Release);
-        let ready = monitor.readiness(now).err().map(|kind| Fault { kind, fatal: false });
-        shared.set_readiness(ready);
-        shared.set_counters(monitor.counters());
+        for f in heard.send.iter().chain(polled.send.iter()) {
+            let _ = socket.write_frame(f);
+        }
     }
 }
 
-impl Backend for CanBackend {
+/// A data or remote frame as the tap records it (error frames are counted, not recorded).
+fn wire_frame(frame: &CanFrame) -> Option<WireFrame> {
+    if matches!(frame, CanFrame::Error(_)) {
+        return None;
+    }
+    let mut data = [0; 8];
+    data[..frame.data().len()].copy_from_slice(frame.data());
+    Some(WireFrame::Can {
+        id: frame.raw_id(),
+        extended: frame.is_extended(),
+        remote: frame.is_remote_frame(),
+        len: frame.dlc() as u8,
+        data,
+    })
+}
+
+impl<D: Drives> Backend for CanBackend<D> {
     fn name(&self) -> &'static str {
-        "odrive-can"
+        self.name
     }
 
     fn latest_state(&mut self) -> Option<StateSample> {
@@ -253,47 +248,38 @@ impl Backend for CanBackend {
     }
 
     fn command(&mut self, command: BackendCommand) {
-        let torques = command.torques;
         self.take_estops();
-        // A fatal fault (an Estop just read, or one the receive task saw) zeroes torque here
-        // at once, before the control loop has even read it.
-        // No torque into an axis not confirmed in closed loop (just armed, or dropped out).
-        let fatal = self.fault().is_some_and(|f| f.fatal);
-        let closed_loop = self.shared.closed_loop.load(Ordering::Acquire);
-        let torques =
-            if fatal || !closed_loop { WheelTorques { right: 0.0, left: 0.0 } } else { torques };
-        let m = self.settings.geometry.motor_torques([torques.right, torques.left]);
+        // A fatal fault (an emergency stop just read, or one the receive task saw) zeroes
+        // torque here at once, before the control loop has even read it.
+        let torques = match self.fault() {
+            Some(f) if f.fatal => [0.0; 2],
+            _ => {
+                self.settings.geometry.motor_torques([command.torques.right, command.torques.left])
+            }
+        };
         let max = self.settings.max_motor_torque_nm;
-        for (node, t) in self.settings.nodes.into_iter().zip(m) {
-            self.send(&ODrive.torque(node, t.clamp(-max, max) as f32));
-        }
+        let frames = lock(&self.drives)
+            .setpoints(Instant::now(), torques.map(|t| t.clamp(-max, max) as f32));
+        self.send(&frames);
     }
 
     fn arm(&mut self) -> Result<(), Fault> {
         if let Some(f) = self.fault().filter(|f| f.fatal) {
             return Err(f);
         }
-        if let Some(f) = self.shared.not_ready.get() {
-            return Err(f);
-        }
-        // Armed before the enable frames leave: the receive task then reads every heartbeat
-        // that answers them as armed.
-        self.shared.armed.store(true, Ordering::Release);
-        for node in self.settings.nodes {
-            self.send(&ODrive.clear_errors(node));
-            for f in ODrive.enable::<CanFrame>(node) {
-                self.send(&f);
-            }
-        }
+        let frames = {
+            let mut d = lock(&self.drives);
+            let now = Instant::now();
+            d.readiness(now).map_err(|kind| Fault { kind, fatal: false })?;
+            d.arm(now)
+        };
+        self.send(&frames);
         Ok(())
     }
 
     fn disarm(&mut self) {
-        self.shared.armed.store(false, Ordering::Release);
-        for node in self.settings.nodes {
-            self.send(&ODrive.torque(node, 0.0));
-            self.send(&ODrive.disable(node));
-        }
+        let frames = lock(&self.drives).disarm(Instant::now());
+        self.send(&frames);
     }
 
     fn fault(&self) -> Option<Fault> {
@@ -301,41 +287,35 @@ impl Backend for CanBackend {
     }
 
     fn reset(&mut self) {
-        for node in self.settings.nodes {
-            self.send(&ODrive.clear_errors(node));
-        }
-        // Heartbeats still in flight may carry the old error: ignore drive errors briefly.
-        self.shared.resets.fetch_add(1, Ordering::AcqRel);
-        // Our own Estops from the fault being cleared are still queued: they are not news.
+        let frames = lock(&self.drives).reset(Instant::now());
+        self.send(&frames);
+        // Our own stop frames from the fault being cleared are still queued: not news.
         while self.estops.read_frame().is_ok() {}
         self.shared.fault.clear();
     }
 
     fn estop(&mut self) {
-        self.shared.armed.store(false, Ordering::Release);
-        stop_all(&self.socket, self.settings.nodes);
+        let frames = lock(&self.drives).stop();
+        send_all(&self.socket, &frames);
     }
 
     fn counters(&self) -> LinkCounters {
         LinkCounters {
-            malformed: self.shared.malformed.load(Ordering::Relaxed),
-            bad_values: self.shared.bad_values.load(Ordering::Relaxed),
             dropped_commands: self.shared.dropped_commands.load(Ordering::Relaxed),
+            ..lock(&self.drives).counters()
         }
     }
 }
 
-impl Drop for CanBackend {
+impl<D: Drives> Drop for CanBackend<D> {
     fn drop(&mut self) {
         self.disarm();
         self.shared.stop.store(true, Ordering::Release);
         self.task.abort();
+        let c = self.counters();
         eprintln!(
             "can backend on {}: {} frames not ours or malformed, {} bad values, {} commands dropped on a full queue",
-            self.settings.iface,
-            self.shared.malformed.load(Ordering::Relaxed),
-            self.shared.bad_values.load(Ordering::Relaxed),
-            self.shared.dropped_commands.load(Ordering::Relaxed)
+            self.settings.iface, c.malformed, c.bad_values, c.dropped_commands
         );
     }
 }

@@ -1,7 +1,7 @@
 //! The CAN back end on real kernel SocketCAN (vcan0): its tick path — `latest_state`,
 //! `command` (two torque frames written to the socket) and `fault` — allocates nothing, and
 //! neither does its receive task while our own frames stream past it (counting global
-//! allocator over every thread). Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
+//! allocator over every thread), with its wire tap on and full. Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
 //! `cargo test` skips it as ignored.
 
 #![allow(clippy::unwrap_used)] // tests fail loudly
@@ -10,8 +10,8 @@ use std::alloc::System;
 use std::time::Duration;
 
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
-use ugv_backend::{Backend, Command};
-use ugv_can_backend::{CanBackend, CanSettings, Geometry};
+use ugv_backend::{Backend, Command, WireFrame, WireTap};
+use ugv_can_backend::{CanBackend, CanSettings, Geometry, OdriveDrives};
 use ugv_control::WheelTorques;
 
 #[global_allocator]
@@ -22,23 +22,22 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 fn the_tick_path_and_the_receive_task_do_not_allocate() {
     let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
-    let mut backend = CanBackend::open(
-        CanSettings {
-            iface,
-            nodes: [1, 0],
-            geometry: Geometry {
-                wheel_radius_m: 0.127,
-                half_wheelbase_m: 0.25,
-                gear_ratio: 1.0,
-                direction: [1.0, 1.0],
-            },
-            max_motor_torque_nm: 100.0,
-            feedback_timeout_s: 10.0,
+    let (tap, inbox) = WireTap::bounded(256);
+    let settings = CanSettings {
+        iface,
+        nodes: [1, 0],
+        geometry: Geometry {
+            wheel_radius_m: 0.127,
+            half_wheelbase_m: 0.25,
+            gear_ratio: 1.0,
+            direction: [1.0, 1.0],
         },
-        runtime.handle(),
-    )
-    .unwrap();
-    let tick = |b: &mut CanBackend, i: u32| {
+        max_motor_torque_nm: 100.0,
+        feedback_timeout_s: 10.0,
+    };
+    let drives = OdriveDrives::new(&settings, std::time::Instant::now());
+    let mut backend = CanBackend::open(drives, settings, runtime.handle(), tap).unwrap();
+    let tick = |b: &mut CanBackend<OdriveDrives>, i: u32| {
         let _ = b.latest_state();
         b.command(Command::torque(WheelTorques { right: f64::from(i % 7), left: -1.0 }));
         let _ = b.fault();
@@ -56,4 +55,11 @@ fn the_tick_path_and_the_receive_task_do_not_allocate() {
     let stats = region.change();
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
     assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
+    // The tap saw our torque frames (node 1's Set_Input_Torque, 0x2E) and turned the rest
+    // away without allocating.
+    let torque = |f: &WireFrame| matches!(f, WireFrame::Can { id: 0x2E, len: 4, .. });
+    let recorded: Vec<_> = std::iter::from_fn(|| inbox.next()).collect();
+    assert_eq!(recorded.len(), 256);
+    assert!(recorded.iter().any(|r| torque(&r.frame)), "{:?}", &recorded[..4]);
+    assert!(inbox.take_missed() > 1000);
 }

@@ -33,7 +33,7 @@ use mavlink::dialects::common::{
 use mavlink::error::MessageReadError;
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{
-    Actuation, Backend, Command, Fault, FaultKind, FaultSlot, LinkCounters, StateSample,
+    Actuation, Backend, Command, Fault, FaultKind, FaultSlot, LinkCounters, StateSample, WireTap,
 };
 
 use crate::clock::VehicleClock;
@@ -154,7 +154,12 @@ fn micros(start: Instant, now: Instant) -> u64 {
 impl MavlinkBackend {
     /// Opens the link and starts the receive and send threads.
     pub fn open(settings: MavlinkSettings) -> std::io::Result<Self> {
-        let link = Link::open(&settings.link, Duration::from_millis(20))?;
+        MavlinkBackend::open_tapped(settings, WireTap::off())
+    }
+
+    /// [`MavlinkBackend::open`], with every packet on the link recorded to `tap`.
+    pub fn open_tapped(settings: MavlinkSettings, tap: WireTap) -> std::io::Result<Self> {
+        let link = Link::open(&settings.link, Duration::from_millis(20))?.tapped(tap);
         let start = Instant::now();
         let shared = Arc::new(Shared::default());
         let (state_in, state_out) = triple_buffer(&None);

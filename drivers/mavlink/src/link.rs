@@ -2,14 +2,17 @@
 //! `udpout:HOST:PORT`, `tcpin:HOST:PORT`, `tcpout:HOST:PORT`, `serial:PATH:BAUD`), our own
 //! system and component ids, per-link sequence numbers (kept by the `mavlink` crate's
 //! connection, one counter per link in write order) and optional message signing with a
-//! 32-byte secret key.
+//! 32-byte secret key. A [`WireTap`] on the link sees every packet sent and received.
 
 use std::io;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, SystemTime};
 
 use mavlink::dialects::common::MavMessage;
-use mavlink::{Connectable, ConnectionAddress, MavConnection, MavHeader, MavlinkVersion};
+use mavlink::{
+    Connectable, ConnectionAddress, MAVLinkV2MessageRaw, MavConnection, MavHeader, MavlinkVersion,
+};
+use ugv_backend::{MAX_MAVLINK_PACKET, WireFrame, WireTap};
 
 /// The connection type every link uses.
 pub type Connection = mavlink::Connection<MavMessage>;
@@ -61,6 +64,7 @@ pub struct Link {
     pub connection: Arc<Connection>,
     header: MavHeader,
     serial: bool,
+    tap: WireTap,
 }
 
 /// Checks a connection string without opening it.
@@ -107,21 +111,49 @@ impl Link {
                 component_id: settings.component_id,
                 sequence: 0,
             },
+            tap: WireTap::off(),
         })
+    }
+
+    /// The link with every packet it sends and receives recorded to `tap`.
+    pub fn tapped(self, tap: WireTap) -> Link {
+        Link { tap, ..self }
     }
 
     /// Sends one message with our ids (the connection numbers it); false when it could not
     /// go out yet (a `udpin:` link before its peer's first message). Errors are returned,
     /// not retried: every stream we send is periodic and the next message supersedes this.
     pub fn send(&self, msg: &MavMessage) -> Result<bool, mavlink::error::MessageWriteError> {
-        self.connection.send(&self.header, msg).map(|n| n > 0)
+        let sent = self.connection.send(&self.header, msg).map(|n| n > 0)?;
+        if sent {
+            self.record(true, &self.header, msg);
+        }
+        Ok(sent)
     }
 
     /// The next message, or an error once the read timeout passes with none, so receive
     /// loops can check for a stop. (The mavlink crate's blocking `recv` on a serial port
     /// retries its timeouts forever; its `try_recv` there is one read with the timeout.)
     pub fn receive(&self) -> Result<(MavHeader, MavMessage), mavlink::error::MessageReadError> {
-        if self.serial { self.connection.try_recv() } else { self.connection.recv() }
+        let (header, msg) =
+            if self.serial { self.connection.try_recv() } else { self.connection.recv() }?;
+        self.record(false, &header, &msg);
+        Ok((header, msg))
+    }
+
+    /// To the tap, re-encoded unsigned (a sent packet's sequence number, which the
+    /// connection assigns on writing, is not known here and reads 0).
+    fn record(&self, sent: bool, header: &MavHeader, msg: &MavMessage) {
+        if !self.tap.is_on() {
+            return;
+        }
+        let mut raw = MAVLinkV2MessageRaw::new();
+        raw.serialize_message(*header, msg);
+        let bytes = raw.raw_bytes();
+        let mut packet = [0; MAX_MAVLINK_PACKET];
+        packet[..bytes.len()].copy_from_slice(bytes);
+        let frame = WireFrame::Mavlink { sent, len: bytes.len() as u16, packet };
+        self.tap.record(SystemTime::now(), frame);
     }
 
     /// Our system id.
