@@ -29,6 +29,46 @@ pub struct ConfigError {
     pub allowed: String,
 }
 
+/// `value` of `field` is not `allowed`.
+fn bad_value(field: &str, value: String, allowed: &str) -> ConfigError {
+    ConfigError { field: field.into(), value, allowed: allowed.into() }
+}
+
+/// The settings every CAN back end shares: the interface, two distinct node ids in `ids`,
+/// the gear ratio and the mounting directions.
+fn check_can(
+    iface: &str,
+    nodes: [u8; 2],
+    ids: std::ops::RangeInclusive<u8>,
+    gear_ratio: f64,
+    direction: [f64; 2],
+) -> Result<(), ConfigError> {
+    if iface.is_empty() || iface.len() > 15 {
+        return Err(bad_value(
+            "backend.iface",
+            format!("{iface:?}"),
+            "a network interface name of 1 to 15 characters",
+        ));
+    }
+    for (name, node) in [("backend.right_node", nodes[0]), ("backend.left_node", nodes[1])] {
+        check(name, f64::from(node), f64::from(*ids.start()), f64::from(*ids.end()))?;
+    }
+    if nodes[0] == nodes[1] {
+        return Err(bad_value(
+            "backend.left_node",
+            nodes[1].to_string(),
+            "different from backend.right_node",
+        ));
+    }
+    check("backend.gear_ratio", gear_ratio, 1e-3, 1e3)?;
+    for (i, d) in direction.iter().enumerate() {
+        if *d != 1.0 && *d != -1.0 {
+            return Err(bad_value(&format!("backend.direction[{i}]"), d.to_string(), "+1 or -1"));
+        }
+    }
+    Ok(())
+}
+
 fn check(field: &str, value: f64, lo: f64, hi: f64) -> Result<(), ConfigError> {
     if value.is_finite() && value >= lo && value <= hi {
         Ok(())
@@ -392,6 +432,8 @@ pub enum BackendConfig {
     Sim(SimConfig),
     /// Two ODrive axes on SocketCAN.
     OdriveCan(OdriveCanConfig),
+    /// Two CiA 402 drives over CANopen on SocketCAN.
+    Cia402Can(Cia402CanConfig),
     /// A rover behind a MAVLink autopilot.
     Mavlink(MavlinkConfig),
 }
@@ -414,6 +456,34 @@ pub struct OdriveCanConfig {
     pub max_motor_torque_nm: f64,
     /// Heartbeats or encoder frames older than this are a lost link, s.
     pub feedback_timeout_s: f64,
+}
+
+/// The SocketCAN back end with two CiA 402 drives (CANopen), the gateway their NMT master.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cia402CanConfig {
+    /// CAN interface, e.g. `can0` or `vcan0`.
+    pub iface: String,
+    /// CANopen node id (1–127) of the right wheel's drive.
+    pub right_node: u8,
+    /// CANopen node id of the left wheel's drive.
+    pub left_node: u8,
+    /// Motor revolutions per wheel revolution.
+    pub gear_ratio: f64,
+    /// +1 or −1 per wheel so that positive motor motion drives it forward: [right, left].
+    pub direction: [f64; 2],
+    /// Largest motor torque sent, N·m.
+    pub max_motor_torque_nm: f64,
+    /// TPDOs or heartbeats older than this are a lost link, s.
+    pub feedback_timeout_s: f64,
+    /// Our own NMT node id (our heartbeat's, and the drives' consumer entry's).
+    pub master_node: u8,
+    /// Our heartbeat period, ms.
+    pub heartbeat_ms: u16,
+    /// The drives stop when our heartbeat is this late (written to their 0x1016:1), ms.
+    pub drive_consumer_ms: u16,
+    /// The drives' heartbeat period (written to their 0x1017), ms.
+    pub drive_heartbeat_ms: u16,
 }
 
 /// The embedded simulator's vehicle.
@@ -704,37 +774,34 @@ impl Config {
                 }
             }
             BackendConfig::OdriveCan(c) => {
-                if c.iface.is_empty() || c.iface.len() > 15 {
-                    return Err(bad(
-                        "backend.iface",
-                        format!("{:?}", c.iface),
-                        "a network interface name of 1 to 15 characters",
-                    ));
-                }
-                for (name, node) in
-                    [("backend.right_node", c.right_node), ("backend.left_node", c.left_node)]
-                {
-                    check(name, f64::from(node), 0.0, 63.0)?;
-                }
-                if c.right_node == c.left_node {
-                    return Err(bad(
-                        "backend.left_node",
-                        c.left_node.to_string(),
-                        "different from backend.right_node",
-                    ));
-                }
-                check("backend.gear_ratio", c.gear_ratio, 1e-3, 1e3)?;
-                for (i, d) in c.direction.iter().enumerate() {
-                    if *d != 1.0 && *d != -1.0 {
-                        return Err(bad(
-                            &format!("backend.direction[{i}]"),
-                            d.to_string(),
-                            "+1 or -1",
-                        ));
-                    }
-                }
+                let nodes = [c.right_node, c.left_node];
+                check_can(&c.iface, nodes, 0..=63, c.gear_ratio, c.direction)?;
                 check("backend.max_motor_torque_nm", c.max_motor_torque_nm, 1e-3, 1e4)?;
                 check("backend.feedback_timeout_s", c.feedback_timeout_s, 1e-3, 10.0)?;
+            }
+            BackendConfig::Cia402Can(c) => {
+                let nodes = [c.right_node, c.left_node];
+                check_can(&c.iface, nodes, 1..=127, c.gear_ratio, c.direction)?;
+                check("backend.max_motor_torque_nm", c.max_motor_torque_nm, 1e-3, 1e4)?;
+                check("backend.feedback_timeout_s", c.feedback_timeout_s, 1e-3, 10.0)?;
+                check("backend.master_node", f64::from(c.master_node), 1.0, 127.0)?;
+                if nodes.contains(&c.master_node) {
+                    return Err(bad(
+                        "backend.master_node",
+                        c.master_node.to_string(),
+                        "a node id neither drive uses",
+                    ));
+                }
+                check("backend.heartbeat_ms", f64::from(c.heartbeat_ms), 1.0, 10_000.0)?;
+                if c.drive_consumer_ms <= c.heartbeat_ms {
+                    return Err(bad(
+                        "backend.drive_consumer_ms",
+                        c.drive_consumer_ms.to_string(),
+                        "longer than backend.heartbeat_ms (CiA 301: the consumer time must exceed the producer's)",
+                    ));
+                }
+                let half = c.feedback_timeout_s * 1e3 / 2.0;
+                check("backend.drive_heartbeat_ms", f64::from(c.drive_heartbeat_ms), 1.0, half)?;
             }
             BackendConfig::Mavlink(m) => {
                 m.link.validate("backend.link")?;

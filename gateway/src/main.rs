@@ -9,7 +9,9 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::Parser;
 use ugv_backend::WireTap;
-use ugv_can_backend::{CanBackend, CanSettings, Geometry, OdriveDrives};
+use ugv_can_backend::{
+    CanBackend, CanSettings, CanopenDrives, CanopenSettings, Drives, Geometry, OdriveDrives,
+};
 use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
@@ -264,6 +266,41 @@ fn runtime_of_its_own(name: &str) -> anyhow::Result<tokio::runtime::Handle> {
     Ok(handle)
 }
 
+/// The CAN back end's settings from the config.
+fn can_settings(
+    config: &Config,
+    iface: &str,
+    nodes: [u8; 2],
+    (gear_ratio, direction): (f64, [f64; 2]),
+    (max_motor_torque_nm, feedback_timeout_s): (f64, f64),
+) -> CanSettings {
+    CanSettings {
+        iface: iface.into(),
+        nodes,
+        geometry: Geometry {
+            wheel_radius_m: config.vehicle.wheel_radius_m,
+            half_wheelbase_m: config.vehicle.half_wheelbase_m,
+            gear_ratio,
+            direction,
+        },
+        max_motor_torque_nm,
+        feedback_timeout_s,
+    }
+}
+
+/// The CAN back end over `drives`, its receive task on a runtime of its own.
+fn open_can<D: Drives>(
+    drives: D,
+    settings: CanSettings,
+    tap: WireTap,
+) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
+    let iface = settings.iface.clone();
+    let runtime = runtime_of_its_own("can-receive")?;
+    let backend = CanBackend::open(drives, settings, &runtime, tap)
+        .with_context(|| format!("opening CAN interface {iface}"))?;
+    Ok(Box::new(backend))
+}
+
 /// The configured back end, its raw traffic to `tap`.
 fn open_backend(config: &Config, tap: WireTap) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
     Ok(match &config.backend {
@@ -280,24 +317,32 @@ fn open_backend(config: &Config, tap: WireTap) -> anyhow::Result<Box<dyn ugv_bac
             Box::new(backend)
         }
         BackendConfig::OdriveCan(c) => {
-            let settings = CanSettings {
-                iface: c.iface.clone(),
-                nodes: [c.right_node, c.left_node],
-                geometry: Geometry {
-                    wheel_radius_m: config.vehicle.wheel_radius_m,
-                    half_wheelbase_m: config.vehicle.half_wheelbase_m,
-                    gear_ratio: c.gear_ratio,
-                    direction: c.direction,
-                },
-                max_motor_torque_nm: c.max_motor_torque_nm,
-                feedback_timeout_s: c.feedback_timeout_s,
-            };
+            let settings = can_settings(
+                config,
+                &c.iface,
+                [c.right_node, c.left_node],
+                (c.gear_ratio, c.direction),
+                (c.max_motor_torque_nm, c.feedback_timeout_s),
+            );
             let drives = OdriveDrives::new(&settings, std::time::Instant::now());
-            let runtime = runtime_of_its_own("can-receive")?;
-            Box::new(
-                CanBackend::open(drives, settings, &runtime, tap)
-                    .with_context(|| format!("opening CAN interface {}", c.iface))?,
-            )
+            open_can(drives, settings, tap)?
+        }
+        BackendConfig::Cia402Can(c) => {
+            let settings = can_settings(
+                config,
+                &c.iface,
+                [c.right_node, c.left_node],
+                (c.gear_ratio, c.direction),
+                (c.max_motor_torque_nm, c.feedback_timeout_s),
+            );
+            let canopen = CanopenSettings {
+                master_node: c.master_node,
+                heartbeat_ms: c.heartbeat_ms,
+                drive_consumer_ms: c.drive_consumer_ms,
+                drive_heartbeat_ms: c.drive_heartbeat_ms,
+            };
+            let drives = CanopenDrives::new(&settings, canopen, std::time::Instant::now());
+            open_can(drives, settings, tap)?
         }
         BackendConfig::Mavlink(m) => {
             let profile = ugv_mavlink::Profile::parse(&m.profile)

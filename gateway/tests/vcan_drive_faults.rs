@@ -76,12 +76,13 @@ impl Rig {
     }
 }
 
-/// The vcan config with 1 s feedback and state timeouts, for tests that silence the bus.
-fn loose_timeouts(iface: &str) -> String {
+/// The vcan config with feedback and state timeouts of `seconds`, for tests that silence the
+/// bus.
+fn loose_timeouts(iface: &str, seconds: f64) -> String {
     let text = config(iface)
-        .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0")
-        .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0");
-    assert!(text.contains("feedback_timeout_s = 1.0") && text.contains("state_timeout_s = 1.0"));
+        .replace("feedback_timeout_s = 0.35", &format!("feedback_timeout_s = {seconds:?}"))
+        .replace("state_timeout_s = 0.5", &format!("state_timeout_s = {seconds:?}"));
+    assert!(text.contains(&format!("feedback_timeout_s = {seconds:?}")));
     text
 }
 
@@ -176,9 +177,11 @@ async fn a_killed_gateway_leaves_the_drives_to_their_watchdogs() {
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() {
     let iface = env("UGV_VCAN");
-    // Feedback and state timeouts of 1 s: a plant restart under TCG (a new process) once
-    // took longer than the shipped 0.35 s, which made it a lost link instead.
-    let mut rig = Rig::driving_on("vcan-dropout", &[], &loose_timeouts(&iface)).await;
+    // Feedback and state timeouts of 3 s: a plant restart under TCG (a new process) took
+    // longer than the shipped 0.35 s once and about 1 s another time, which made it a lost
+    // link instead.
+    const TIMEOUT_S: f64 = 3.0;
+    let mut rig = Rig::driving_on("vcan-dropout", &[], &loose_timeouts(&iface, TIMEOUT_S)).await;
 
     // The plant restarts within the feedback timeout: its axes come back idle.
     let before = rig.captured();
@@ -200,13 +203,17 @@ async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() 
     let took = estop.0 - idle_heartbeat.0;
     println!("vcan: plant restarted idle: its first heartbeat → our Estop {:.1} ms", took * 1e3);
     // The idle heartbeat stopped it, not the lost link: our Estop came before the old
-    // plant's silence reached the (loose, 1 s) feedback timeout.
-    let old_plant_last = frames
+    // plant's silence reached the (loose) feedback timeout.
+    // The old plant's frames may all precede `before` (candump kept up): the whole capture.
+    let all = rig.frames_since(0, Duration::ZERO).await;
+    let old_plant_last = all
         .iter()
         .filter(|(t, id, _)| *t < idle_heartbeat.0 && matches!(*id, 0x009 | 0x029))
         .map(|(t, _, _)| *t)
         .fold(f64::NEG_INFINITY, f64::max);
-    assert!(estop.0 - old_plant_last < 1.0, "our Estop {took} s after the idle heartbeat");
+    let silent = estop.0 - old_plant_last;
+    println!("vcan: the old plant's last encoder frame → our Estop {:.0} ms", silent * 1e3);
+    assert!(silent < TIMEOUT_S, "our Estop {silent} s after the old plant fell silent");
 
     // Someone puts both axes back in closed loop from outside: no torque from us.
     for node in [0u16, 1] {
@@ -313,7 +320,7 @@ async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_tracking_error_fault() 
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn drives_whose_watchdogs_expired_are_a_classified_fault_that_reset_recovers() {
     let iface = env("UGV_VCAN");
-    let rig = Rig::driving_on("vcan-watchdog", &[], &loose_timeouts(&iface)).await;
+    let rig = Rig::driving_on("vcan-watchdog", &[], &loose_timeouts(&iface, 1.0)).await;
     let gw = &rig.gw;
     tokio::time::sleep(Duration::from_millis(500)).await;
     sends_fail(&iface, true);

@@ -2,14 +2,16 @@
 third-party CANopen stack, and our EDS (drivers/cia402/ugv-cia402.eds), for
 drivers/cia402/tests/canopen_peer.rs:
 
-    python canopen_decode.py EDS NODE[,NODE...] < capture.log
+    python canopen_decode.py EDS NODE[,NODE...] [--expect FILE] < capture.log
 
 For each node, canopen's object dictionary is loaded from the EDS and its PDO maps are read
 from it (what `node.tpdo.read(from_od=True)` does against a real drive's defaults); each
 captured frame is handed to canopen's Network as it would arrive from the bus. Prints one
 JSON object per line: the PDOs as canopen decoded them (by object name), the SDO transfers
 with each object's name and value decoded by the OD's own data type, NMT commands,
-heartbeats, and SYNCs.
+heartbeats, and SYNCs. With --expect, compares them instead with FILE's lines (what our own
+codec decoded from the same capture; each expected key must match, and every SDO object
+must have a name in the EDS), prints a summary and exits 1 on any difference.
 """
 
 import json
@@ -80,6 +82,18 @@ def main():
             decoded.append({"kind": "heartbeat", "node": node, "state": data[0]})
         else:
             network.notify(can_id, data, stamp)
+    if "--expect" in sys.argv:
+        with open(sys.argv[sys.argv.index("--expect") + 1]) as f:
+            expected = [json.loads(line) for line in f if line.strip()]
+        mismatches = [f"{len(decoded)} decoded, {len(expected)} expected"] if len(decoded) != len(expected) else []
+        for i, (got, want) in enumerate(zip(decoded, expected)):
+            if any(got.get(k) != v for k, v in want.items()) or (got["kind"] == "sdo" and got["name"] is None):
+                mismatches.append(f"frame {i}: canopen {got}, ours {want}")
+        kinds = {}
+        for d in decoded:
+            kinds[d["kind"]] = kinds.get(d["kind"], 0) + 1
+        print(json.dumps({"decoded": kinds, "mismatches": mismatches[:5]}))
+        sys.exit(1 if mismatches else 0)
     for d in decoded:
         print(json.dumps(d))
 

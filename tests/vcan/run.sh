@@ -24,7 +24,7 @@ for l in sys.stdin:
     if m.get("reason") != "compiler-artifact" or not m.get("executable"):
         continue
     name, kind = m["target"]["name"], m["target"]["kind"]
-    if kind == ["test"] and name in ("vcan", "vcan_closed_loop", "vcan_drive_faults"):
+    if kind == ["test"] and name in ("vcan", "vcan_closed_loop", "vcan_drive_faults", "vcan_cia402"):
         print("test", m["executable"])
     elif kind == ["bin"] and name in ("ugv-gateway", "ugv-plant") and not m["profile"]["test"]:
         print(name, m["executable"])')
@@ -40,12 +40,34 @@ done
 export UGV_PLANT="$plant_bin"
 [ ${#bins[@]} -gt 0 ] || { echo "vcan: no test binaries were built" >&2; exit 1; }
 
+# The CiA 402 test prints its capture of the bring-up and the first cycles (UGV-CAPTURE) and
+# what our codec read from each frame (UGV-EXPECT); the Python canopen package (PyPI) decodes
+# the capture with our EDS here, on the host (the VM has no Python), and must read the same.
+canopen_check() {
+  tr -d '\r' < "$1" | sed -n 's/^UGV-CAPTURE //p' > "$work/cia402-capture.log"
+  tr -d '\r' < "$1" | sed -n 's/^UGV-EXPECT //p' > "$work/cia402-expect.jsonl"
+  [ -s "$work/cia402-capture.log" ] || { echo "vcan: FAILED at canopen: no CiA 402 capture in the test output" >&2; return 1; }
+  local py=${UGV_PYTHON:-target/pyenv/bin/python} out
+  if out=$("$py" tests/can/canopen_decode.py drivers/cia402/ugv-cia402.eds 3,4 \
+      --expect "$work/cia402-expect.jsonl" < "$work/cia402-capture.log"); then
+    echo "vcan: canopen decodes the CiA 402 capture as we do: $out"
+  else
+    echo "vcan: FAILED at canopen: it decodes the CiA 402 capture otherwise: $out"
+    return 1
+  fi
+}
+
 native() {
   ip link add dev vcan0 type vcan 2>/dev/null || ip link show vcan0 >/dev/null 2>&1 || return 1
   ip link set up vcan0
   echo "== vcan: native mode (host kernel $(uname -r))"
   local rc=0
-  for b in "${bins[@]}"; do UGV_VCAN=vcan0 "$b" --ignored --test-threads=1 || rc=$?; done
+  : > "$work/native.log"
+  for b in "${bins[@]}"; do
+    UGV_VCAN=vcan0 "$b" --ignored --test-threads=1 --nocapture 2>&1 | tee -a "$work/native.log"
+    [ "${PIPESTATUS[0]}" = 0 ] || rc=1
+  done
+  canopen_check "$work/native.log" || rc=1
   return $rc
 }
 
@@ -135,6 +157,7 @@ tr -d '\r' < "$log" | awk '/panicked at/ { print; for (i = 0; i < 2 && (getline 
   /^running|^test |UGV-VCAN|assert|^flood:|^vcan:|timed out/'
 rc=$(tr -d '\r' < "$log" | sed -n 's/^UGV-VCAN-EXIT \([0-9]*\)$/\1/p' | tail -1)
 [ -n "$rc" ] || { echo "vcan: the VM did not report an exit status; console log: $log" >&2; tail -20 "$log" >&2; exit 1; }
+canopen_check "$log" || rc=1
 # Repeated last, where a truncated CI log still shows them.
 [ "$rc" = 0 ] || tr -d '\r' < "$log" | awk '/panicked at/ { getline l; print "vcan: FAILED at " $NF " " l }'
 exit "$rc"

@@ -1,6 +1,7 @@
 //! The SocketCAN back end: the gateway's [`Backend`] over two motor drives (left and right
 //! wheel) speaking any protocol that implements the sans-IO [`Drives`] layer — ODrive CAN
-//! Simple ([`OdriveDrives`]) today. This file is only the socket edge.
+//! Simple ([`OdriveDrives`]) and CiA 402 over CANopen ([`CanopenDrives`]). This file is only
+//! the socket edge.
 //!
 //! A receive task on the Tokio runtime it is given (the gateway gives it one of its own; the
 //! `socketcan` crate's async socket) feeds every frame, stamped with the kernel's receive
@@ -14,6 +15,7 @@
 //! backlog. Both threads share the drives behind one mutex, held only to compute frames,
 //! never across a write or a wait.
 
+pub mod canopen_drives;
 pub mod drives;
 pub mod monitor;
 pub mod odometry;
@@ -31,6 +33,7 @@ use ugv_backend::{
     WireTap,
 };
 
+pub use canopen_drives::{CanopenDrives, CanopenSettings};
 pub use drives::{Drives, Frames, Outcome};
 pub use odometry::Geometry;
 pub use odrive_drives::OdriveDrives;

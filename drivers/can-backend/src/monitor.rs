@@ -87,7 +87,7 @@ pub struct Monitor<P> {
     counters: LinkCounters,
 }
 
-impl<P: DriveProtocol> Monitor<P> {
+impl<P> Monitor<P> {
     /// A monitor of `nodes` (right, left) from `start` on.
     pub fn new(
         protocol: P,
@@ -148,13 +148,29 @@ impl<P: DriveProtocol> Monitor<P> {
     fn fatal(kind: FaultKind) -> Option<Fault> {
         Some(Fault { kind, fatal: true })
     }
+}
 
+impl<P: DriveProtocol> Monitor<P> {
     /// One frame, received at `now` and stamped `stamp` by the kernel.
     pub fn handle(&mut self, now: Instant, stamp: Instant, frame: &CanFrame) -> Outcome {
         if let CanFrame::Error(e) = frame {
             return Outcome { fault: Some(bus_fault(e)), ..Outcome::default() };
         }
-        match self.protocol.decode(frame) {
+        let decoded = self.protocol.decode(frame);
+        self.feedback(now, stamp, decoded)
+    }
+}
+
+impl<P> Monitor<P> {
+    /// One decoded feedback frame (a protocol whose frames carry status and motion together
+    /// hands over both), received at `now` and stamped `stamp`.
+    pub fn feedback(
+        &mut self,
+        now: Instant,
+        stamp: Instant,
+        decoded: Result<AxisFeedback, DecodeError>,
+    ) -> Outcome {
+        match decoded {
             Ok(AxisFeedback::Status { node, error, enabled, watchdog_expired }) => {
                 let Some(i) = self.axis(node) else { return self.foreign() };
                 self.status(now, i, error, enabled, watchdog_expired)
@@ -264,7 +280,7 @@ impl<P: DriveProtocol> Monitor<P> {
 
 /// Bus-off stops the vehicle; other error frames (lost arbitration, protocol and
 /// transceiver errors, controller warnings) are transient.
-fn bus_fault(frame: &CanErrorFrame) -> Fault {
+pub fn bus_fault(frame: &CanErrorFrame) -> Fault {
     Fault { kind: FaultKind::BusError, fatal: matches!(frame.into_error(), CanError::BusOff) }
 }
 

@@ -21,8 +21,6 @@ pub struct Axis {
     watchdog_s: Option<f64>,
     /// When the watchdog was last fed, s.
     fed_at: f64,
-    /// Encoder position, motor revolutions.
-    pub pos_rev: f64,
 }
 
 impl Axis {
@@ -35,7 +33,6 @@ impl Axis {
             error: 0,
             watchdog_s,
             fed_at: 0.0,
-            pos_rev: 0.0,
         }
     }
 

@@ -1,5 +1,9 @@
-//! `ugv-plant`: a differential-drive rover behind two emulated ODrive axes on a CAN
-//! interface (vcan0 by default). Each axis ([`axis`]) answers Set_Axis_State and
+//! `ugv-plant`: a differential-drive rover behind two emulated motor drives on a CAN
+//! interface (vcan0 by default): ODrive axes (`--protocol odrive`, the default) or CiA 402
+//! drives over CANopen (`--protocol cia402`, [`ugv_cia402::emulated`]: object dictionary,
+//! SDO server, PDOs on SYNC, the power state machine, EMCY on faults, a heartbeat consumer
+//! that stops the drive when the gateway's heartbeat stops; a frame 0x7F3 with a node id
+//! makes that drive fault). Each ODrive axis ([`axis`]) answers Set_Axis_State and
 //! Set_Controller_Mode, applies Set_Input_Torque only in closed-loop control, obeys Estop
 //! (idle with an error until Clear_Errors) and runs the firmware's watchdog (on by default,
 //! fed by every frame addressed to it). The plant sends Heartbeats (default 10 Hz) and
@@ -12,6 +16,7 @@
 //! reported, never fatal.
 
 mod axis;
+mod drives;
 
 use std::time::{Duration, Instant};
 
@@ -20,12 +25,13 @@ use clap::Parser;
 use embedded_can::{Frame as _, StandardId};
 use socketcan::{CanFrame, CanSocket, Socket};
 use ugv_can_backend::Geometry;
+use ugv_cia402::emulated::EmulatedDrive;
 use ugv_control::integrate::rk4_step;
 use ugv_control::plant::HeldInputs;
 use ugv_control::{Disturbance, State, Vehicle};
-use ugv_odrive_can::odrive::{ODrive, decode_command, split};
 
 use crate::axis::Axis;
+use crate::drives::Drives;
 
 /// Debug id of (x, y), f32 little-endian.
 pub const TRUTH_XY_ID: u16 = 0x7F0;
@@ -35,14 +41,18 @@ pub const TRUTH_THETA_V_ID: u16 = 0x7F1;
 pub const TRUTH_TORQUE_ID: u16 = 0x7F2;
 
 #[derive(Parser)]
-#[command(about = "Two emulated ODrive axes on a CAN interface driving a simulated rover")]
+#[command(about = "Two emulated motor drives on a CAN interface driving a simulated rover")]
 struct Args {
     /// CAN interface.
     #[arg(long, default_value = "vcan0")]
     iface: String,
-    /// Node ids as RIGHT,LEFT.
-    #[arg(long, default_value = "1,0", value_parser = pair::<u8>)]
-    nodes: (u8, u8),
+    /// The drives' protocol.
+    #[arg(long, value_enum, default_value_t = Protocol::Odrive)]
+    protocol: Protocol,
+    /// Node ids as RIGHT,LEFT (default 1,0 for ODrive, 3,4 for CiA 402: CANopen nodes are
+    /// 1–127).
+    #[arg(long, value_parser = pair::<u8>)]
+    nodes: Option<(u8, u8)>,
     /// True (τd1, τd2), N·m, as A,B.
     #[arg(long, default_value = "5,5", value_parser = pair::<f64>)]
     tau_d: (f64, f64),
@@ -70,6 +80,15 @@ struct Args {
     /// Blocks a wheel from a time on, as WHEEL:T (WHEEL `right` or `left`, T in s).
     #[arg(long)]
     stall_wheel: Option<String>,
+}
+
+/// The drive protocols the plant speaks.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum Protocol {
+    /// ODrive CAN Simple.
+    Odrive,
+    /// CANopen with the CiA 402 drive profile.
+    Cia402,
 }
 
 /// `right:T` or `left:T` as (wheel index, time).
@@ -120,33 +139,45 @@ fn main() -> anyhow::Result<()> {
     let stalled = a.stall_wheel.as_deref().map(stall).transpose()?;
     let socket = CanSocket::open(&a.iface).with_context(|| format!("opening {}", a.iface))?;
     socket.set_nonblocking(true)?;
-    let nodes = [a.nodes.0, a.nodes.1];
+    let nodes = match (a.nodes, a.protocol) {
+        (Some((r, l)), _) => [r, l],
+        (None, Protocol::Odrive) => [1, 0],
+        (None, Protocol::Cia402) => [3, 4],
+    };
+    if a.protocol == Protocol::Cia402 && nodes.iter().any(|n| !(1..=127).contains(n)) {
+        anyhow::bail!("--nodes {},{}: CANopen node ids are 1–127", nodes[0], nodes[1]);
+    }
     let watchdog = (!a.no_watchdog).then_some(a.watchdog_timeout_s);
-    let mut axes = [Axis::new(watchdog); 2];
+    let mut drives = match a.protocol {
+        Protocol::Odrive => Drives::Odrive {
+            axes: [Axis::new(watchdog); 2],
+            nodes,
+            heartbeat_s: 1.0 / a.heartbeat_hz,
+            next_heartbeat: 0.0,
+        },
+        Protocol::Cia402 => Drives::Cia402(nodes.map(EmulatedDrive::new)),
+    };
+    let mut pos_rev = [0.0; 2];
+    let mut out = Vec::new();
     let mut y = State::default().to_array();
     let dt = 1.0 / a.encoder_hz;
     let start = Instant::now();
-    let (mut next, mut next_heartbeat, mut next_truth, mut last_step) =
-        (start, start, start, start);
+    let (mut next, mut next_truth, mut last_step) = (start, start, start);
     let (mut bad, mut t) = (0u64, 0.0);
-    eprintln!("ugv-plant on {}: right node {}, left node {}", a.iface, nodes[0], nodes[1]);
+    eprintln!(
+        "ugv-plant on {} ({:?}): right node {}, left node {}",
+        a.iface, a.protocol, nodes[0], nodes[1]
+    );
     loop {
         let clock = start.elapsed().as_secs_f64();
         while let Ok(f) = socket.read_frame() {
-            // Every standard frame for one of our nodes feeds that axis's watchdog.
-            let embedded_can::Id::Standard(id) = embedded_can::Frame::id(&f) else { continue };
-            let Some(i) = nodes.iter().position(|&n| n == split(id).0) else { continue };
-            let command = decode_command(&f).map(|(_, c)| c);
-            if command.is_err() {
-                bad += 1;
-            }
-            axes[i].receive(clock, command.ok());
+            bad += u64::from(drives.receive(clock, &f, &mut out));
+            send(&socket, &mut out);
         }
-        for axis in &mut axes {
-            axis.poll(clock);
-        }
-        let driving = axes.iter().all(Axis::driving);
-        let wheel = |i: usize| axes[i].applied_torque_nm() * a.gear_ratio;
+        drives.poll(clock, &mut out);
+        send(&socket, &mut out);
+        let driving = drives.driving();
+        let wheel = |i: usize| drives.applied_torque_nm(i) * a.gear_ratio;
         // Advance by the wall time since the last step (in substeps of at most one period),
         // so that physics keeps real time even when this loop cannot keep its rate.
         let now = Instant::now();
@@ -181,30 +212,17 @@ fn main() -> anyhow::Result<()> {
             (s.v + s.omega * geometry.half_wheelbase_m) / geometry.wheel_radius_m,
             (s.v - s.omega * geometry.half_wheelbase_m) / geometry.wheel_radius_m,
         ];
-        for (i, &node) in nodes.iter().enumerate() {
+        for (i, pos) in pos_rev.iter_mut().enumerate() {
             let motor_rev_s = wheel_rate[i] / std::f64::consts::TAU * a.gear_ratio;
-            axes[i].pos_rev += motor_rev_s * elapsed;
-            let _ = socket.write_frame(&ODrive::encoder_estimates::<CanFrame>(
-                node,
-                axes[i].pos_rev as f32,
-                motor_rev_s as f32,
-            ));
+            *pos += motor_rev_s * elapsed;
+            drives.motion(i, motor_rev_s, *pos, &mut out);
         }
+        send(&socket, &mut out);
         let now = Instant::now();
-        if now >= next_heartbeat {
-            for (i, &node) in nodes.iter().enumerate() {
-                let _ = socket.write_frame(&ODrive::heartbeat::<CanFrame>(
-                    node,
-                    axes[i].error(),
-                    axes[i].state() as u8,
-                ));
-            }
-            next_heartbeat += Duration::from_secs_f64(1.0 / a.heartbeat_hz);
-        }
         if a.truth_hz > 0.0 && now >= next_truth {
             let _ = socket.write_frame(&f32_pair(TRUTH_XY_ID, s.x, s.y));
             let _ = socket.write_frame(&f32_pair(TRUTH_THETA_V_ID, s.theta, s.v));
-            let (r, l) = (axes[0].applied_torque_nm(), axes[1].applied_torque_nm());
+            let (r, l) = (drives.applied_torque_nm(0), drives.applied_torque_nm(1));
             let _ = socket.write_frame(&f32_pair(TRUTH_TORQUE_ID, r, l));
             next_truth += Duration::from_secs_f64(1.0 / a.truth_hz);
         }
@@ -219,6 +237,14 @@ fn main() -> anyhow::Result<()> {
         } else if now - next > Duration::from_millis(50) {
             next = now;
         }
+    }
+}
+
+/// Writes and empties `out` (a full queue drops the frame, as a drive's CAN controller would
+/// lose arbitration and retry; the next cycle supersedes it).
+fn send(socket: &CanSocket, out: &mut Vec<CanFrame>) {
+    for f in out.drain(..) {
+        let _ = socket.write_frame(&f);
     }
 }
 

@@ -20,6 +20,7 @@ extern crate std;
 
 pub mod cob;
 pub mod emcy;
+pub mod emulated;
 pub mod nmt;
 pub mod objects;
 pub mod pdo;

@@ -12,7 +12,16 @@ use crate::common::*;
 
 /// `configs/vcan.toml` on `iface`, HTTP on port 0, no Zenoh, TCG-tolerant timeouts.
 pub fn config(iface: &str) -> String {
-    let text = std::fs::read_to_string(workspace().join("configs/vcan.toml")).unwrap();
+    adapted("configs/vcan.toml", iface)
+}
+
+/// `configs/vcan-cia402.toml`, adapted as [`config`] adapts the ODrive one.
+pub fn config_cia402(iface: &str) -> String {
+    adapted("configs/vcan-cia402.toml", iface)
+}
+
+fn adapted(file: &str, iface: &str) -> String {
+    let text = std::fs::read_to_string(workspace().join(file)).unwrap();
     without_recording(&text)
         .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
         .replace("iface = \"vcan0\"", &format!("iface = \"{iface}\""))
