@@ -98,6 +98,45 @@ fn our_decoding(id: u16, data: &[u8]) -> Option<serde_json::Value> {
     })
 }
 
+/// Prints (never asserts) what the second half of the capture says of the bus: the rate of
+/// each CiA 402 frame, and from each TPDO1 to the next RPDO1 (state in → torque out,
+/// including the wait for the next tick).
+fn report_bus(lines: &[String], rate_hz: u32) {
+    let all: Vec<_> = lines.iter().filter_map(|l| parse(l)).collect();
+    let half = &all[all.len() / 2..];
+    let (Some(first), Some(last)) = (half.first(), half.last()) else { return };
+    let span = last.0 - first.0;
+    let per_s = |ids: &[u16]| half.iter().filter(|f| ids.contains(&f.1)).count() as f64 / span;
+    let mut newest = None;
+    let mut ages: Vec<f64> = Vec::new();
+    for (t, id, _) in half {
+        match *id {
+            0x183 => newest = Some(*t),
+            0x203 => ages.extend(newest.map(|n| t - n)),
+            _ => {}
+        }
+    }
+    ages.sort_by(f64::total_cmp);
+    let pct = |p: f64| {
+        ages.get(((ages.len().max(1) - 1) as f64 * p) as usize).map_or(f64::NAN, |a| a * 1e3)
+    };
+    println!(
+        "vcan: cia402 at {rate_hz} Hz: TPDO1 → next RPDO1 p50 {:.2} ms, p99 {:.2} ms ({} samples)",
+        pct(0.5),
+        pct(0.99),
+        ages.len()
+    );
+    println!(
+        "vcan: cia402 at {rate_hz} Hz: SYNC {:.0}/s, RPDO1 {:.0}/s, TPDO1 {:.0}/s, TPDO2 {:.0}/s; bus {:.0} frames/s ({:.0} % of a 1 Mbit/s bus's ~7 400)",
+        per_s(&[0x080]),
+        per_s(&[0x203, 0x204]),
+        per_s(&[0x183, 0x184]),
+        per_s(&[0x283, 0x284]),
+        half.len() as f64 / span,
+        half.len() as f64 / span / 7400.0 * 100.0
+    );
+}
+
 /// (time, controlword, target torque ‰) of our RPDO1s to either drive.
 fn rpdos(frames: &[(f64, u16, Vec<u8>)]) -> Vec<(f64, u16, i16)> {
     frames
@@ -172,41 +211,7 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
             overrun_share * 100.0
         );
     }
-    let lines = capture.lock().unwrap().clone();
-    let all: Vec<_> = lines.iter().filter_map(|l| parse(l)).collect();
-    let span = all.last().unwrap().0 - all[all.len() / 2].0;
-    let per_s = |ids: &[u16]| {
-        all[all.len() / 2..].iter().filter(|f| ids.contains(&f.1)).count() as f64 / span
-    };
-    // State in → torque out: the age of the newest TPDO1 when each RPDO1 left (including
-    // the wait for the next tick).
-    let mut newest = None;
-    let mut ages: Vec<f64> = Vec::new();
-    for (t, id, _) in &all[all.len() / 2..] {
-        match *id {
-            0x183 => newest = Some(*t),
-            0x203 => ages.extend(newest.map(|n| t - n)),
-            _ => {}
-        }
-    }
-    ages.sort_by(f64::total_cmp);
-    let pct = |p: f64| {
-        ages.get(((ages.len().max(1) - 1) as f64 * p) as usize).map_or(f64::NAN, |a| a * 1e3)
-    };
-    println!(
-        "vcan: cia402: TPDO1 → next RPDO1 p50 {:.2} ms, p99 {:.2} ms ({} samples)",
-        pct(0.5),
-        pct(0.99),
-        ages.len()
-    );
-    println!(
-        "vcan: cia402: SYNC {:.0}/s, RPDO1 {:.0}/s, TPDO1 {:.0}/s, TPDO2 {:.0}/s; bus {:.0} frames/s",
-        per_s(&[0x080]),
-        per_s(&[0x203, 0x204]),
-        per_s(&[0x183, 0x184]),
-        per_s(&[0x283, 0x284]),
-        (all.len() - all.len() / 2) as f64 / span
-    );
+    report_bus(&capture.lock().unwrap(), 500);
 
     // The quick stop (the operator's e-stop): no nonzero target torque after it.
     let before = capture.lock().unwrap().len();
@@ -311,4 +316,52 @@ async fn a_sigkilled_gateway_leaves_cia402_drives_to_their_heartbeat_consumer() 
         .flat_map(|f| [torque(&f.2[..4]), torque(&f.2[4..])])
         .collect();
     assert!(!torques.is_empty() && torques.iter().all(|t| *t == 0.0), "{torques:?}");
+}
+
+/// The loop at 1 kHz over CiA 402 (a benchmark: SYNC, two RPDO1 and two TPDO1 per tick): a
+/// straight line for 8 s, the bus load and latency printed; tracking asserted where the VM
+/// held the rate, else the safe outcome (a latched fault, zero target torque after it).
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn cia402_at_one_kilohertz() {
+    let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
+    let (dump, capture) = candump(&iface);
+    let _dump = Reaper(dump);
+    let _plant = plant(&iface);
+    std::thread::sleep(Duration::from_millis(300));
+    let text = config_cia402(&iface)
+        .replace("rate_hz = 500", "rate_hz = 1000")
+        .replace("state_timeout_s = 0.5", "state_timeout_s = 1.0")
+        .replace("feedback_timeout_s = 0.35", "feedback_timeout_s = 1.0");
+    assert!(text.contains("rate_hz = 1000") && text.contains("feedback_timeout_s = 1.0"));
+    let gw = Gateway::start_with_text("vcan-cia402-1k", &text);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    arm_when_ready(&gw, Duration::from_secs(15)).await;
+    let s = wait_for(&gw, Duration::from_secs(60), "8 s of tracking, or a fault", |s| {
+        f(s, "trajectory_elapsed_s") > 8.0 || s["mode"] == "fault"
+    })
+    .await;
+    let overrun_share = f(&s, "overruns") / f(&s, "ticks");
+    report_bus(&capture.lock().unwrap(), 1000);
+    if s["mode"] == "fault" {
+        assert!(overrun_share > 0.1, "a fault at a rate the machine held: {s}");
+        let from = capture.lock().unwrap().len();
+        let lines = caught_up(&capture, Duration::from_millis(200)).await;
+        let after: Vec<_> = lines[from..].iter().filter_map(|l| parse(l)).collect();
+        let sent = rpdos(&after);
+        assert!(!sent.is_empty() && sent.iter().all(|r| r.2 == 0), "torque after the fault");
+        println!(
+            "vcan: cia402: 1 kHz not held here ({:.0} % of ticks overran): stopped safely, {}",
+            overrun_share * 100.0,
+            s["latched"]
+        );
+    } else {
+        let e = f(&s, "xe_m").abs().max(f(&s, "ye_m").abs());
+        assert!(e < 0.05, "tracking error {e} m at 1 kHz");
+        println!(
+            "vcan: cia402: 1 kHz tracked ({:.0} % of ticks overran), |error| {e:.2e} m",
+            overrun_share * 100.0
+        );
+    }
 }

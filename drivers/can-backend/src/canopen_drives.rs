@@ -20,7 +20,8 @@
 //! - **Power state machine** (CiA 402): the controlword walks each drive one step per tick
 //!   towards Operation enabled while armed, towards Ready to switch on when not; the e-stop
 //!   is a quick stop (controlword 0x0002, zero torque), held until the gateway's reset; a
-//!   reset sends a fault reset (bit 7's rising edge).
+//!   reset sends a fault reset (bit 7's rising edge) and brings a drive that is no longer
+//!   operational (or refused its configuration) up again from NMT pre-operational.
 //! - **Feedback**: TPDO1's statusword and velocity go through the same [`Monitor`] rules as
 //!   ODrive's heartbeats and encoder estimates (pairing, staleness, confirmation after an
 //!   arm, the post-reset window); the drives' heartbeats are watched too (a lost heartbeat
@@ -471,8 +472,15 @@ impl Drives for CanopenDrives {
         for d in &mut self.drives {
             d.fault_reset = true;
         }
-        if self.config_error.take().is_some() {
-            self.drives.iter_mut().for_each(Drive::restart);
+        // A drive that refused its configuration, or is no longer operational (stopped or
+        // pre-operational by someone's NMT command), is brought up again from NMT
+        // pre-operational.
+        let refused = self.config_error.take().is_some();
+        for d in &mut self.drives {
+            let operational = d.heartbeat.is_some_and(|(_, s)| s == NmtState::Operational);
+            if refused || (d.up() && !operational) {
+                d.restart();
+            }
         }
         Frames::none()
     }
@@ -767,6 +775,20 @@ mod tests {
         b.drives = [EmulatedDrive::new(90), EmulatedDrive::new(91)];
         b.run(400, [1.0, 1.0]);
         assert_eq!(b.fatal().first(), Some(&FaultKind::LinkLost), "{:?}", b.faults);
+    }
+
+    #[test]
+    fn a_reset_brings_a_drive_stopped_by_nmt_up_again() {
+        let mut b = Bus::up_and_ready();
+        // Someone stops node 4 (NMT stop): its heartbeat says so, it is no longer ready.
+        b.deliver(vec![NmtCommand::Stop.frame(LEFT)]);
+        b.run(200, [0.0; 2]);
+        assert_eq!(b.drives[1].nmt(), NmtState::Stopped);
+        assert_eq!(b.master.readiness(b.now()), Err(FaultKind::LinkLost));
+        b.master.reset(b.now());
+        b.run(400, [0.0; 2]);
+        assert_eq!(b.drives[1].nmt(), NmtState::Operational, "configured and started again");
+        assert_eq!(b.master.readiness(b.now()), Ok(()));
     }
 
     #[test]
