@@ -199,22 +199,21 @@ async fn receive<D: Drives>(
                 .map(|(f, received)| d.on_frame(now, kernel_instant(Ok(received), now), &f))
                 .unwrap_or_default();
             let polled = d.poll(now);
-            let fatal = [heard.fault, polled.fault].into_iter().flatten().any(|f| f.fatal);
-            (heard, polled, fatal.then(|| d.stop()))
+            // The drives stop once, when a fatal fault first latches: after that our own stop
+            // frames come back to this socket and must not trigger another round.
+            let faults = [heard.fault, polled.fault].into_iter().flatten();
+            let latched =
+                faults.filter(|f| f.fatal).fold(false, |l, f| shared.fault.latch(f.kind) | l);
+            (heard, polled, latched.then(|| d.stop()))
         };
         if let Some(state) = heard.state {
             out.write(Some(state));
         }
-        // Once fatal, stay quiet: our own stop frames come back to this socket and must not
-        // trigger another round.
-        for f in [heard.fault, polled.fault].into_iter().flatten() {
-            if !f.fatal {
-                shared.fault.raise(f);
-            } else if shared.fault.latch(f.kind)
-                && let Some(stop) = &stop
-            {
-                send_all(&socket, stop);
-            }
+        for f in [heard.fault, polled.fault].into_iter().flatten().filter(|f| !f.fatal) {
+            shared.fault.raise(f);
+        }
+        if let Some(stop) = &stop {
+            send_all(&socket, stop);
         }
         if polled.fault.is_none() && heard.fault.is_none() {
             shared.fault.clear_transient();
