@@ -421,7 +421,7 @@ impl GroundStation {
             .collect();
         // A speed change before the first waypoint: from where the rover stands.
         let mut added = 0;
-        if let (Some(speed), Some(t)) = (plan.start_speed_mps, *self.app.hub.latest.borrow()) {
+        if let (Some(speed), Some(t)) = (plan.start_speed_mps, self.latest()) {
             let here = Waypoint {
                 x_m: t.state.x,
                 y_m: t.state.y,
@@ -497,7 +497,7 @@ impl GroundStation {
     /// turn of 1 m radius towards home first (the planner makes no path that starts by
     /// reversing its heading).
     fn go_home(&self) -> Result<(), String> {
-        let here = self.app.hub.latest.borrow().map(|t| t.state).unwrap_or_default();
+        let here = self.latest().map(|t| t.state).unwrap_or_default();
         let point = |x_m, y_m| Waypoint { x_m, y_m, heading_rad: None, speed_mps: None };
         let mut points = vec![point(here.x, here.y)];
         let towards = (-here.y).atan2(-here.x) - here.theta;
@@ -522,20 +522,15 @@ impl GroundStation {
         Ok(())
     }
 
-    /// Whether the rover is armed (a mode then has something to do at once), from a tick
-    /// newer than the call: an arm answered a moment ago shows.
+    /// Whether the rover is armed (a mode then has something to do at once): an arm
+    /// answered a moment ago shows, since a mode command returns once its tick is published.
     fn armed(&self) -> bool {
-        self.fresh().is_some_and(|t| t.mode.driving())
+        self.latest().is_some_and(|t| t.mode.driving())
     }
 
-    /// The telemetry of a tick newer than the call (the newest there is after 100 ms).
-    fn fresh(&self) -> Option<Telemetry> {
-        let mut latest = self.app.hub.latest.clone();
-        latest.mark_unchanged();
-        let fresh =
-            async { tokio::time::timeout(Duration::from_millis(100), latest.changed()).await };
-        let _ = self.runtime.block_on(fresh);
-        *latest.borrow()
+    /// The newest published tick.
+    fn latest(&self) -> Option<Telemetry> {
+        *self.app.hub.latest.borrow()
     }
 
     /// Enters `mode`: HOLD stops, AUTO follows the mission from the current item, RTL
@@ -609,7 +604,7 @@ impl GroundStation {
                 } else {
                     AUTOPILOT_VERSION
                 };
-                let latest = *self.app.hub.latest.borrow();
+                let latest = self.latest();
                 match self.message(id, latest.as_ref(), Instant::now()) {
                     Some(msg) => {
                         self.send(&msg);
@@ -635,7 +630,7 @@ impl GroundStation {
                         {
                             self.say(MavSeverity::MAV_SEVERITY_WARNING, &why);
                         }
-                        let tick = if arm { self.fresh() } else { None };
+                        let tick = if arm { self.latest() } else { None };
                         match tick.map(|t| (t.seq, arm_outcome(&t))) {
                             Some((seq, None)) => {
                                 *lock(&self.arm_asked_by) = Some((peer, seq));
@@ -713,7 +708,7 @@ impl GroundStation {
         let mut last_current = None;
         loop {
             let now = Instant::now();
-            let latest = *self.app.hub.latest.borrow();
+            let latest = self.latest();
             let due = lock(&self.schedule).due(now);
             for id in due {
                 if id == HEARTBEAT {

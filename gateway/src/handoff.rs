@@ -14,8 +14,18 @@ use ugv_planner::{Plan, TeleopSetpoint};
 
 use crate::supervisor::{Mode, Refusal, Transition};
 
-/// The reply to a mode request: the new mode, or why it was refused.
-pub type Reply = oneshot::Sender<Result<Mode, Refusal>>;
+/// The reply to a mode request: the new mode and the tick that took it, or why it was
+/// refused.
+pub type Reply = oneshot::Sender<Result<Answer, Refusal>>;
+
+/// A mode request taken.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Answer {
+    /// The mode it left the rover in.
+    pub mode: Mode,
+    /// The control tick that took it (its telemetry is the first to show it).
+    pub tick: u64,
+}
 
 /// Why the control loop did not take a trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -87,8 +97,8 @@ pub struct TickStats {
 pub const JITTER_BUCKETS_S: [f64; 9] =
     [1e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3, 2e-3, 5e-3, f64::INFINITY];
 
-/// A copy of one tick, for every consumer of telemetry.
-#[derive(Debug, Clone, Copy)]
+/// A copy of one tick, for every consumer of telemetry (the default: before any tick).
+#[derive(Debug, Clone, Copy, Default)]
 pub struct Telemetry {
     /// Tick number.
     pub seq: u64,

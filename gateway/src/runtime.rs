@@ -21,7 +21,7 @@ use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
 use crate::envelope::{TrackingErrors, Watch, WatchLimits};
-use crate::handoff::{JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
+use crate::handoff::{Answer, JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
 use crate::params::{ParamError, Tunables, check_live};
 use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
 
@@ -371,7 +371,7 @@ impl ControlLoop {
                         mode: Mode::Fault,
                         hint: ": the back end refused (see the fault in the log), POST /v1/reset",
                     }),
-                    mode => Ok(mode),
+                    mode => Ok(self.answer(mode)),
                 });
                 let _ = reply.send(result);
             }
@@ -381,7 +381,7 @@ impl ControlLoop {
                     self.zero_and_disarm();
                 }
                 self.publish(result.ok());
-                let _ = reply.send(result.map(|t| t.to));
+                let _ = reply.send(result.map(|t| self.answer(t.to)));
             }
             Request::Reset(reply) => {
                 let result = self.supervisor.reset();
@@ -391,7 +391,7 @@ impl ControlLoop {
                     self.source = Source::Hold(self.current_pose());
                 }
                 self.publish(result.ok());
-                let _ = reply.send(result.map(|t| t.to));
+                let _ = reply.send(result.map(|t| self.answer(t.to)));
             }
             Request::Submit { id, plan, queue, reply } => {
                 let mode = self.supervisor.mode();
@@ -436,6 +436,11 @@ impl ControlLoop {
                 let _ = reply.send(self.retune(&tunables).map(|()| self.stats.ticks));
             }
         }
+    }
+
+    /// A mode request taken by this tick.
+    fn answer(&self, mode: Mode) -> Answer {
+        Answer { mode, tick: self.stats.ticks }
     }
 
     /// New gains and limits from the next tick on, unless unsafe in this mode; the adaptive

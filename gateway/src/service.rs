@@ -488,7 +488,12 @@ impl Service {
         };
         self.enqueue(make(tx))?;
         match tokio::time::timeout(ANSWER_WITHIN, rx).await {
-            Ok(Ok(Ok(mode))) => Ok(mode),
+            Ok(Ok(Ok(answer))) => {
+                // Read-your-writes: what asks next (GET /v1/state, a ground station's
+                // heartbeat) sees the tick that took it.
+                self.published(answer.tick).await;
+                Ok(answer.mode)
+            }
             Ok(Ok(Err(refusal))) => Err(ServiceError::Refused(refusal)),
             _ => Err(ServiceError::Unresponsive),
         }
@@ -562,6 +567,7 @@ impl Service {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::handoff::{Answer, Telemetry};
 
     #[tokio::test(flavor = "multi_thread")]
     async fn a_flood_of_requests_leaves_room_for_disarm_and_stop() {
@@ -583,5 +589,37 @@ mod tests {
             assert!(service.enqueue(r).is_ok(), "safety request {k} refused");
         }
         assert!(service.enqueue(Request::Stop).is_err(), "the inbox is bounded");
+    }
+
+    /// The control thread answers a request inside its tick and pushes that tick's telemetry
+    /// only at its end; the drain publishes it up to 2 ms later. A command returns once the
+    /// tick that took it is published, not at the answer.
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_mode_command_returns_once_the_tick_that_took_it_is_published() {
+        let shared = Shared::new();
+        let hub = crate::telemetry::spawn(shared.clone(), 500.0);
+        let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
+        let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
+        let service = Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params);
+        let tick = |seq, mode| Telemetry { seq, mode, ..Telemetry::default() };
+        assert!(shared.telemetry.push(tick(1, Mode::Disarmed)).is_ok());
+        let control = shared.clone();
+        let control = std::thread::spawn(move || {
+            let request = loop {
+                match control.inbox.pop() {
+                    Some(r) => break r,
+                    None => std::thread::sleep(Duration::from_millis(1)),
+                }
+            };
+            let Request::Arm(reply) = request else { panic!("not the arm") };
+            let _ = reply.send(Ok(Answer { mode: Mode::Armed, tick: 2 }));
+            // The rest of the tick, slow enough for the drain to publish tick 1 again.
+            std::thread::sleep(Duration::from_millis(30));
+            assert!(control.telemetry.push(tick(2, Mode::Armed)).is_ok());
+        });
+        assert_eq!(service.command(ModeCommand::Arm).await, Ok(Mode::Armed));
+        let shown = (*hub.latest.borrow()).map(|t| (t.seq, t.mode));
+        assert_eq!(shown, Some((2, Mode::Armed)));
+        control.join().unwrap();
     }
 }

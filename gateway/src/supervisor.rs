@@ -9,10 +9,11 @@ use ugv_backend::FaultKind;
 use ugv_control::WheelTorques;
 
 /// The gateway's mode.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
 pub enum Mode {
-    /// Drives off.
+    /// Drives off (where every gateway starts).
+    #[default]
     Disarmed,
     /// Drives on, holding the pose it armed at.
     Armed,

@@ -71,14 +71,11 @@ impl Rig {
         self.last.expect("a tick publishes telemetry")
     }
 
-    pub fn request(
-        &mut self,
-        make: fn(oneshot::Sender<Result<Mode, ugv_gateway::supervisor::Refusal>>) -> Request,
-    ) -> Mode {
+    pub fn request(&mut self, make: fn(ugv_gateway::handoff::Reply) -> Request) -> Mode {
         let (tx, mut rx) = oneshot::channel();
         assert!(self.shared.inbox.push(make(tx)).is_ok());
         self.tick();
-        rx.try_recv().expect("answered within the tick").expect("accepted")
+        rx.try_recv().expect("answered within the tick").expect("accepted").mode
     }
 
     pub fn submit_line(&mut self) {
