@@ -11,8 +11,9 @@
 //! schema, at `ros2.rate_hz`), as a ROS 2 bag would hold it; and the back end's raw traffic
 //! ([`crate::wire_json`]): `/can`, every frame on the bus with its kernel receive time, or
 //! `/mavlink`, every packet on the rover link, each channel added with its first record. A file opens
-//! when the rover arms and is finished (summary, footer, and the drop count as metadata) when
-//! it leaves the driving modes or the gateway stops. The tick itself does nothing new: it
+//! when the rover arms and is finished (summary, footer, and the drop count as metadata)
+//! [`CLOSE_GRACE`] after it leaves the driving modes (so it holds the command that ended the
+//! run), or when the gateway stops. The tick itself does nothing new: it
 //! already pushes into the bounded lock-free telemetry queue; the recorder subscribes to what
 //! that queue fans out and hands each record to a writer thread through a bounded queue of
 //! its own, counting what it misses (`ugv_recording_dropped_total`); the back end's I/O
@@ -74,6 +75,11 @@ const QUEUE: usize = 1000;
 
 /// Events taken while disarmed that the next file starts with.
 const CARRIED: usize = 16;
+
+/// A run's file stays open this long after the run ends, for the events that ended it (a
+/// mode command's event reaches the recorder a moment after its transition) and the stop's
+/// own traffic; ticks are no longer written.
+const CLOSE_GRACE: Duration = Duration::from_millis(100);
 
 /// The writer takes the wire tap's records at least this often.
 const WIRE_POLL: Duration = Duration::from_millis(20);
@@ -188,6 +194,7 @@ fn write_all(mut files: Files, inbox: Receiver<Entry>, wire: Option<WireInbox>) 
         if let Some(wire) = &wire {
             files.take_wire(wire);
         }
+        files.close_if_ended(Instant::now());
     }
     files.close("the gateway stopped");
 }
@@ -244,6 +251,8 @@ struct Open {
     sequence: u32,
     /// Records lost before this file was opened (the count goes in its metadata as a delta).
     dropped_at_open: u64,
+    /// The run ended: finished at this instant, for this reason.
+    ended: Option<(Instant, String)>,
 }
 
 /// The directory and the file being written.
@@ -288,7 +297,7 @@ impl Files {
     fn take(&mut self, entry: Entry) {
         match entry {
             Entry::Tick(at, t) => {
-                if self.open.is_some() {
+                if self.recording_a_run() {
                     let report = StateReport::from(&*t);
                     let json = serde_json::to_vec(&report).unwrap_or_default();
                     self.write(TELEMETRY, at, &json);
@@ -304,13 +313,14 @@ impl Files {
                 }
             }
             Entry::Transition(at, t) => {
-                if t.to.driving() && self.open.is_none() {
+                if t.to.driving() && !self.recording_a_run() {
+                    self.close("a new run");
                     self.open_new();
                 }
                 let json = transition_json(&t);
                 self.write(TRANSITIONS, at, &json);
-                if !t.to.driving() {
-                    self.close(&format!("{:?}", t.to));
+                if let Some(open) = self.open.as_mut().filter(|_| !t.to.driving()) {
+                    open.ended.get_or_insert((Instant::now() + CLOSE_GRACE, format!("{:?}", t.to)));
                 }
             }
             Entry::Event(at, e) => {
@@ -325,6 +335,18 @@ impl Files {
                 }
             }
             Entry::Stop => {}
+        }
+    }
+
+    /// Whether a file is open and its run has not ended.
+    fn recording_a_run(&self) -> bool {
+        self.open.as_ref().is_some_and(|o| o.ended.is_none())
+    }
+
+    /// Finishes the file of an ended run once its grace is over.
+    fn close_if_ended(&mut self, now: Instant) {
+        if self.open.as_ref().and_then(|o| o.ended.as_ref()).is_some_and(|(at, _)| now >= *at) {
+            self.close("the run ended");
         }
     }
 
@@ -377,8 +399,11 @@ impl Files {
         // The message record: opcode, length, header (22 B) and the data.
         open.pending_bytes += 9 + 22 + data.len() as u64;
         if open.flushed_bytes + open.pending_bytes + open.reserve >= self.file_cap {
+            let ended = open.ended.is_some();
             self.close("the file reached its share of recording.max_bytes");
-            self.open_new();
+            if !ended {
+                self.open_new();
+            }
         } else {
             self.flush_if_due();
         }
@@ -449,12 +474,15 @@ impl Files {
             last_flush: Instant::now(),
             sequence: 0,
             dropped_at_open: self.counts.dropped.load(Ordering::Relaxed),
+            ended: None,
         })
     }
 
-    /// Finishes the open file, if any: the drop count as metadata, then summary and footer.
+    /// Finishes the open file, if any: the drop count as metadata, then summary and footer;
+    /// the reason is the run's end where it ended (a mode), `why` otherwise.
     fn close(&mut self, why: &str) {
         let Some(mut open) = self.open.take() else { return };
+        let why = open.ended.take().map_or(why.to_string(), |(_, mode)| mode);
         let dropped = self.counts.dropped.load(Ordering::Relaxed) - open.dropped_at_open;
         let metadata = mcap::records::Metadata {
             name: "ugv-gateway".into(),
@@ -528,6 +556,7 @@ pub(crate) fn transition_json(t: &Transition) -> Vec<u8> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::supervisor::{Mode, Reason};
 
     #[test]
     fn file_names_sort_by_start_time() {
@@ -536,5 +565,44 @@ mod tests {
         assert_eq!(a, "rover1-2025-12-15T12-00-00.123Z.mcap");
         let b = file_name("rover1", t0 + Duration::from_secs(3600));
         assert!(a < b);
+    }
+
+    /// The disarm's event reaches the writer after the disarm's transition (the service
+    /// records it once answered, the drain forwards the transition on its own): the run's
+    /// file still takes it, and no tick after the run's end.
+    #[test]
+    fn the_command_that_ended_a_run_is_in_its_file() {
+        let dir = std::env::temp_dir().join(format!("ugv-recording-unit-{}", std::process::id()));
+        let cfg =
+            RecordingConfig { enabled: true, dir: dir.clone(), max_bytes: 1 << 30, max_files: 4 };
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut files = Files::new(&cfg, "rover1", Arc::default(), Schemas::of_the_api(), None);
+        let change = |from, to, reason| Transition { from, to, reason, fault: None };
+        let tick = |seq, mode| Box::new(Telemetry { seq, mode, ..Telemetry::default() });
+        let disarm = ServiceEvent::Command { command: "disarm", result: "ok: Disarmed".into() };
+        files.take(Entry::Transition(1, change(Mode::Disarmed, Mode::Armed, Reason::ArmRequested)));
+        files.take(Entry::Tick(2, tick(1, Mode::Armed)));
+        files.take(Entry::Transition(
+            3,
+            change(Mode::Armed, Mode::Disarmed, Reason::DisarmRequested),
+        ));
+        files.take(Entry::Tick(4, tick(2, Mode::Disarmed)));
+        files.take(Entry::Event(5, disarm));
+        files.close_if_ended(Instant::now());
+        assert!(files.open.is_some(), "closed before its grace");
+        files.close_if_ended(Instant::now() + CLOSE_GRACE);
+        assert!(files.open.is_none(), "still open after its grace");
+
+        let file = recordings(&dir).pop().unwrap();
+        let bytes = std::fs::read(&file).unwrap();
+        let messages: Vec<(String, u64)> = mcap::MessageStream::new(&bytes)
+            .unwrap()
+            .map(|m| m.unwrap())
+            .map(|m| (m.channel.topic.clone(), m.log_time))
+            .collect();
+        let expected =
+            [("/transitions", 1), ("/telemetry", 2), ("/transitions", 3), ("/events", 5)];
+        assert_eq!(messages, expected.map(|(topic, at)| (topic.to_string(), at)));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -22,7 +22,7 @@ use tokio::sync::{Mutex, Semaphore, oneshot};
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
 use crate::events::ServiceEvent;
-use crate::handoff::{Rejection, Reply, Request, Shared, TeleopMessage};
+use crate::handoff::{Answer, Rejection, Reply, Request, Shared, TeleopMessage};
 use crate::params::{ParamError, ParamView, Params};
 use crate::plan_path::PlanPath;
 use crate::runtime::QUEUE_CAPACITY;
@@ -467,7 +467,8 @@ impl Service {
         self.record(ServiceEvent::Command { command, result });
     }
 
-    /// A mode command and the control loop's answer.
+    /// A mode command and the control loop's answer, returned once the tick that took it is
+    /// published: what asks next (GET /v1/state, a ground station's heartbeat) sees it.
     pub async fn command(&self, command: ModeCommand) -> Result<Mode, ServiceError> {
         let answer = self.command_now(command).await;
         let name = match command {
@@ -475,11 +476,14 @@ impl Service {
             ModeCommand::Disarm => "disarm",
             ModeCommand::Reset => "reset",
         };
-        self.record_command(name, &answer);
-        answer
+        // Recorded first: a recording closes on the disarm's tick, and holds the disarm.
+        self.record_command(name, &answer.clone().map(|a| a.mode));
+        let answer = answer?;
+        self.published(answer.tick).await;
+        Ok(answer.mode)
     }
 
-    async fn command_now(&self, command: ModeCommand) -> Result<Mode, ServiceError> {
+    async fn command_now(&self, command: ModeCommand) -> Result<Answer, ServiceError> {
         let (tx, rx) = oneshot::channel();
         let make: fn(Reply) -> Request = match command {
             ModeCommand::Arm => Request::Arm,
@@ -488,12 +492,7 @@ impl Service {
         };
         self.enqueue(make(tx))?;
         match tokio::time::timeout(ANSWER_WITHIN, rx).await {
-            Ok(Ok(Ok(answer))) => {
-                // Read-your-writes: what asks next (GET /v1/state, a ground station's
-                // heartbeat) sees the tick that took it.
-                self.published(answer.tick).await;
-                Ok(answer.mode)
-            }
+            Ok(Ok(Ok(answer))) => Ok(answer),
             Ok(Ok(Err(refusal))) => Err(ServiceError::Refused(refusal)),
             _ => Err(ServiceError::Unresponsive),
         }
@@ -567,15 +566,21 @@ impl Service {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::handoff::{Answer, Telemetry};
+    use crate::handoff::Telemetry;
 
-    #[tokio::test(flavor = "multi_thread")]
-    async fn a_flood_of_requests_leaves_room_for_disarm_and_stop() {
+    /// A service on `configs/sim.toml`'s parameters, with no control thread behind it.
+    fn service_of_sim() -> (Arc<Shared>, Hub, Arc<Service>) {
         let shared = Shared::new();
         let hub = crate::telemetry::spawn(shared.clone(), 500.0);
         let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
         let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
-        let service = Service::new(shared.clone(), hub, Bounds::default(), 0.5, params);
+        let service = Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params);
+        (shared, hub, service)
+    }
+
+    #[tokio::test(flavor = "multi_thread")]
+    async fn a_flood_of_requests_leaves_room_for_disarm_and_stop() {
+        let (shared, _, service) = service_of_sim();
         // No control thread drains the inbox: arms fill it up to the reserve.
         let mut arms = 0;
         while service.enqueue(Request::Arm(oneshot::channel().0)).is_ok() {
@@ -596,11 +601,7 @@ mod tests {
     /// tick that took it is published, not at the answer.
     #[tokio::test(flavor = "multi_thread")]
     async fn a_mode_command_returns_once_the_tick_that_took_it_is_published() {
-        let shared = Shared::new();
-        let hub = crate::telemetry::spawn(shared.clone(), 500.0);
-        let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
-        let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
-        let service = Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params);
+        let (shared, hub, service) = service_of_sim();
         let tick = |seq, mode| Telemetry { seq, mode, ..Telemetry::default() };
         assert!(shared.telemetry.push(tick(1, Mode::Disarmed)).is_ok());
         let control = shared.clone();
