@@ -7,7 +7,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use serde::Deserialize;
-use ugv_control::{Gains, Law, Vehicle};
+use ugv_control::{ControlLaw, Gains, Law, Tuning, Vehicle};
 use ugv_planner::TeleopLimits;
 
 /// The environment variable that overrides `http.token`.
@@ -342,14 +342,36 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// Dynamic loop.
     pub law: Law,
-    /// Gains (Table 2 names).
+    /// Gains (Table 2 names): given as `[control.gains]`, or derived from
+    /// `[control.tuning]` for the configured vehicle when the file is loaded.
+    #[serde(default = "unset_gains")]
     pub gains: Gains,
+    /// Loop bandwidths and the estimators' time constant, instead of `[control.gains]`.
+    #[serde(default)]
+    pub tuning: Option<Tuning>,
     /// Initial adaptive states (τ̂d or τ̂n), N·m.
     pub initial_estimate_nm: [f64; 2],
+    /// Bounds of the estimates |τ̂i| (projection), N·m; an estimate reaching its bound is a
+    /// `diverged` fault. Default 10⁴ (no bound a working loop reaches).
+    #[serde(default = "default_estimate_bound")]
+    pub estimate_bound_nm: [f64; 2],
+    /// The slowest rate the back end delivers state at, Hz: the loops run once per state
+    /// sample, so the stability check samples them at this rate (or the tick rate, if
+    /// slower). Default: the embedded simulator's rate; 50 Hz for a real back end.
+    #[serde(default)]
+    pub state_rate_hz: Option<f64>,
     /// Runs the control thread on SCHED_FIFO at this priority (1–99); normal scheduling
     /// when absent. Needs root, CAP_SYS_NICE or an rtprio limit: refused is a start error.
     #[serde(default)]
     pub realtime_priority: Option<u8>,
+}
+
+fn unset_gains() -> Gains {
+    Gains { k1: f64::NAN, ..Gains::PAPER_TABLE2 }
+}
+
+fn default_estimate_bound() -> [f64; 2] {
+    [1e4, 1e4]
 }
 
 /// Supervisor limits.
@@ -570,8 +592,112 @@ impl Config {
                 g.link.signing_key = Some(key);
             }
         }
+        config.resolve_gains().with_context(|| format!("in {}", path.display()))?;
         config.validate().with_context(|| format!("in {}", path.display()))?;
         Ok(config)
+    }
+
+    /// `[control.gains]` from `[control.tuning]`, when that is what the file gives.
+    fn resolve_gains(&mut self) -> Result<(), ConfigError> {
+        let c = &mut self.control;
+        let given = !c.gains.k1.is_nan();
+        match c.tuning {
+            Some(_) if given => Err(ConfigError {
+                field: "control.gains".into(),
+                value: "set".into(),
+                allowed: "either [control.gains] or [control.tuning], not both".into(),
+            }),
+            Some(t) => {
+                t.validate().map_err(|e| ConfigError {
+                    field: format!("control.tuning.{}", e.name),
+                    value: e.value.to_string(),
+                    allowed: e.allowed.into(),
+                })?;
+                c.gains = t.gains(&self.vehicle);
+                Ok(())
+            }
+            None if given => Ok(()),
+            None => Err(ConfigError {
+                field: "control.gains".into(),
+                value: "missing".into(),
+                allowed: "[control.gains] (the paper's gains) or [control.tuning] (loop \
+                          bandwidths, README)"
+                    .into(),
+            }),
+        }
+    }
+
+    /// The state period the stability check samples the loops at, s.
+    pub fn state_period_s(&self) -> f64 {
+        let state_rate = self.control.state_rate_hz.unwrap_or(match &self.backend {
+            BackendConfig::Sim(s) => s.rate_hz,
+            _ => 50.0,
+        });
+        1.0 / state_rate.min(self.control.rate_hz)
+    }
+
+    /// The discrete loops sampled at [`Config::state_period_s`] must be stable with one
+    /// period of delay (`ugv_control::stability`); the error names the loop and its gains.
+    fn check_stability(&self) -> Result<(), ConfigError> {
+        let law =
+            ControlLaw::new(self.vehicle, self.control.gains, self.control.law).map_err(|e| {
+                ConfigError {
+                    field: format!("control.gains.{}", e.name),
+                    value: e.value.to_string(),
+                    allowed: e.allowed.into(),
+                }
+            })?;
+        let period = self.state_period_s();
+        let worst = ugv_control::stability::worst(&law, period);
+        if worst.stable() {
+            return Ok(());
+        }
+        Err(ConfigError {
+            field: "control.gains".into(),
+            value: format!(
+                "{} with vehicle.mass_kg = {}, vehicle.inertia_kg_m2 = {} sampled at {:.0} Hz \
+                 (spectral radius {:.3})",
+                worst.name,
+                self.vehicle.mass_kg,
+                self.vehicle.inertia_kg_m2,
+                1.0 / period,
+                worst.radius
+            ),
+            allowed: format!(
+                "a loop stable with one state period of delay (radius < 1): lower those gains, \
+                 raise control.state_rate_hz, or use [control.tuning]; law {} is refused here",
+                self.control.law.name()
+            ),
+        })
+    }
+
+    /// What is valid but implausible for a real rover, in words (printed by
+    /// `--check-config` and logged at start).
+    pub fn warnings(&self) -> Vec<String> {
+        let v = &self.vehicle;
+        let mut out = Vec::new();
+        let box_inertia = v.mass_kg * v.half_wheelbase_m * v.half_wheelbase_m;
+        if v.inertia_kg_m2 > 3.0 * box_inertia {
+            out.push(format!(
+                "vehicle.inertia_kg_m2 = {} is {:.0}× m·R² = {box_inertia:.3} kg·m²: a rover's \
+                 yaw inertia is about 0.5–1.5 m·R² (the paper's Table 1 has 16×)",
+                v.inertia_kg_m2,
+                v.inertia_kg_m2 / box_inertia
+            ));
+        }
+        let accel = 2.0 * self.limits.max_wheel_torque_nm / (v.wheel_radius_m * v.mass_kg);
+        let cap = self.limits.envelope.max_accel_mps2;
+        if accel > 10.0 * cap {
+            out.push(format!(
+                "limits.max_wheel_torque_nm = {} accelerates vehicle.mass_kg = {} at up to \
+                 {accel:.0} m/s², {:.0}× limits.envelope.max_accel_mps2: a loop gone wrong \
+                 has that much to work with",
+                self.limits.max_wheel_torque_nm,
+                v.mass_kg,
+                accel / cap
+            ));
+        }
+        out
     }
 
     fn validate_ros2(&self, r: &Ros2Config) -> Result<(), ConfigError> {
@@ -670,6 +796,20 @@ impl Config {
         })?;
         for (i, v) in self.control.initial_estimate_nm.iter().enumerate() {
             check(&format!("control.initial_estimate_nm[{i}]"), *v, -1e4, 1e4)?;
+        }
+        for (i, v) in self.control.estimate_bound_nm.iter().enumerate() {
+            check(&format!("control.estimate_bound_nm[{i}]"), *v, 1e-3, 1e6)?;
+            let start = self.control.initial_estimate_nm[i].abs();
+            if start >= *v {
+                return Err(bad(
+                    &format!("control.estimate_bound_nm[{i}]"),
+                    v.to_string(),
+                    &format!("above |control.initial_estimate_nm[{i}]| = {start}"),
+                ));
+            }
+        }
+        if let Some(r) = self.control.state_rate_hz {
+            check("control.state_rate_hz", r, 1.0, 20_000.0)?;
         }
         self.vehicle
             .validate()
@@ -847,6 +987,6 @@ impl Config {
                 }
             }
         }
-        Ok(())
+        self.check_stability()
     }
 }

@@ -4,6 +4,10 @@
 //! limits. Either one exceeded for longer than its grace time asks for a controlled stop
 //! and then a latched fault (`envelope`, `tracking_error`). Teleop has no reference to be
 //! far from, so only the envelope applies to it.
+//!
+//! An exceedance is held for half its grace time: a value that oscillates across its limit
+//! (a diverging loop swings through zero) cannot restart the grace by dipping under it, so
+//! a runaway is stopped one grace time after it first crossed.
 
 use ugv_control::State;
 
@@ -37,20 +41,33 @@ pub struct TrackingErrors {
     pub theta_e: f64,
 }
 
-/// Since when each limit has been exceeded.
+/// One limit's exceedance: since when, and when last seen.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Exceedance {
+    since: Option<f64>,
+    last: f64,
+}
+
+impl Exceedance {
+    /// Whether the limit has been exceeded for longer than `grace_s` at `t`, counting a
+    /// dip under it shorter than half the grace as still exceeded.
+    fn longer_than(&mut self, exceeded: bool, t: f64, grace_s: f64) -> bool {
+        if exceeded {
+            self.last = t;
+            self.since.get_or_insert(t);
+        } else if self.since.is_some() && t - self.last > 0.5 * grace_s {
+            self.since = None;
+        }
+        self.since.is_some_and(|since| t - since > grace_s)
+    }
+}
+
+/// Each limit's exceedance.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Watch {
     limits: WatchLimits,
-    outside_envelope_since: Option<f64>,
-    off_track_since: Option<f64>,
-}
-
-fn exceeded_for(since: &mut Option<f64>, exceeded: bool, t: f64, grace_s: f64) -> bool {
-    if !exceeded {
-        *since = None;
-        return false;
-    }
-    t - *since.get_or_insert(t) > grace_s
+    outside_envelope: Exceedance,
+    off_track: Exceedance,
 }
 
 /// An angle in (−π, π]: a measured heading wraps where the reference's does not, and the
@@ -64,7 +81,7 @@ fn wrapped(angle: f64) -> f64 {
 impl Watch {
     /// A watch with nothing exceeded yet.
     pub fn new(limits: WatchLimits) -> Self {
-        Watch { limits, outside_envelope_since: None, off_track_since: None }
+        Watch { limits, outside_envelope: Exceedance::default(), off_track: Exceedance::default() }
     }
 
     /// Forgets what was exceeded (a new arm, a fault).
@@ -84,15 +101,14 @@ impl Watch {
         let l = &self.limits;
         let outside =
             !(state.v.abs() <= l.max_speed_mps && state.omega.abs() <= l.max_yaw_rate_radps);
-        if exceeded_for(&mut self.outside_envelope_since, outside, t, l.envelope_grace_s) {
+        if self.outside_envelope.longer_than(outside, t, l.envelope_grace_s) {
             return Some(Reason::Envelope);
         }
         let off = errors.is_some_and(|e| {
             let heading = wrapped(e.theta_e).abs();
             !(e.xe.hypot(e.ye) <= l.max_position_error_m && heading <= l.max_heading_error_rad)
         });
-        exceeded_for(&mut self.off_track_since, off, t, l.tracking_grace_s)
-            .then_some(Reason::TrackingError)
+        self.off_track.longer_than(off, t, l.tracking_grace_s).then_some(Reason::TrackingError)
     }
 }
 
@@ -123,14 +139,33 @@ mod tests {
         assert_eq!(w.check(0.0, &moving(2.5, 0.0), None), None);
         assert_eq!(w.check(0.2, &moving(2.5, 0.0), None), None, "within the grace time");
         assert_eq!(w.check(0.21, &moving(2.5, 0.0), None), Some(Reason::Envelope));
-        // A brief excursion is forgiven: the grace time starts again.
+        // A brief excursion is forgiven once the motion has been back inside for half
+        // the grace: the grace time starts again.
         let mut w = Watch::new(LIMITS);
         w.check(0.0, &moving(0.0, -3.5), None);
-        w.check(0.1, &moving(0.0, 1.0), None);
+        w.check(0.05, &moving(0.0, 1.0), None);
+        w.check(0.11, &moving(0.0, 1.0), None);
         assert_eq!(w.check(0.25, &moving(0.0, -3.5), None), None);
-        assert_eq!(w.check(0.3, &moving(0.0, 0.0), None), None);
+        assert_eq!(w.check(0.4, &moving(0.0, 0.0), None), None);
         assert_eq!(w.check(0.5, &moving(f64::NAN, 0.0), None), None, "NaN is outside");
         assert_eq!(w.check(0.71, &moving(f64::NAN, 0.0), None), Some(Reason::Envelope));
+    }
+
+    #[test]
+    fn a_yaw_rate_oscillating_across_its_cap_is_stopped_one_grace_after_it_first_crossed() {
+        // The runaway: ω swinging ±12.9 rad/s at 3 Hz, sampled at 100 Hz, under a
+        // 3 rad/s cap. The old watch restarted its grace at every zero crossing.
+        let mut w = Watch::new(LIMITS);
+        let first = (0..1000)
+            .map(|k| f64::from(k) * 0.01)
+            .find(|t| {
+                w.check(*t, &moving(0.0, 12.9 * (std::f64::consts::TAU * 3.0 * t).sin()), None)
+                    .is_some()
+            })
+            .expect("stopped");
+        // It first crossed 3 rad/s at the sample of t = 0.02 s; the grace is 0.2 s: stopped
+        // at the first sample past 0.22 s.
+        assert!(first > 0.22 && first < 0.235, "stopped at {first} s");
     }
 
     #[test]

@@ -7,6 +7,7 @@ pub mod api_error;
 pub mod config;
 pub mod dashboard;
 pub mod decimation;
+pub mod divergence;
 pub mod envelope;
 pub mod events;
 pub mod foxglove_live;

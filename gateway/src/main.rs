@@ -58,7 +58,10 @@ fn injection(s: &str) -> Result<runtime::Injection, String> {
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     if let Some(path) = cli.check_config {
-        Config::load(&path)?;
+        let config = Config::load(&path)?;
+        for w in config.warnings() {
+            println!("{}: warning: {w}", path.display());
+        }
         println!("{}: ok", path.display());
         return Ok(());
     }
@@ -97,6 +100,9 @@ async fn serve(
         }
         None => (WireTap::off(), None),
     };
+    for w in config.warnings() {
+        tracing::warn!("{w}");
+    }
     let backend = open_backend(&config, tap)?;
     let backend_name = backend.name();
     let shared = Shared::new();
@@ -105,6 +111,7 @@ async fn serve(
         rate_hz: config.control.rate_hz,
         law: ControlLaw::new(config.vehicle, config.control.gains, config.control.law)?,
         initial_estimate: config.control.initial_estimate_nm,
+        estimate_bound_nm: config.control.estimate_bound_nm,
         max_wheel_torque_nm: l.max_wheel_torque_nm,
         max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
         state_timeout_s: l.state_timeout_s,

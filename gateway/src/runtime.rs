@@ -20,6 +20,7 @@ use ugv_control::{ControlLaw, Controller, Output, State, Vehicle};
 use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
+use crate::divergence::{Divergence, Plausible};
 use crate::envelope::{TrackingErrors, Watch, WatchLimits};
 use crate::handoff::{Answer, JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
 use crate::params::{ParamError, Tunables, check_live};
@@ -47,6 +48,8 @@ pub struct Settings {
     pub teleop: TeleopLimits,
     /// The envelope and tracking limits the supervisor watches.
     pub watch: WatchLimits,
+    /// Bounds of the adaptive estimates (projection), N·m: reaching one is divergence.
+    pub estimate_bound_nm: [f64; 2],
     /// A trajectory about to become active must start this close to the rover, m.
     pub max_start_offset_m: f64,
     /// A failure to inject for tests of the supervision around the thread.
@@ -68,6 +71,16 @@ pub enum Injection {
     },
 }
 
+impl Settings {
+    /// What motion the vehicle can have between two state samples.
+    pub fn plausible(&self) -> Plausible {
+        Plausible {
+            max_speed_mps: self.watch.max_speed_mps,
+            max_yaw_rate_radps: self.watch.max_yaw_rate_radps,
+        }
+    }
+}
+
 /// Where the reference comes from.
 enum Source {
     /// Hold a pose, at rest.
@@ -78,7 +91,15 @@ enum Source {
     Teleop(Teleop),
     /// Braking to rest from where the reference was.
     Stopping(Teleop),
+    /// A limit was exceeded: the wheel speeds damped to rest without the adaptive law
+    /// (which may be what failed), started at `since` s.
+    Braking { since: f64 },
 }
+
+/// A braking stop that has not come to rest by then ends in its fault anyway, s.
+const BRAKING_TIMEOUT_S: f64 = 5.0;
+/// At rest, for a braking stop: |v| in m/s and |ω| in rad/s below this.
+const AT_REST: f64 = 0.02;
 
 /// The control loop: its state between ticks. [`spawn`] runs it on its own thread; tests
 /// may drive [`ControlLoop::tick`] themselves.
@@ -104,6 +125,9 @@ pub struct ControlLoop {
     held: Option<Command>,
     /// The envelope and tracking limits.
     watch: Watch,
+    /// Signs of a diverging loop, and whether this sample's torque was clipped.
+    divergence: Divergence,
+    saturated: bool,
     /// A limit was exceeded: the controlled stop under way ends in this fault.
     stopping_for: Option<Reason>,
     /// The parameters in force, and how many changes were applied.
@@ -177,7 +201,8 @@ impl ControlLoop {
         shared.set_tick_rate(settings.rate_hz);
         ControlLoop {
             backend,
-            controller: Controller::new(settings.law, settings.initial_estimate),
+            controller: Controller::new(settings.law, settings.initial_estimate)
+                .with_bounds(settings.estimate_bound_nm),
             kinematic: settings.law.gains().kinematic(),
             supervisor: Supervisor::default(),
             limiter: TorqueLimiter::new(
@@ -197,6 +222,8 @@ impl ControlLoop {
             output: Output::default(),
             held: None,
             watch: Watch::new(settings.watch),
+            divergence: Divergence::default(),
+            saturated: false,
             stopping_for: None,
             tunables: Tunables {
                 gains: *settings.law.gains(),
@@ -305,7 +332,9 @@ impl ControlLoop {
     /// The adaptive estimates back to their initial values: no wind-up of one run (a
     /// blocked wheel, torque into an idle axis) survives into the next.
     fn reset_estimates(&mut self) {
-        self.controller = Controller::new(self.settings.law, self.settings.initial_estimate);
+        self.controller = Controller::new(self.settings.law, self.settings.initial_estimate)
+            .with_bounds(self.settings.estimate_bound_nm);
+        self.divergence = Divergence::default();
     }
 
     fn handle(&mut self, request: Request, now: Instant) {
@@ -449,7 +478,7 @@ impl ControlLoop {
         check_live(&self.tunables, t, self.supervisor.mode())?;
         let law = self.settings.law.with_gains(t.gains)?;
         self.settings.law = law;
-        self.controller = Controller::new(law, self.controller.adaptive_state());
+        self.controller.retune(law);
         self.kinematic = t.gains.kinematic();
         self.limiter.set_limits(t.max_wheel_torque_nm, t.max_torque_slew_nm_per_s);
         self.settings.teleop = t.teleop;
@@ -500,6 +529,9 @@ impl ControlLoop {
         loop {
             match &mut self.source {
                 Source::Hold(p) => return Sample { pose: *p, inputs: Inputs::default() },
+                Source::Braking { .. } => {
+                    return Sample { pose: self.current_pose(), inputs: Inputs::default() };
+                }
                 Source::Plan { plan, t0, .. } => {
                     if t0.is_none() && go {
                         *t0 = Some(clock);
@@ -617,8 +649,21 @@ impl ControlLoop {
                 } else {
                     if let Some(last) = self.last_stamp {
                         dt = seconds(sample.stamp, last);
+                        if sample.stamp < last {
+                            dt = -seconds(last, sample.stamp);
+                        }
                     }
                     fresh = self.last_stamp != Some(sample.stamp);
+                    if fresh
+                        && driving
+                        && !self.settings.plausible().step(&self.state, &sample.state, dt)
+                    {
+                        tracing::warn!(previous = ?self.state, next = ?sample.state, dt, "a state the vehicle cannot have reached");
+                        self.fault(
+                            Reason::ImplausibleState,
+                            Some(ugv_backend::FaultKind::BadValue),
+                        );
+                    }
                     self.last_stamp = Some(sample.stamp);
                     self.state = sample.state;
                     self.have_state = true;
@@ -650,6 +695,11 @@ impl ControlLoop {
         // reports at 100 Hz under a 500 Hz tick is controlled at 100 Hz, not fed stale states).
         let command = match self.held {
             Some(held) if !fresh && self.supervisor.mode().driving() => held,
+            _ if self.supervisor.mode().driving()
+                && matches!(self.source, Source::Braking { .. }) =>
+            {
+                self.brake(now, dt)
+            }
             _ if self.supervisor.mode().driving() && self.have_state => self.drive(dt),
             _ => {
                 self.output = Output::default();
@@ -658,7 +708,7 @@ impl ControlLoop {
             }
         };
         if fresh && self.supervisor.mode().driving() {
-            self.watch_limits(now);
+            self.watch_limits(now, dt);
         }
         let command = if self.supervisor.mode().driving() { command } else { Command::STOP };
         self.held = self.supervisor.mode().driving().then_some(command);
@@ -668,7 +718,7 @@ impl ControlLoop {
 
     /// The envelope and tracking limits, once per state sample: exceeded, they start a
     /// controlled stop that ends in a latched fault.
-    fn watch_limits(&mut self, now: Instant) {
+    fn watch_limits(&mut self, now: Instant, dt: f64) {
         if self.stopping_for.is_some() {
             return;
         }
@@ -678,15 +728,34 @@ impl ControlLoop {
             ye: k.ye,
             theta_e: k.theta_e,
         });
-        if let Some(reason) = self.watch.check(seconds(now, self.start), &self.state, errors) {
-            tracing::warn!(?reason, state = ?self.state, ?errors, "limit exceeded: controlled stop, then a latched fault");
+        let t = seconds(now, self.start);
+        let diverged = self.divergence.check(dt, self.saturated, self.controller.at_bound());
+        let exceeded = diverged.then_some(Reason::Diverged);
+        if let Some(reason) = exceeded.or_else(|| self.watch.check(t, &self.state, errors)) {
+            tracing::warn!(?reason, state = ?self.state, ?errors, estimate = ?self.controller.estimate(), saturated_share = self.divergence.saturated_share(), "limit exceeded: braking to rest, then a latched fault");
             self.stopping_for = Some(reason);
-            self.begin_stop();
-            if !matches!(self.source, Source::Stopping(_)) {
-                let reason = self.stopping_for.take().unwrap_or(reason);
-                self.fault(reason, None);
-            }
+            self.release_source();
+            self.source = Source::Braking { since: t };
         }
+    }
+
+    /// The braking stop after an exceeded limit: each loop's velocity damped at its own
+    /// bandwidth (v̇ = −k4 v, ω̇ = −k5 ω through the nominal model of eq. 1), within the
+    /// torque limit, with no estimate and no reference: nothing in it can diverge. At rest,
+    /// or after [`BRAKING_TIMEOUT_S`], the fault latches.
+    fn brake(&mut self, now: Instant, dt: f64) -> Command {
+        let Source::Braking { since } = self.source else { return Command::STOP };
+        let at_rest = self.state.v.abs() < AT_REST && self.state.omega.abs() < AT_REST;
+        if at_rest || seconds(now, self.start) - since > BRAKING_TIMEOUT_S {
+            self.replace_source(Source::Hold(self.current_pose()));
+            let reason = self.stopping_for.take().unwrap_or(Reason::Diverged);
+            self.fault(reason, None);
+            return Command::STOP;
+        }
+        let (g, d) = (self.settings.law.gains(), self.settings.law.dynamics());
+        let tau = [-g.k4 * self.state.v * d.inv_a, -g.k5 * self.state.omega * d.inv_b];
+        self.output = Output { tau, ..Output::default() };
+        Command::torque(self.limiter.apply(Vehicle::wheel_torques(tau), dt))
     }
 
     /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
@@ -698,7 +767,12 @@ impl ControlLoop {
                 self.output = out;
                 out.is_finite().then(|| {
                     // The slew limit spans the interval since the last command: one sample.
-                    Command::torque(self.limiter.apply(Vehicle::wheel_torques(out.tau), dt))
+                    let wanted = Vehicle::wheel_torques(out.tau);
+                    let applied = self.limiter.apply(wanted, dt);
+                    self.saturated = applied != wanted;
+                    // The estimators learn from what acted, not from what was asked.
+                    self.controller.applied(Vehicle::generalised_inputs(applied));
+                    Command::torque(applied)
                 })
             }
             Actuation::BodyVelocity => {

@@ -74,6 +74,12 @@ pub enum Reason {
     /// A trajectory about to become active starts farther from the rover than
     /// `limits.max_start_offset_m`: it was dropped.
     StartTooFar,
+    /// The adaptive loop diverged: an estimate reached `control.estimate_bound_nm`, or the
+    /// wheels were saturated in most of the last two seconds.
+    Diverged,
+    /// A state the vehicle cannot have reached: a jump of position or heading beyond the
+    /// envelope, or a timestamp older than the last.
+    ImplausibleState,
 }
 
 /// A mode change.

@@ -157,6 +157,8 @@ pub struct FaultCounts {
     estop: AtomicU64,
     envelope: AtomicU64,
     tracking_error: AtomicU64,
+    diverged: AtomicU64,
+    implausible_state: AtomicU64,
 }
 
 /// What the drain task offers the rest of the gateway.
@@ -206,6 +208,8 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
                     Reason::EStop => Some(&faults.estop),
                     Reason::Envelope => Some(&faults.envelope),
                     Reason::TrackingError => Some(&faults.tracking_error),
+                    Reason::Diverged => Some(&faults.diverged),
+                    Reason::ImplausibleState => Some(&faults.implausible_state),
                     _ => None,
                 };
                 if let Some(c) = counter {
@@ -308,6 +312,8 @@ pub fn metrics_text(
         ("estop", &faults.estop),
         ("envelope", &faults.envelope),
         ("tracking_error", &faults.tracking_error),
+        ("diverged", &faults.diverged),
+        ("implausible_state", &faults.implausible_state),
     ] {
         let _ =
             writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));

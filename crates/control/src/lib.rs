@@ -10,7 +10,9 @@
 //! Data flow of one control tick:
 //! measured [`State`] + [`reference::Sample`] → [`kinematic`] loop (eqs. 4–6, vd, ωd) →
 //! [`adaptive`] dynamic loop (eqs. 13, 28, 31 or Sontag's formula) → (τ1, τ2), which
-//! [`Vehicle::wheel_torques`] splits into wheel torques.
+//! [`Vehicle::wheel_torques`] splits into wheel torques. On a vehicle, [`sampled`] runs that
+//! law once per state sample, stable at any sample period; [`stability`] checks a vehicle,
+//! gains and state rate together, and [`tuning`] derives the gains from loop bandwidths.
 #![no_std]
 
 #[cfg(test)]
@@ -24,9 +26,15 @@ pub mod lyapunov;
 pub mod metrics;
 pub mod plant;
 pub mod reference;
+pub mod sampled;
+pub mod sampled_run;
 pub mod simulate;
+pub mod stability;
+pub mod tuning;
 pub mod vehicle;
 
-pub use adaptive::{ControlLaw, Controller, Gains, Law, Output};
+pub use adaptive::{ControlLaw, Gains, Law, Output};
 pub use plant::{Disturbance, State};
+pub use sampled::Controller;
+pub use tuning::Tuning;
 pub use vehicle::{ParamError, Vehicle, WheelTorques};

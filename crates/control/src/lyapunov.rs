@@ -35,13 +35,16 @@ pub fn vl_rate(o: &Output, gains: &Gains) -> f64 {
     vk_rate(&o.kinematic, gains) - gains.k4 * o.ve * o.ve - gains.k5 * o.omega_e * o.omega_e
 }
 
-/// VD = Vk + ½ve² + ½ωe² + ½ξ1² + ½ξ2², ξ = τ̂est − τd, for law C.
+/// VD = Vk + ½ve² + ½ωe² + ξ1²/(2μ1) + ξ2²/(2μ2), ξ = τ̂est − τd, for law C (μ = 1 in
+/// the paper).
 pub fn vd(o: &Output, gains: &Gains, tau_d: [f64; 2]) -> f64 {
     let xi = o.estimation_error(tau_d);
-    vk(&o.kinematic, gains) + velocity_part(o) + 0.5 * (xi[0] * xi[0] + xi[1] * xi[1])
+    vk(&o.kinematic, gains)
+        + velocity_part(o)
+        + 0.5 * (xi[0] * xi[0] / gains.mu1 + xi[1] * xi[1] / gains.mu2)
 }
 
-/// V̇D of eq. (33): V̇L − σ1ρ1 cos²θ/m² ξ1² − σ2ρ2/J² ξ2², with `cos_theta` = cos θ.
+/// V̇D of eq. (33): V̇L − σ1ρ1 cos²θ/(μ1 m²) ξ1² − σ2ρ2/(μ2 J²) ξ2², with `cos_theta` = cos θ.
 pub fn vd_rate(
     o: &Output,
     gains: &Gains,
@@ -52,6 +55,6 @@ pub fn vd_rate(
     let xi = o.estimation_error(tau_d);
     let (m, j) = (vehicle.mass_kg, vehicle.inertia_kg_m2);
     vl_rate(o, gains)
-        - gains.sigma1 * gains.rho1 * cos_theta * cos_theta / (m * m) * xi[0] * xi[0]
-        - gains.sigma2 * gains.rho2 / (j * j) * xi[1] * xi[1]
+        - gains.sigma1 * gains.rho1 * cos_theta * cos_theta / (gains.mu1 * m * m) * xi[0] * xi[0]
+        - gains.sigma2 * gains.rho2 / (gains.mu2 * j * j) * xi[1] * xi[1]
 }

@@ -125,8 +125,8 @@ fn v_along_loop(sys: &ClosedLoop<PaperReference>, t: f64, y: &[f64; 10]) -> Term
         Law::Ii | Law::ImprovedIi => {
             let est1 = z[8] + (g.sigma1 * g.rho1 / veh.mass_kg) * v * z[2].cos();
             let est2 = z[9] + (g.sigma2 * g.rho2 / veh.inertia_kg_m2) * w;
-            parts.push(0.5 * (est1 - D::c(tau_d[0])).sq());
-            parts.push(0.5 * (est2 - D::c(tau_d[1])).sq());
+            parts.push((0.5 / g.mu1) * (est1 - D::c(tau_d[0])).sq());
+            parts.push((0.5 / g.mu2) * (est2 - D::c(tau_d[1])).sq());
         }
         Law::Sontag => {}
     }

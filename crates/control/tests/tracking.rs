@@ -111,7 +111,7 @@ fn real_time_ticks_track_the_spiral_at_500_hz() {
         reference.advance(dt);
     }
     assert!(worst_late < 1e-2, "position error {worst_late:e} m after 20 s");
-    let xi = controller.law().evaluate(&state, &reference.sample(), controller.adaptive_state());
-    let err = xi.estimation_error(TAU_D);
+    let e = controller.estimate();
+    let err = [e[0] - TAU_D[0], e[1] - TAU_D[1]];
     assert!(err[0].abs() < 0.1 && err[1].abs() < 0.1, "estimates off by {err:?}");
 }

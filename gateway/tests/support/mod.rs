@@ -21,6 +21,7 @@ pub fn settings() -> Settings {
         rate_hz: 500.0,
         law: ControlLaw::new(Vehicle::PAPER, Gains::FITTED, Law::ImprovedIi).unwrap(),
         initial_estimate: [10.0, 10.0],
+        estimate_bound_nm: [1e4, 1e4],
         max_wheel_torque_nm: 100.0,
         max_torque_slew_nm_per_s: 5000.0,
         state_timeout_s: TIMEOUT_S,

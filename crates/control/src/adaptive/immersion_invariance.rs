@@ -4,9 +4,19 @@
 //! The estimate is τ̂est = τ̂n + σ α with tuning functions α1 = ρ1 v cos θ / m and
 //! α2 = ρ2 ω / J; the laws for τ̂n make the off-manifold coordinates ξ = τ̂est − τd obey
 //! ξ̇1 = −σ1ρ1 cos²θ/m² ξ1, ξ̇2 = −σ2ρ2/J² ξ2 exactly (eq. 20). The improved law adds
-//! −ve φ1 and −ωe φ2, which gives V̇D of eq. (33).
+//! −μ1 ve φ1 and −μ2 ωe φ2 (μ = 1 in the paper), which gives V̇D of eq. (33).
 
 use super::{LawOutput, Terms};
+use crate::adaptive::Gains;
+use crate::plant::State;
+use crate::vehicle::Dynamics;
+
+/// σ1 α1 = σ1 ρ1 v cos θ / m and σ2 α2 = σ2 ρ2 ω / J, eq. (15).
+#[inline]
+pub(super) fn tuning_terms(g: &Gains, d: &Dynamics, s: &State, cos_theta: f64) -> [f64; 2] {
+    // In the order the golden runs were computed: σ (ρ v φ).
+    [g.sigma1 * (g.rho1 * s.v * d.phi1(cos_theta)), g.sigma2 * (g.rho2 * s.omega * d.phi2())]
+}
 
 /// Law B (`improved` = false) or C (`improved` = true) with `tau_n` = (τ̂n1, τ̂n2).
 #[inline]
@@ -15,10 +25,8 @@ pub(super) fn evaluate(t: &Terms, tau_n: [f64; 2], improved: bool) -> LawOutput 
     let phi1 = d.phi1(t.cos_theta);
     let phi2 = d.phi2();
 
-    // α1 = ρ1 v cos θ / m = ρ1 v φ1, α2 = ρ2 ω / J = ρ2 ω φ2.
-    let alpha1 = g.rho1 * s.v * phi1;
-    let alpha2 = g.rho2 * s.omega * phi2;
-    let estimate = [tau_n[0] + g.sigma1 * alpha1, tau_n[1] + g.sigma2 * alpha2];
+    let sigma_alpha = tuning_terms(g, d, s, t.cos_theta);
+    let estimate = [tau_n[0] + sigma_alpha[0], tau_n[1] + sigma_alpha[1]];
     let tau = t.certainty_equivalent_torques(estimate);
 
     let dalpha1_dtheta = -g.rho1 * s.v * t.sin_theta * d.inv_mass;
@@ -30,8 +38,8 @@ pub(super) fn evaluate(t: &Terms, tau_n: [f64; 2], improved: bool) -> LawOutput 
         -g.sigma2 * dalpha2_domega * (d.b * tau[1] + phi2 * estimate[1]),
     ];
     if improved {
-        rate[0] -= t.ve * phi1;
-        rate[1] -= t.omega_e * phi2;
+        rate[0] -= g.mu1 * t.ve * phi1;
+        rate[1] -= g.mu2 * t.omega_e * phi2;
     }
     LawOutput { tau, estimate, adaptive_rate: rate }
 }

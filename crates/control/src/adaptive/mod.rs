@@ -8,9 +8,9 @@
 //! - [`Law::Sontag`]: Sontag's universal formula with law-A estimates (our instantiation).
 //!
 //! A [`ControlLaw`] is pure: it evaluates the torques and the rate of its two adaptive states
-//! for given states. A [`Controller`] owns the adaptive states and advances them inside each
-//! [`Controller::tick`] (explicit Euler over the measured dt); the closed-loop simulator
-//! instead integrates them together with the plant (see [`crate::closed_loop`]).
+//! for given states. The closed-loop simulator integrates those rates together with the
+//! plant (see [`crate::closed_loop`]); a real vehicle's controller updates them once per
+//! state sample from the measured increments instead (see [`crate::sampled`]).
 
 mod immersion_invariance;
 mod sontag;
@@ -80,6 +80,15 @@ pub struct Gains {
     pub gamma1: f64,
     /// γ2, adaptation gain of laws A and D (not given by the paper).
     pub gamma2: f64,
+    /// μ1, weight of the improved law's −ve φ1 term, eq. (31) (1 in the paper): with
+    /// VD = … + ξ1²/(2μ1), eq. (33) holds for any μ1 > 0. The paper's μ = 1 couples ve and
+    /// ξ1 at 1/m rad/s, too fast to sample for a light vehicle; [`crate::Tuning`] lowers it.
+    #[cfg_attr(feature = "serde", serde(default = "one"))]
+    pub mu1: f64,
+    /// μ2, weight of the improved law's −ωe φ2 term, eq. (31) (1 in the paper; couples ωe
+    /// and ξ2 at 1/J rad/s).
+    #[cfg_attr(feature = "serde", serde(default = "one"))]
+    pub mu2: f64,
     /// Reproduce the paper's printed "+ xe" inside τ2 (eqs. 13, 28, 31), which breaks the
     /// Lyapunov identities (14), (29), (33). Off by default; not used by law D.
     #[cfg_attr(feature = "serde", serde(default))]
@@ -100,6 +109,8 @@ impl Gains {
         sigma2: 10.0,
         gamma1: 10.0,
         gamma2: 10.0,
+        mu1: 1.0,
+        mu2: 1.0,
         paper_literal: false,
     };
 
@@ -120,6 +131,8 @@ impl Gains {
             ("sigma2", self.sigma2),
             ("gamma1", self.gamma1),
             ("gamma2", self.gamma2),
+            ("mu1", self.mu1),
+            ("mu2", self.mu2),
         ];
         all.into_iter().try_for_each(|(name, value)| require_positive(name, value))
     }
@@ -128,6 +141,11 @@ impl Gains {
     pub fn kinematic(&self) -> KinematicGains {
         KinematicGains { k1: self.k1, k2: self.k2, k3: self.k3 }
     }
+}
+
+#[cfg(feature = "serde")]
+fn one() -> f64 {
+    1.0
 }
 
 /// Every term of one evaluation of the dual loop, for logging, telemetry and tests.
@@ -236,6 +254,20 @@ impl ControlLaw {
         self.law
     }
 
+    /// σ α(ζ) of eq. (15), the part of the I&I estimate τ̂est = τ̂n + σ α that follows the
+    /// state; zero for laws A and D, whose adaptive state is the estimate itself.
+    pub fn tuning_terms(&self, state: &State) -> [f64; 2] {
+        match self.law {
+            Law::Ii | Law::ImprovedIi => immersion_invariance::tuning_terms(
+                &self.gains,
+                &self.dynamics,
+                state,
+                libm::cos(state.theta),
+            ),
+            Law::Lyapunov | Law::Sontag => [0.0, 0.0],
+        }
+    }
+
     /// Evaluates the dual loop for the measured `state`, the reference `r` and the law's two
     /// adaptive states `adaptive` (τ̂d for A and D, τ̂n for B and C).
     pub fn evaluate(&self, state: &State, r: &Sample, adaptive: [f64; 2]) -> Output {
@@ -277,43 +309,5 @@ impl ControlLaw {
             estimate: out.estimate,
             adaptive_rate: out.adaptive_rate,
         }
-    }
-}
-
-/// A control law with its adaptive states, stepped once per control tick.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Controller {
-    law: ControlLaw,
-    adaptive: [f64; 2],
-}
-
-impl Controller {
-    /// A controller whose adaptive states start at `initial` (τ̂d(0) for A and D,
-    /// τ̂n(0) for B and C; Table 3 uses 10, 10), N·m.
-    pub fn new(law: ControlLaw, initial: [f64; 2]) -> Self {
-        Controller { law, adaptive: initial }
-    }
-
-    /// The law this controller runs.
-    pub fn law(&self) -> &ControlLaw {
-        &self.law
-    }
-
-    /// The current adaptive states.
-    pub fn adaptive_state(&self) -> [f64; 2] {
-        self.adaptive
-    }
-
-    /// One control tick: evaluates the law for the measured `state` and reference `r`, then
-    /// advances the adaptive states by `dt`, s (explicit Euler). A non-finite output or dt
-    /// leaves the adaptive states untouched, so one bad sample cannot poison the estimates;
-    /// the caller sees it through [`Output::is_finite`].
-    pub fn tick(&mut self, state: &State, r: &Sample, dt: f64) -> Output {
-        let out = self.law.evaluate(state, r, self.adaptive);
-        if out.is_finite() && dt.is_finite() && dt >= 0.0 {
-            self.adaptive[0] += dt * out.adaptive_rate[0];
-            self.adaptive[1] += dt * out.adaptive_rate[1];
-        }
-        out
     }
 }

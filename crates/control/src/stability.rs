@@ -1,0 +1,167 @@
+//! Is the sampled loop of [`crate::sampled`] stable for this vehicle, these gains and this
+//! state period? Each loop is linearised about perfect tracking and sampled at the state
+//! period T, with one whole period of transport delay added (the motor's current lag, an
+//! EKF's latency): that delay is the stated margin. A loop passes when the spectral radius
+//! of its transition matrix is below 1. `crates/control/docs/discrete-control.md` derives the matrices.
+//!
+//! - Kinematic loop, eq. (6): along-track e⁺ = e − T k1 e₋₁, heading the same with k2.
+//! - Velocity loops with their estimators (eqs. 13, 28, 31), channel i with error e (ve or
+//!   ωe), estimation error ξ = τ̂ − τd and net acceleration w = k e − φ ξ (k = k4 or k5;
+//!   for Sontag's formula the −β part's gain a² or b²):
+//!   e⁺ = e − T w₋₁; I&I ξ⁺ = ξ + gφ (w₋₁ − w − φ ξ) − c (g/Γ) φ e with
+//!   g = (1 − e^(−Γφ²T))/φ², c = μ for the improved law; gradient ξ⁺ = ξ − T γ φ e.
+
+use libm::{exp, expm1, log};
+
+use crate::adaptive::{ControlLaw, Law};
+
+/// One loop's margin.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LoopMargin {
+    /// The loop, with the gains that set it (as the config names them).
+    pub name: &'static str,
+    /// Spectral radius of its transition matrix with one period of delay: < 1 is stable.
+    pub radius: f64,
+}
+
+impl LoopMargin {
+    /// Stable with the delay margin.
+    pub fn stable(&self) -> bool {
+        self.radius < 1.0
+    }
+}
+
+type Matrix<const N: usize> = [[f64; N]; N];
+
+fn multiply<const N: usize>(a: &Matrix<N>, b: &Matrix<N>) -> Matrix<N> {
+    core::array::from_fn(|i| core::array::from_fn(|j| (0..N).map(|k| a[i][k] * b[k][j]).sum()))
+}
+
+/// ρ(A) = lim ‖A^n‖^(1/n), by squaring A 40 times with the scale kept as a logarithm.
+pub fn spectral_radius<const N: usize>(a: &Matrix<N>) -> f64 {
+    let norm = |m: &Matrix<N>| m.iter().flatten().map(|x| x.abs()).fold(0.0, f64::max);
+    let (mut m, mut log_scale, mut power) = (*a, 0.0, 1.0);
+    for _ in 0..40 {
+        let n = norm(&m);
+        if !n.is_finite() {
+            return f64::INFINITY;
+        }
+        if n == 0.0 {
+            return 0.0;
+        }
+        m.iter_mut().flatten().for_each(|x| *x /= n);
+        log_scale += log(n) / power;
+        m = multiply(&m, &m);
+        power *= 2.0;
+    }
+    exp(log_scale + log(norm(&m)) / power)
+}
+
+/// e⁺ = e − T k e₋₁ on the state [e, e₋₁].
+fn delayed_gain(k: f64, t: f64) -> f64 {
+    spectral_radius(&[[1.0, -t * k], [1.0, 0.0]])
+}
+
+/// The velocity loop with its estimator, on the state [e, ξ, w₋₁].
+fn velocity_loop(law: Law, k: f64, phi: f64, gain: f64, mu: f64, t: f64) -> f64 {
+    let w = [k, -phi, 0.0];
+    let xi = match law {
+        Law::Ii | Law::ImprovedIi => {
+            let x = gain * phi * phi * t;
+            // g φ and g/Γ with g = (1 − e^(−x))/φ².
+            let effective = if x > 1e-12 { -expm1(-x) / (gain * phi * phi) } else { t };
+            let g_phi = gain * effective * phi;
+            let c = if law == Law::ImprovedIi { mu * effective * phi } else { 0.0 };
+            [-g_phi * w[0] - c, 1.0 - g_phi * (w[1] + phi), g_phi]
+        }
+        Law::Lyapunov | Law::Sontag => [-t * gain * phi, 1.0, 0.0],
+    };
+    spectral_radius(&[[1.0, 0.0, -t], xi, w])
+}
+
+/// The margins of every loop of `law` sampled every `state_period_s`.
+pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
+    let (g, d, t) = (law.gains(), law.dynamics(), state_period_s);
+    let (gain1, gain2) = match law.law() {
+        Law::Ii | Law::ImprovedIi => (g.sigma1 * g.rho1, g.sigma2 * g.rho2),
+        Law::Lyapunov | Law::Sontag => (g.gamma1, g.gamma2),
+    };
+    let (k4, k5) = match law.law() {
+        Law::Sontag => (d.a * d.a, d.b * d.b),
+        _ => (g.k4, g.k5),
+    };
+    let (n1, n2) = match law.law() {
+        Law::Sontag => ("velocity loop (Sontag: a², gamma1)", "yaw-rate loop (Sontag: b², gamma2)"),
+        Law::Lyapunov => ("velocity loop (k4, gamma1)", "yaw-rate loop (k5, gamma2)"),
+        Law::Ii | Law::ImprovedIi => {
+            ("velocity loop (k4, sigma1·rho1)", "yaw-rate loop (k5, sigma2·rho2)")
+        }
+    };
+    [
+        LoopMargin { name: "along-track loop (k1)", radius: delayed_gain(g.k1, t) },
+        LoopMargin { name: "heading loop (k2)", radius: delayed_gain(g.k2, t) },
+        LoopMargin { name: n1, radius: velocity_loop(law.law(), k4, d.inv_mass, gain1, g.mu1, t) },
+        LoopMargin { name: n2, radius: velocity_loop(law.law(), k5, d.phi2(), gain2, g.mu2, t) },
+    ]
+}
+
+/// The loop with the least margin.
+pub fn worst(law: &ControlLaw, state_period_s: f64) -> LoopMargin {
+    margins(law, state_period_s)
+        .into_iter()
+        .fold(LoopMargin { name: "", radius: 0.0 }, |a, b| if b.radius > a.radius { b } else { a })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::adaptive::Gains;
+    use crate::vehicle::Vehicle;
+
+    #[test]
+    fn the_radius_of_known_matrices() {
+        assert!((spectral_radius(&[[0.5, 0.0], [0.0, -0.9]]) - 0.9).abs() < 1e-9);
+        // A rotation scaled by 0.8, and a Jordan block whose norm grows before it decays.
+        let (c, s) = (0.8 * libm::cos(1.0), 0.8 * libm::sin(1.0));
+        assert!((spectral_radius(&[[c, -s], [s, c]]) - 0.8).abs() < 1e-9);
+        assert!((spectral_radius(&[[0.99, 100.0], [0.0, 0.99]]) - 0.99).abs() < 1e-6);
+        assert!(
+            (spectral_radius(&[[1.5, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]) - 1.5).abs()
+                < 1e-9
+        );
+    }
+
+    #[test]
+    fn a_delayed_loop_is_stable_below_k_t_of_one() {
+        // z² − z + kT: complex roots of modulus √(kT) once kT > 1/4.
+        assert!((delayed_gain(30.0, 0.02) - libm::sqrt(0.6)).abs() < 1e-9);
+        assert!(delayed_gain(30.0, 0.04) > 1.0);
+    }
+
+    #[test]
+    fn forward_euler_limits_do_not_apply_to_the_exact_i_and_i_update() {
+        // J = 0.05 kg·m² at 50 Hz with the paper's σ2 ρ2 = 150: Γ2 φ2² T = 1200, far past
+        // Euler's bound of 2. The exact update is deadbeat there, which a whole period of
+        // delay makes oscillate (radius 1): refused. Tuned to a 0.2 s estimator it passes.
+        let small = Vehicle { inertia_kg_m2: 0.05, mass_kg: 2.0, ..Vehicle::PAPER };
+        let paper = ControlLaw::new(small, Gains::FITTED, Law::ImprovedIi).unwrap();
+        assert!(!worst(&paper, 0.02).stable(), "{:?}", margins(&paper, 0.02));
+        let tuning = crate::Tuning {
+            kinematic_bandwidth_radps: 2.0,
+            design_speed_mps: 1.0,
+            velocity_bandwidth_radps: 15.0,
+            estimator_time_constant_s: 0.2,
+        };
+        let law = ControlLaw::new(small, tuning.gains(&small), Law::ImprovedIi).unwrap();
+        for t in [1e-3, 0.01, 0.02] {
+            assert!(worst(&law, t).stable(), "{t}: {:?}", margins(&law, t));
+        }
+        // The gradient law with the paper's γ = 10 is not: γ φ2² T = 80 > k5 = 30.
+        let a = ControlLaw::new(small, Gains::FITTED, Law::Lyapunov).unwrap();
+        assert_eq!(worst(&a, 0.02).name, "yaw-rate loop (k5, gamma2)");
+        assert!(!worst(&a, 0.02).stable());
+        // Sontag's formula has a yaw-rate gain of b² ≈ 1550 s⁻¹ there.
+        let d = ControlLaw::new(small, Gains::FITTED, Law::Sontag).unwrap();
+        assert!(!worst(&d, 1e-3).stable());
+    }
+}
