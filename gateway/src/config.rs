@@ -342,10 +342,10 @@ pub struct ControlConfig {
     pub rate_hz: f64,
     /// Dynamic loop.
     pub law: Law,
-    /// Gains (Table 2 names): given as `[control.gains]`, or derived from
-    /// `[control.tuning]` for the configured vehicle when the file is loaded.
-    #[serde(default = "unset_gains")]
-    pub gains: Gains,
+    /// Gains (Table 2 names), or None when `[control.tuning]` gives them
+    /// ([`Config::gains`] has the gains in force).
+    #[serde(default)]
+    pub gains: Option<Gains>,
     /// Loop bandwidths and the estimators' time constant, instead of `[control.gains]`.
     #[serde(default)]
     pub tuning: Option<Tuning>,
@@ -364,10 +364,6 @@ pub struct ControlConfig {
     /// when absent. Needs root, CAP_SYS_NICE or an rtprio limit: refused is a start error.
     #[serde(default)]
     pub realtime_priority: Option<u8>,
-}
-
-fn unset_gains() -> Gains {
-    Gains { k1: f64::NAN, ..Gains::PAPER_TABLE2 }
 }
 
 fn default_estimate_bound() -> [f64; 2] {
@@ -592,38 +588,47 @@ impl Config {
                 g.link.signing_key = Some(key);
             }
         }
-        config.resolve_gains().with_context(|| format!("in {}", path.display()))?;
         config.validate().with_context(|| format!("in {}", path.display()))?;
         Ok(config)
     }
 
-    /// `[control.gains]` from `[control.tuning]`, when that is what the file gives.
-    fn resolve_gains(&mut self) -> Result<(), ConfigError> {
-        let c = &mut self.control;
-        let given = !c.gains.k1.is_nan();
-        match c.tuning {
-            Some(_) if given => Err(ConfigError {
-                field: "control.gains".into(),
-                value: "set".into(),
-                allowed: "either [control.gains] or [control.tuning], not both".into(),
+    /// The gains in force: `[control.gains]`, or those `[control.tuning]` derives for
+    /// `[vehicle]` (`validate` refuses a file with neither).
+    pub fn gains(&self) -> Gains {
+        match (self.control.gains, self.control.tuning) {
+            (Some(g), _) => g,
+            (None, Some(t)) => t.gains(&self.vehicle),
+            (None, None) => Gains::FITTED,
+        }
+    }
+
+    /// Whether `[control.gains]` and `[control.tuning]` are given as they may be: exactly
+    /// one of them, each in range.
+    fn validate_gains(&self) -> Result<(), ConfigError> {
+        let c = &self.control;
+        let bad = |field: String, value: String, allowed: &str| ConfigError {
+            field,
+            value,
+            allowed: allowed.into(),
+        };
+        match (c.gains, c.tuning) {
+            (Some(_), Some(_)) => Err(bad(
+                "control.gains".into(),
+                "set".into(),
+                "either [control.gains] or [control.tuning], not both",
+            )),
+            (None, Some(t)) => t.validate().map_err(|e| {
+                bad(format!("control.tuning.{}", e.name), e.value.to_string(), e.allowed)
             }),
-            Some(t) => {
-                t.validate().map_err(|e| ConfigError {
-                    field: format!("control.tuning.{}", e.name),
-                    value: e.value.to_string(),
-                    allowed: e.allowed.into(),
-                })?;
-                c.gains = t.gains(&self.vehicle);
-                Ok(())
-            }
-            None if given => Ok(()),
-            None => Err(ConfigError {
-                field: "control.gains".into(),
-                value: "missing".into(),
-                allowed: "[control.gains] (the paper's gains) or [control.tuning] (loop \
-                          bandwidths, README)"
-                    .into(),
+            (Some(g), None) => g.validate().map_err(|e| {
+                bad(format!("control.gains.{}", e.name), e.value.to_string(), e.allowed)
             }),
+            (None, None) => Err(bad(
+                "control.gains".into(),
+                "missing".into(),
+                "[control.gains] (the paper's gains) or [control.tuning] (loop bandwidths, \
+                 README)",
+            )),
         }
     }
 
@@ -639,13 +644,12 @@ impl Config {
     /// The discrete loops sampled at [`Config::state_period_s`] must be stable with one
     /// period of delay (`ugv_control::stability`); the error names the loop and its gains.
     fn check_stability(&self) -> Result<(), ConfigError> {
+        let gains = self.gains();
         let law =
-            ControlLaw::new(self.vehicle, self.control.gains, self.control.law).map_err(|e| {
-                ConfigError {
-                    field: format!("control.gains.{}", e.name),
-                    value: e.value.to_string(),
-                    allowed: e.allowed.into(),
-                }
+            ControlLaw::new(self.vehicle, gains, self.control.law).map_err(|e| ConfigError {
+                field: format!("control.gains.{}", e.name),
+                value: e.value.to_string(),
+                allowed: e.allowed.into(),
             })?;
         let period = self.state_period_s();
         let worst = ugv_control::stability::worst(&law, period);
@@ -791,9 +795,7 @@ impl Config {
         if let Some(p) = self.control.realtime_priority {
             check("control.realtime_priority", f64::from(p), 1.0, 99.0)?;
         }
-        self.control.gains.validate().map_err(|e| {
-            bad(&format!("control.gains.{}", e.name), e.value.to_string(), e.allowed)
-        })?;
+        self.validate_gains()?;
         for (i, v) in self.control.initial_estimate_nm.iter().enumerate() {
             check(&format!("control.initial_estimate_nm[{i}]"), *v, -1e4, 1e4)?;
         }

@@ -109,7 +109,7 @@ async fn serve(
     let l = &config.limits;
     let settings = runtime::Settings {
         rate_hz: config.control.rate_hz,
-        law: ControlLaw::new(config.vehicle, config.control.gains, config.control.law)?,
+        law: ControlLaw::new(config.vehicle, config.gains(), config.control.law)?,
         initial_estimate: config.control.initial_estimate_nm,
         estimate_bound_nm: config.control.estimate_bound_nm,
         max_wheel_torque_nm: l.max_wheel_torque_nm,

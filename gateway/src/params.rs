@@ -51,7 +51,7 @@ impl Tunables {
     pub fn of(config: &Config) -> Self {
         let l = &config.limits;
         Tunables {
-            gains: config.control.gains,
+            gains: config.gains(),
             max_wheel_torque_nm: l.max_wheel_torque_nm,
             max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
             teleop: l.teleop,
@@ -60,7 +60,9 @@ impl Tunables {
 
     /// Writes them into `config`.
     pub fn write_into(&self, config: &mut Config) {
-        config.control.gains = self.gains;
+        // A changed gain is a raw gain: the tuning it may have come from no longer holds.
+        config.control.gains = Some(self.gains);
+        config.control.tuning = None;
         let l = &mut config.limits;
         l.max_wheel_torque_nm = self.max_wheel_torque_nm;
         l.max_torque_slew_nm_per_s = self.max_torque_slew_nm_per_s;

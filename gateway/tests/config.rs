@@ -28,7 +28,9 @@ fn check(text: &str, env_token: Option<&str>) -> (bool, String) {
 #[test]
 fn every_gateway_config_in_configs_is_valid() {
     let mut n = 0;
-    for entry in std::fs::read_dir(workspace().join("configs")).unwrap() {
+    let shipped = std::fs::read_dir(workspace().join("configs")).unwrap();
+    let paper = std::fs::read_dir(workspace().join("configs/paper/gateway")).unwrap();
+    for entry in shipped.chain(paper) {
         let path = entry.unwrap().path();
         if path.extension().is_some_and(|e| e == "toml") {
             let (ok, out) = check(&std::fs::read_to_string(&path).unwrap(), None);
@@ -48,7 +50,20 @@ fn bad_configs_name_field_value_and_range() {
             "control.rate_hz = 0 is out of range: must be in [10, 5000]",
         ),
         (("rate_hz = 500", "rate_hz = nan"), "control.rate_hz = NaN"),
-        (("k4 = 30.0", "k4 = -30.0"), "control.gains.k4 = -30"),
+        (
+            ("velocity_bandwidth_radps = 20.0", "velocity_bandwidth_radps = -20.0"),
+            "control.tuning.velocity_bandwidth_radps = -20",
+        ),
+        (
+            (
+                "[control.tuning]",
+                "[control.gains]\nk1 = 1.0\nk2 = 1.0\nk3 = 1.0\nk4 = 1.0\nk5 = 1.0\nrho1 = 1.0\n\
+                 rho2 = 1.0\nsigma1 = 1.0\nsigma2 = 1.0\ngamma1 = 1.0\ngamma2 = 1.0\n\
+                 [control.tuning]",
+            ),
+            "control.gains = set is out of range: must be either [control.gains] or [control.tuning]",
+        ),
+        (("inertia_kg_m2 = 0.6", "inertia_kg_m2 = 0.6\n[vehicle.x]"), "unknown field `x`"),
         (("mass_kg = 15.0", "mass_kg = 0.0"), "vehicle.mass_kg = 0"),
         (("state_timeout_s = 0.1", "state_timeout_s = 100.0"), "limits.state_timeout_s = 100"),
         (
@@ -72,7 +87,7 @@ fn bad_configs_name_field_value_and_range() {
             "http.bind = 0.0.0.0:8080 is out of range: must be a loopback address",
         ),
         (
-            ("max_wheel_torque_nm = 100.0", "max_wheel_torque_nm = 100.0\nmax_power_w = 5"),
+            ("max_wheel_torque_nm = 15.0", "max_wheel_torque_nm = 15.0\nmax_power_w = 5"),
             "unknown field `max_power_w`",
         ),
         (("law = \"improved-ii\"", "law = \"pid\""), "unknown variant `pid`"),
@@ -114,6 +129,50 @@ fn bad_configs_name_field_value_and_range() {
     assert!(ok);
 }
 
+/// The check samples the loops at the state rate: a combination whose discrete loop is
+/// unstable is refused, naming the loop, its gains and the vehicle; an implausible vehicle
+/// is valid but warned about.
+#[test]
+fn an_unstable_vehicle_gains_and_rate_combination_is_refused() {
+    // Sontag's formula on a 10 g·m²-light rover, sampled at the 500 Hz tick (the simulator
+    // reports at 1 kHz): its yaw-rate gain b² is 3.9·10⁴ s⁻¹.
+    let light = config_text(&[
+        ("law = \"improved-ii\"", "law = \"sontag\""),
+        ("inertia_kg_m2 = 0.6", "inertia_kg_m2 = 0.01"),
+    ]);
+    let (ok, out) = check(&light, None);
+    assert!(!ok, "accepted: {out}");
+    for needle in [
+        "control.gains = yaw-rate loop (Sontag: b², gamma2)",
+        "vehicle.inertia_kg_m2 = 0.01",
+        "500 Hz",
+        "radius < 1",
+    ] {
+        assert!(out.contains(needle), "{needle:?} not in {out}");
+    }
+    // The paper's fitted gains on the shipped rover at a 100 Hz state rate ring (radius 1).
+    let text = config_text(&[("# state_rate_hz = 100", "state_rate_hz = 100")]);
+    let tuning = text.split("[control.tuning]").nth(1).unwrap().split("\n\n").next().unwrap();
+    let fitted = "\nk1 = 10.0\nk2 = 10.0\nk3 = 10.0\nk4 = 30.0\nk5 = 30.0\nrho1 = 15.0\nrho2 = 15.0\n\
+                  sigma1 = 10.0\nsigma2 = 10.0\ngamma1 = 10.0\ngamma2 = 10.0";
+    let on_rover =
+        text.replace(&format!("[control.tuning]{tuning}"), &format!("[control.gains]{fitted}"));
+    let (ok, out) = check(&on_rover, None);
+    assert!(
+        !ok && out.contains("yaw-rate loop (k5, sigma2·rho2)") && out.contains("100 Hz"),
+        "{out}"
+    );
+    // The same tuning at 100 Hz passes.
+    let (ok, out) = check(&config_text(&[("# state_rate_hz = 100", "state_rate_hz = 100")]), None);
+    assert!(ok, "{out}");
+    // The paper's plant passes, with its two warnings.
+    let paper =
+        std::fs::read_to_string(workspace().join("configs/paper/gateway/sim.toml")).unwrap();
+    let (ok, out) = check(&paper, None);
+    assert!(ok && out.contains("warning: vehicle.inertia_kg_m2 = 15 is 16×"), "{out}");
+    assert!(out.contains("warning: limits.max_wheel_torque_nm = 100"), "{out}");
+}
+
 /// Every range check in `Config::validate`, one value outside it each, in the shipped config
 /// that has the field: the message is `field = value is out of range: must be …`, once.
 #[test]
@@ -127,7 +186,10 @@ fn every_range_message_reads_field_value_then_range() {
         ("sim", "http.body_timeout_s", Float(1e9)),
         ("sim", "control.rate_hz", Float(1e9)),
         ("sim", "control.realtime_priority", Integer(0)),
-        ("sim", "control.gains.k1", Float(-1.0)),
+        ("paper/gateway/sim", "control.gains.k1", Float(-1.0)),
+        ("sim", "control.tuning.kinematic_bandwidth_radps", Float(-1.0)),
+        ("sim", "control.estimate_bound_nm", toml::Value::Array(vec![Float(0.0), Float(1.0)])),
+        ("sim", "control.state_rate_hz", Float(0.0)),
         ("sim", "vehicle.mass_kg", Float(-1.0)),
         ("sim", "limits.max_wheel_torque_nm", Float(1e9)),
         ("sim", "limits.max_torque_slew_nm_per_s", Float(0.0)),

@@ -70,14 +70,19 @@ async fn a_queued_path_that_starts_far_away_is_dropped_not_sprinted_to() {
 /// A line at 0.8 m/s on the embedded simulator whose true τd steps to `tau_d` per wheel
 /// at 3 s; the state once the gateway latched its fault, and whether a controlled stop (the
 /// reference braking) came first.
-async fn line_with_a_friction_step(name: &str, tau_d: &str) -> (Gateway, serde_json::Value, bool) {
+async fn line_with_a_friction_step(
+    name: &str,
+    tau_d: &str,
+    edit: (&str, &str),
+) -> (Gateway, serde_json::Value, bool) {
     let step = format!("step_tau_d_nm = [{tau_d}, {tau_d}]");
     let gw = Gateway::start(
         name,
         &[
             NO_ZENOH,
             ("# step_time_s = 10.0", "step_time_s = 3.0"),
-            ("# step_tau_d_nm = [60.0, 60.0]", &step),
+            ("# step_tau_d_nm = [-10.0, -1.0]", &step),
+            edit,
         ],
     );
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.8, "duration_s": 30}"#;
@@ -103,12 +108,28 @@ async fn faults_by(gw: &Gateway, reason: &str) -> f64 {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn a_rover_pushed_beyond_its_top_speed_ends_in_an_envelope_fault() {
-    // +500 N·m per wheel, five times the torque limit: a runaway the brakes of the
-    // controller cannot hold.
-    let (gw, s, stopping_seen) = line_with_a_friction_step("envelope-speed", "500.0").await;
+    // +500 N·m per wheel, far beyond the 15 N·m motors: a runaway no torque can hold. With
+    // the estimates unbounded, what trips is the envelope; the stop brakes, then latches.
+    let unbounded = ("estimate_bound_nm = [200.0, 50.0]", "estimate_bound_nm = [1e4, 1e4]");
+    let (gw, s, stopping_seen) =
+        line_with_a_friction_step("envelope-speed", "500.0", unbounded).await;
     assert!(stopping_seen, "a controlled stop came before the fault: {s}");
     assert_eq!(faults_by(&gw, "envelope").await, 1.0);
+    assert_eq!(faults_by(&gw, "diverged").await, 0.0);
     assert_eq!(faults_by(&gw, "tracking_error").await, 0.0);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn an_estimate_driven_to_its_bound_ends_in_a_diverged_fault_after_braking() {
+    // The same push with the shipped bounds: the yaw estimate reaches its 50 N·m bound
+    // within a few samples, long before the envelope's grace, and that is divergence. The
+    // rover brakes without the adaptive law, then the fault latches with zero torque.
+    let shipped = ("estimate_bound_nm = [200.0, 50.0]", "estimate_bound_nm = [200.0, 50.0]");
+    let (gw, s, stopping_seen) = line_with_a_friction_step("diverged", "500.0", shipped).await;
+    assert!(stopping_seen, "a braking stop came before the fault: {s}");
+    assert_eq!(s["latched"]["reason"], "diverged", "{s}");
+    assert_eq!(faults_by(&gw, "diverged").await, 1.0);
+    assert_eq!(faults_by(&gw, "envelope").await, 0.0);
 }
 
 /// Every shipped path, tracked to its end on the embedded simulator, trips neither the

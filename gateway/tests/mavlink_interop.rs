@@ -168,12 +168,12 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert_eq!(r["body_frame_ack"], 2, "MAV_MISSION_UNSUPPORTED_FRAME for a body frame: {r}");
     assert_eq!(r["count_after_refusals"], 4, "a refused upload keeps the mission: {r}");
     // Bad parameters: the value in force is answered, the reason said; nothing moves.
-    assert_eq!(r["param_nan"], serde_json::json!(["K1", 10.0]), "{r}");
+    assert_eq!(r["param_nan"], serde_json::json!(["K1", 3.0]), "{r}");
     assert!(said("param refused: K1: control.gains.k1 = NaN is out of range"), "{texts:?}");
     assert!(said("unknown parameter \"NOPE\""), "{texts:?}");
-    assert_eq!(r["param_torque_tracking"], serde_json::json!(["MAX_TORQUE", 100.0]), "{r}");
+    assert_eq!(r["param_torque_tracking"], serde_json::json!(["MAX_TORQUE", 15.0]), "{r}");
     assert!(said("MAX_TORQUE may change only while disarmed (now Tracking)"), "{texts:?}");
-    assert_eq!(r["param_k1_tracking"], serde_json::json!(["K1", 10.0]), "{r}");
+    assert_eq!(r["param_k1_tracking"], serde_json::json!(["K1", 3.0]), "{r}");
     assert!(said("K1 may change by at most a factor of 2"), "{texts:?}");
     assert!(r["set_current_past_end"].is_u64(), "MISSION_SET_CURRENT 9 is answered: {r}");
     assert!(said("restart at 9 refused"), "{texts:?}");
@@ -236,7 +236,8 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
     println!("MAVProxy session, frame {frame}: {r}");
     assert_eq!(
         r["param_show"],
-        serde_json::json!({"K1": 10.0, "K2": 10.0, "K3": 10.0, "K4": 30.0, "K5": 30.0})
+        // configs/sim.toml's [control.tuning]: k1 = ωk, k2 = 2ωk, k3 = ωk²/v², k4 = k5 = ωv.
+        serde_json::json!({"K1": 3.0, "K2": 6.0, "K3": 9.0, "K4": 20.0, "K5": 20.0})
     );
     assert_eq!(r["k1_http"], 12.0, "param set K1 12 shows in /v1/params");
     let listed: Vec<String> = serde_json::from_value(r["listed"].clone()).unwrap();
@@ -329,7 +330,7 @@ async fn mavsdk_flies_a_mission_with_its_own_plugins() {
     );
     assert_eq!(
         (f(&r, "k1"), &r["set_gamma1"], f(&r, "gamma1")),
-        (10.0, &serde_json::json!("SUCCESS"), 9.5)
+        (3.0, &serde_json::json!("SUCCESS"), 9.5)
     );
     let gamma1 = get_json(&gw, "/v1/params").await["params"]
         .as_array()

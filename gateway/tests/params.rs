@@ -36,7 +36,7 @@ async fn gains_change_live_and_bad_or_unsafe_changes_are_refused_with_the_reason
         list["params"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
     assert_eq!(names.len(), 18, "{names:?}");
     assert_eq!(&names[..3], ["K1", "K2", "K3"]);
-    assert_eq!(value(&list, "K1"), 10.0, "configs/sim.toml's k1");
+    assert_eq!(value(&list, "K1"), 3.0, "configs/sim.toml's k1 (kinematic_bandwidth_radps)");
     let k1 = &list["params"][0];
     assert_eq!(
         (&k1["unit"], &k1["config"], &k1["live"]),
@@ -65,14 +65,14 @@ async fn gains_change_live_and_bad_or_unsafe_changes_are_refused_with_the_reason
     let (status, e) = patch(&gw, r#"{"K1": 12, "K2": 0}"#).await;
     assert_eq!(status, 422, "all or nothing: {e}");
     let list = get_json(&gw, "/v1/params").await;
-    assert_eq!((value(&list, "K1"), list["changes"].as_u64()), (10.0, Some(0)), "{list}");
+    assert_eq!((value(&list, "K1"), list["changes"].as_u64()), (3.0, Some(0)), "{list}");
 
     // Tracking the spiral: a small gain step is taken live, a large one and a limit are not.
     let s = track_spiral(&gw, Duration::from_secs(5), 3.0).await;
     assert_eq!(s["mode"], "tracking");
-    let (status, list) = patch(&gw, r#"{"K1": 12}"#).await;
+    let (status, list) = patch(&gw, r#"{"K1": 3.6}"#).await;
     assert_eq!(status, 200, "{list}");
-    assert_eq!((value(&list, "K1"), list["changes"].as_u64()), (12.0, Some(1)));
+    assert_eq!((value(&list, "K1"), list["changes"].as_u64()), (3.6, Some(1)));
     let s = state(&gw).await;
     assert_eq!(s["param_changes"], 1, "the change shows in telemetry: {s}");
     for (body, name, why) in [
@@ -98,7 +98,7 @@ async fn gains_change_live_and_bad_or_unsafe_changes_are_refused_with_the_reason
     let list = get_json(&gw, "/v1/params").await;
     assert_eq!(
         (value(&list, "K1"), value(&list, "MAX_TORQUE"), list["changes"].as_u64()),
-        (12.0, 100.0, Some(1))
+        (3.6, 15.0, Some(1))
     );
     let s = wait_for(&gw, Duration::from_secs(5), "two more seconds", |s| {
         f(s, "trajectory_elapsed_s") > 5.0
@@ -128,5 +128,6 @@ async fn only_a_params_file_keeps_a_change_across_a_restart() {
     assert!(gw.terminate().success());
     // Without the flag, the config's value: nothing was written elsewhere.
     let gw = Gateway::start_with("params-file-3", &text, &[], &[]);
-    assert_eq!(value(&get_json(&gw, "/v1/params").await, "GAMMA1"), 10.0);
+    // m² k4 / τe of configs/sim.toml's [control.tuning]: 15² · 20 / 0.25.
+    assert_eq!(value(&get_json(&gw, "/v1/params").await, "GAMMA1"), 18000.0);
 }

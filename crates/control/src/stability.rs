@@ -105,6 +105,40 @@ pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
     ]
 }
 
+/// The fastest linear rate of the *continuous* closed loop of `law` (what a fixed-step
+/// integrator of [`crate::closed_loop`] must resolve), 1/s, and what sets it: the I&I
+/// decay σρφ² of eq. (20), the velocity gains k4, k5 (Sontag: a², b²), the kinematic
+/// gains, and the estimator couplings √(γφ²) (laws A, D) or √(μφ²) (law C).
+pub fn continuous_stiffness(law: &ControlLaw) -> (&'static str, f64) {
+    let (g, d) = (law.gains(), law.dynamics());
+    let (p1, p2) = (d.inv_mass * d.inv_mass, d.phi2() * d.phi2());
+    let mut rates = [
+        ("k1", g.k1),
+        ("k2", g.k2),
+        ("k4", g.k4),
+        ("k5", g.k5),
+        ("sigma1·rho1/m²", 0.0),
+        ("sigma2·rho2/J²", 0.0),
+        ("√(gamma1)/m", libm::sqrt(g.gamma1 * p1)),
+        ("√(gamma2)/J", libm::sqrt(g.gamma2 * p2)),
+    ];
+    match law.law() {
+        Law::Ii | Law::ImprovedIi => {
+            rates[4].1 = g.sigma1 * g.rho1 * p1;
+            rates[5].1 = g.sigma2 * g.rho2 * p2;
+            let improved = law.law() == Law::ImprovedIi;
+            rates[6] = ("√(mu1)/m", if improved { libm::sqrt(g.mu1 * p1) } else { 0.0 });
+            rates[7] = ("√(mu2)/J", if improved { libm::sqrt(g.mu2 * p2) } else { 0.0 });
+        }
+        Law::Sontag => {
+            rates[2] = ("a²", d.a * d.a);
+            rates[3] = ("b²", d.b * d.b);
+        }
+        Law::Lyapunov => {}
+    }
+    rates.into_iter().fold(("", 0.0), |a, b| if b.1 > a.1 { b } else { a })
+}
+
 /// The loop with the least margin.
 pub fn worst(law: &ControlLaw, state_period_s: f64) -> LoopMargin {
     margins(law, state_period_s)
@@ -129,6 +163,17 @@ mod tests {
             (spectral_radius(&[[1.5, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]]) - 1.5).abs()
                 < 1e-9
         );
+    }
+
+    #[test]
+    fn the_continuous_loop_of_a_light_vehicle_is_stiff_in_its_i_and_i_decay() {
+        let rover = Vehicle { inertia_kg_m2: 0.7, mass_kg: 16.0, ..Vehicle::PAPER };
+        let law = ControlLaw::new(rover, Gains::FITTED, Law::ImprovedIi).unwrap();
+        let (name, rate) = continuous_stiffness(&law);
+        assert_eq!(name, "sigma2·rho2/J²");
+        assert!((rate - 150.0 / 0.49).abs() < 1e-9);
+        let paper = ControlLaw::new(Vehicle::PAPER, Gains::FITTED, Law::ImprovedIi).unwrap();
+        assert_eq!(continuous_stiffness(&paper), ("k4", 30.0));
     }
 
     #[test]

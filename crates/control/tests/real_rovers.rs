@@ -15,11 +15,12 @@ const ROVERS: [(f64, f64, f64); 5] =
     [(2.0, 0.05, 1.5), (5.0, 0.2, 3.0), (16.0, 0.7, 8.0), (60.0, 3.0, 30.0), (200.0, 20.0, 100.0)];
 const RATES_HZ: [f64; 4] = [50.0, 100.0, 500.0, 1000.0];
 
+/// configs/sim.toml's `[control.tuning]`.
 const TUNING: Tuning = Tuning {
-    kinematic_bandwidth_radps: 2.0,
+    kinematic_bandwidth_radps: 3.0,
     design_speed_mps: 1.0,
-    velocity_bandwidth_radps: 15.0,
-    estimator_time_constant_s: 0.5,
+    velocity_bandwidth_radps: 20.0,
+    estimator_time_constant_s: 0.25,
 };
 
 fn vehicle(m: f64, j: f64) -> Vehicle {

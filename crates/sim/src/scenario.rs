@@ -224,6 +224,19 @@ impl Scenario {
                 r.dt_s
             );
         }
+        // RK4's stability region reaches 2.78 along the real axis and 2.83 along the
+        // imaginary one: a step past 2.5 over the loop's fastest rate ends in NaN.
+        let law = ControlLaw::new(self.vehicle, self.gains, r.controller)?;
+        let (what, rate) = ugv_control::stability::continuous_stiffness(&law);
+        if rate * r.dt_s > 2.5 {
+            bail!(
+                "run.dt_s = {} is out of range: the continuous loop's fastest rate {what} = \
+                 {rate:.4} 1/s needs dt_s ≤ {:.3e} s for RK4 (this vehicle's sampled controller, \
+                 what the gateway runs, is checked by ugv-gateway --check-config instead)",
+                r.dt_s,
+                2.5 / rate
+            );
+        }
         if r.horizon_s / r.dt_s > MAX_STEPS {
             bail!(
                 "run.horizon_s = {} with dt_s = {} needs {:.3e} steps: at most {MAX_STEPS:e} allowed",

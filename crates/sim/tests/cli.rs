@@ -159,6 +159,15 @@ fn bad_arguments_fail_with_a_clear_message() {
     fails_naming(&["run", "--spiral", "S9"], &["S9", "S1"]);
     fails_naming(&["run", "--friction-step", "10:60"], &["10:60", "T:TAU1,TAU2"]);
     fails_naming(&["run", "--preset", "fast"], &["fast", "paper-table2"]);
+    // A real rover's J with the paper's gains: the continuous loop is stiff in eq. (20)'s
+    // σ2ρ2/J² = 306 s⁻¹, and RK4 at 10 ms ended in NaN. Refused, naming the rate.
+    let rover = ["run", "--reference", "spiral", "--param", "J=0.7", "--param", "m=16"];
+    let coarse = [&rover[..], &["--dt", "0.01"]].concat();
+    fails_naming(&coarse, &["run.dt_s = 0.01", "sigma2·rho2/J² = 306.1224", "8.167e-3"]);
+    let fine = [&rover[..], &["--dt", "1e-3", "--horizon", "10"]].concat();
+    let out = ugv_sim(&fine);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success() && !text.contains("NaN"), "{text}");
     let bad = scratch("bad-config").join("bad.toml");
     let text = std::fs::read_to_string(workspace().join("configs/paper/fitted.toml")).unwrap();
     std::fs::write(&bad, text.replace("[gains]", "[gains]\nk6 = 1.0")).unwrap();
