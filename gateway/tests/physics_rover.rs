@@ -17,6 +17,10 @@ use std::time::Duration;
 
 use common::*;
 
+/// A MuJoCo rover stepping in real time and its gateway need the two cores: one pair at a
+/// time.
+static ONE_AT_A_TIME: tokio::sync::Mutex<()> = tokio::sync::Mutex::const_new(());
+
 /// One rover and what it is asked to do.
 struct Case {
     name: &'static str,
@@ -29,6 +33,8 @@ struct Case {
     rover_args: &'static [&'static str],
     /// Largest RMS and largest position error from 5 s on, m.
     bounds_m: (f64, f64),
+    /// The dynamic loop (`control.law`).
+    law: &'static str,
 }
 
 /// The issue's targets for the default law on the real-sized rover: RMS ≤ 2 cm, max ≤ 6 cm.
@@ -53,7 +59,8 @@ fn config(case: &Case, port: u16) -> String {
         .replace("mass_kg = 15.0", &format!("mass_kg = {:.1}", case.mass_kg.round()))
         .replace("inertia_kg_m2 = 15.0", &format!("inertia_kg_m2 = {}", 1.15 * case.inertia_kg_m2))
         .replace("max_wheel_torque_nm = 100.0", &format!("max_wheel_torque_nm = {torque:.1}"))
-        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5");
+        .replace("state_timeout_s = 0.1", "state_timeout_s = 0.5")
+        .replace("law = \"improved-ii\"", &format!("law = \"{}\"", case.law));
     assert_eq!(out.matches(&format!("max_wheel_torque_nm = {torque:.1}")).count(), 2, "{out}");
     assert!(out.contains("\n[control.tuning]") && !out.contains("\n[control.gains]"));
     out
@@ -120,6 +127,7 @@ async fn drive(case: &Case) -> (Run, serde_json::Value) {
 
 #[tokio::test(flavor = "multi_thread")]
 async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
+    let _one = ONE_AT_A_TIME.lock().await;
     let cases = [
         Case {
             name: "physics-real-sized",
@@ -131,6 +139,7 @@ async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
             // A 0.3 m / 20° offset start.
             rover_args: &["--x=-0.25", "--y=0.15", "--theta=20"],
             bounds_m: TARGET,
+            law: "improved-ii",
         },
         Case {
             name: "physics-real-sized-eight",
@@ -141,6 +150,7 @@ async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
             path: "figure-eight.json",
             rover_args: &[],
             bounds_m: TARGET,
+            law: "improved-ii",
         },
         Case {
             name: "physics-small",
@@ -151,6 +161,7 @@ async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
             path: "figure-eight.json",
             rover_args: &[],
             bounds_m: TRACKED,
+            law: "improved-ii",
         },
         Case {
             name: "physics-heavy",
@@ -162,30 +173,72 @@ async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
             // Wheel friction ×3 eight seconds in.
             rover_args: &["--friction-step", "8", "3"],
             bounds_m: TRACKED,
+            law: "improved-ii",
         },
     ];
     for case in &cases {
-        let (run, rover) = drive(case).await;
-        println!(
-            "{}: from 5 s on RMS {:.1} mm, max {:.1} mm, RMS heading {:.4} rad; \
-             saturated {:.1} %, max |ω| {:.2} rad/s, estimates {}",
-            case.name,
-            run.rms_m * 1e3,
-            run.max_m * 1e3,
-            run.rms_heading_rad,
-            100.0 * rover["saturated_share"].as_f64().unwrap(),
-            rover["max_yaw_rate"].as_f64().unwrap(),
-            run.last["estimate_nm"],
-        );
-        assert!(
-            run.rms_m < case.bounds_m.0 && run.max_m < case.bounds_m.1,
-            "{}: RMS {} m, max {} m",
-            case.name,
-            run.rms_m,
-            run.max_m
-        );
-        assert!(run.rms_heading_rad < 0.05, "{}: RMS heading {}", case.name, run.rms_heading_rad);
-        assert!(rover["saturated_share"].as_f64().unwrap() < 0.05, "{}: {rover}", case.name);
-        assert!(rover["odometry"].as_u64().unwrap() > 100, "{}: {rover}", case.name);
+        check(case).await;
     }
+}
+
+/// The paper's other laws on the real-sized rover, across a low-friction patch (μ 0.3 where
+/// the slalom crosses x = 4–6 m): A and B pass the config check there and track safely;
+/// Sontag's formula, whose velocity loop has only a² = 0.24 s⁻¹ of damping against the
+/// tuning's γ1 φ1² = 80 s⁻², is refused before it can arm.
+#[tokio::test(flavor = "multi_thread")]
+async fn every_law_tracks_the_real_sized_rover_across_a_low_friction_patch_or_is_refused() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    for law in ["lyapunov", "ii", "sontag"] {
+        let case = Case {
+            name: "physics-law",
+            mass_kg: 16.0,
+            inertia_kg_m2: 0.7,
+            torque_nm: 8.0,
+            odom_hz: 100.0,
+            path: "slalom.json",
+            rover_args: &["--patch", "4", "6", "-2", "2", "0.3"],
+            bounds_m: TRACKED,
+            law,
+        };
+        if law == "sontag" {
+            let file = temp_dir("physics-sontag").join("gateway.toml");
+            std::fs::write(&file, config(&case, free_udp_port())).unwrap();
+            let out = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+                .arg("--check-config")
+                .arg(&file)
+                .output()
+                .unwrap();
+            let text = String::from_utf8_lossy(&out.stderr);
+            assert!(!out.status.success() && text.contains("(Sontag: a², gamma1)"), "{text}");
+            continue;
+        }
+        check(&case).await;
+    }
+}
+
+/// Drives `case` and checks it against its bounds.
+async fn check(case: &Case) {
+    let (run, rover) = drive(case).await;
+    println!(
+        "{} ({}): from 5 s on RMS {:.1} mm, max {:.1} mm, RMS heading {:.4} rad; \
+         saturated {:.1} %, max |ω| {:.2} rad/s, estimates {}",
+        case.name,
+        case.law,
+        run.rms_m * 1e3,
+        run.max_m * 1e3,
+        run.rms_heading_rad,
+        100.0 * rover["saturated_share"].as_f64().unwrap(),
+        rover["max_yaw_rate"].as_f64().unwrap(),
+        run.last["estimate_nm"],
+    );
+    assert!(
+        run.rms_m < case.bounds_m.0 && run.max_m < case.bounds_m.1,
+        "{}: RMS {} m, max {} m",
+        case.name,
+        run.rms_m,
+        run.max_m
+    );
+    assert!(run.rms_heading_rad < 0.05, "{}: RMS heading {}", case.name, run.rms_heading_rad);
+    assert!(rover["saturated_share"].as_f64().unwrap() < 0.05, "{}: {rover}", case.name);
+    assert!(rover["odometry"].as_u64().unwrap() > 100, "{}: {rover}", case.name);
 }
