@@ -125,7 +125,8 @@ pub struct ControlLoop {
     held: Option<Command>,
     /// The envelope and tracking limits.
     watch: Watch,
-    /// Signs of a diverging loop, and whether this sample's torque was clipped.
+    /// Signs of a diverging loop, and whether this sample's torque asked for more than the
+    /// motors have.
     divergence: Divergence,
     saturated: bool,
     /// A limit was exceeded: the controlled stop under way ends in this fault.
@@ -769,7 +770,10 @@ impl ControlLoop {
                     // The slew limit spans the interval since the last command: one sample.
                     let wanted = Vehicle::wheel_torques(out.tau);
                     let applied = self.limiter.apply(wanted, dt);
-                    self.saturated = applied != wanted;
+                    // Saturated: a wheel asked for more than its motor has (the slew limit
+                    // shapes a step, it is not saturation).
+                    let limit = self.tunables.max_wheel_torque_nm;
+                    self.saturated = wanted.right.abs() > limit || wanted.left.abs() > limit;
                     // The estimators learn from what acted, not from what was asked.
                     self.controller.applied(Vehicle::generalised_inputs(applied));
                     Command::torque(applied)

@@ -297,18 +297,21 @@ async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
 
 #[tokio::test(flavor = "multi_thread")]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
-async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_tracking_error_fault() {
-    // The right wheel blocks 8 s after the plant starts: by then the rover drives.
+async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_latched_fault() {
+    // The right wheel blocks 8 s after the plant starts: by then the rover drives. The law
+    // then asks the blocked wheel for more than its motor has: either the saturation share
+    // (`diverged`, after about 1.4 s of it) or the tracking error (1 m for 1 s) trips first,
+    // by the VM's timing; either way a braking stop, then zero torque and one fault.
     let rig = Rig::driving("vcan-stall", &["--stall-wheel", "right:8"]).await;
     let gw = &rig.gw;
-    let s =
-        wait_for(gw, Duration::from_secs(30), "the tracking-error fault", |s| s["mode"] == "fault")
-            .await;
+    let s = wait_for(gw, Duration::from_secs(30), "the fault", |s| s["mode"] == "fault").await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
+    let reason = s["latched"]["reason"].as_str().unwrap().to_string();
+    assert!(["diverged", "tracking_error"].contains(&reason.as_str()), "{s}");
     tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(gw.logged("reason=TrackingError"), "{s}");
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    assert!(metrics.contains("ugv_faults_total{reason=\"tracking_error\"} 1"), "{metrics}");
+    let line = format!("ugv_faults_total{{reason=\"{reason}\"}} 1");
+    assert!(metrics.contains(&line), "{metrics}");
 }
 
 /// Our torque frames cannot reach the drives for 150 ms (every send fails, as if the gateway
