@@ -135,7 +135,11 @@ async fn a_ground_station_arm_is_in_progress_until_the_autopilot_answers_and_its
         .replace("state_timeout_s = 0.1", "state_timeout_s = 0.3");
     assert!(config.contains("set_mode = 15"));
     let gw = Gateway::start_with_text("mavlink-arm-acks", &config);
-    wait_for(&gw, Duration::from_secs(5), "a state from the rover", |s| f(s, "ticks") > 0.0).await;
+    wait_for(&gw, Duration::from_secs(5), "a state from the rover", |s| {
+        // A 503 "starting" (no tick yet) has no ticks: keep waiting.
+        s["ticks"].as_f64().is_some_and(|t| t > 0.0)
+    })
+    .await;
     // Right after start: IN_PROGRESS (5) while the rover is coming up, then ACCEPTED (0).
     let r = arm_acks(gcs_port);
     println!("arm while the autopilot comes up: {r}");
