@@ -383,7 +383,16 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
 
     let files = ugv_gateway::recording::recordings(&dir);
     assert_eq!(files.len(), 1, "{files:?}");
-    let bytes = std::fs::read(&files[0]).unwrap();
+    // The file is finished CLOSE_GRACE after the disarm, by the writer thread: on a loaded
+    // VM that can come after candump has caught up. Wait until it reads whole.
+    let whole =
+        |b: &[u8]| mcap::MessageStream::new(b).is_ok_and(|s| s.into_iter().all(|m| m.is_ok()));
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut bytes = std::fs::read(&files[0]).unwrap();
+    while !whole(&bytes) && std::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        bytes = std::fs::read(&files[0]).unwrap();
+    }
     let mut recorded = Vec::new();
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let m = message.unwrap();
