@@ -346,7 +346,9 @@ async fn cia402_at_one_kilohertz() {
     report_bus(&capture.lock().unwrap(), 1000);
     if s["mode"] == "fault" {
         assert!(overrun_share > 0.1, "a fault at a rate the machine held: {s}");
-        let from = capture.lock().unwrap().len();
+        // Only frames after the capture caught up with the fault (candump lags under TCG, and
+        // the braking stop before a fault sends torque).
+        let from = caught_up(&capture, Duration::from_millis(100)).await.len();
         let lines = caught_up(&capture, Duration::from_millis(200)).await;
         let after: Vec<_> = lines[from..].iter().filter_map(|l| parse(l)).collect();
         let sent = rpdos(&after);

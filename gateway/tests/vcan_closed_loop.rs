@@ -299,7 +299,10 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
             overrun_share > 0.1,
             "a fault at a rate the machine held ({overrun_share:.2} of ticks overran): {s}"
         );
-        let from = capture.lock().unwrap().len();
+        // Everything on the bus up to now is from before the fault was seen or just after
+        // (candump lags under TCG, and the braking stop before a fault sends torque): only
+        // frames after that count.
+        let from = caught_up(&capture, Duration::from_millis(100)).await.len();
         let torques: Vec<_> = caught_up(&capture, Duration::from_millis(200)).await[from..]
             .iter()
             .filter_map(|l| parse(l))
@@ -377,7 +380,6 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
-    let lines = caught_up(&capture, Duration::from_millis(500)).await;
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     let dropped = ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total") as usize;
 
@@ -393,6 +395,8 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
         tokio::time::sleep(Duration::from_millis(100)).await;
         bytes = std::fs::read(&files[0]).unwrap();
     }
+    // candump's capture up to after the file was finished: it holds every recorded frame.
+    let lines = caught_up(&capture, Duration::from_millis(500)).await;
     let mut recorded = Vec::new();
     for message in mcap::MessageStream::new(&bytes).unwrap() {
         let m = message.unwrap();
