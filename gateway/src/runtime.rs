@@ -129,6 +129,8 @@ pub struct ControlLoop {
     /// motors have.
     divergence: Divergence,
     saturated: bool,
+    /// The sample a driving state must be reachable from (none right after an arm).
+    plausible_from: Option<State>,
     /// A limit was exceeded: the controlled stop under way ends in this fault.
     stopping_for: Option<Reason>,
     /// The parameters in force, and how many changes were applied.
@@ -225,6 +227,7 @@ impl ControlLoop {
             watch: Watch::new(settings.watch),
             divergence: Divergence::default(),
             saturated: false,
+            plausible_from: None,
             stopping_for: None,
             tunables: Tunables {
                 gains: *settings.law.gains(),
@@ -655,9 +658,14 @@ impl ControlLoop {
                         }
                     }
                     fresh = self.last_stamp != Some(sample.stamp);
-                    if fresh
-                        && driving
-                        && !self.settings.plausible().step(&self.state, &sample.state, dt)
+                    // Sample to sample while driving; the first sample after an arm or a reset
+                    // starts afresh (a back end may zero its odometry there).
+                    let previous = self.plausible_from.filter(|_| fresh && driving);
+                    if fresh {
+                        self.plausible_from = driving.then_some(sample.state);
+                    }
+                    if previous
+                        .is_some_and(|p| !self.settings.plausible().step(&p, &sample.state, dt))
                     {
                         tracing::warn!(previous = ?self.state, next = ?sample.state, dt, "a state the vehicle cannot have reached");
                         self.fault(
