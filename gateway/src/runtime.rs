@@ -16,7 +16,7 @@ use std::time::{Duration, Instant};
 use ugv_backend::{Actuation, Backend, Command};
 use ugv_control::kinematic::KinematicGains;
 use ugv_control::reference::{Inputs, Pose, Sample};
-use ugv_control::{ControlLaw, Controller, Output, State, Vehicle};
+use ugv_control::{ControlLaw, Controller, DemandLimits, Output, State, Vehicle};
 use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
@@ -72,6 +72,14 @@ pub enum Injection {
 }
 
 impl Settings {
+    /// The kinematic loop's demands within the envelope: shaped from 1/(1 + headroom) of it.
+    fn envelope_demands(&self) -> DemandLimits {
+        DemandLimits::under(DemandLimits {
+            speed_mps: self.watch.max_speed_mps,
+            yaw_rate_radps: self.watch.max_yaw_rate_radps,
+        })
+    }
+
     /// What motion the vehicle can have between two state samples.
     pub fn plausible(&self) -> Plausible {
         Plausible {
@@ -767,11 +775,29 @@ impl ControlLoop {
         Command::torque(self.limiter.apply(Vehicle::wheel_torques(tau), dt))
     }
 
+    /// The limits the kinematic loop's demands keep to: a waypoint path's own, the teleop
+    /// limits while the reference is a pose or the operator's stream, always within the
+    /// envelope.
+    fn demand_limits(&self) -> DemandLimits {
+        let teleop = DemandLimits {
+            speed_mps: self.settings.teleop.max_speed_mps,
+            yaw_rate_radps: self.settings.teleop.max_angular_rate_radps,
+        };
+        let own = match &self.source {
+            Source::Plan { plan, .. } => plan.demand_limits(),
+            Source::Hold(_) | Source::Teleop(_) | Source::Stopping(_) => Some(teleop),
+            Source::Braking { .. } => None,
+        };
+        let envelope = self.settings.envelope_demands();
+        own.map_or(envelope, |l| l.min(envelope))
+    }
+
     /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
     /// loop (eq. 6) alone for one that closes its own velocity loop.
     fn drive(&mut self, dt: f64) -> Command {
         let command = match self.backend.actuation() {
             Actuation::WheelTorque => {
+                self.controller.limit_demands(self.demand_limits());
                 let out = self.controller.tick(&self.state, &self.reference, dt);
                 self.output = out;
                 out.is_finite().then(|| {
@@ -788,7 +814,9 @@ impl ControlLoop {
                 })
             }
             Actuation::BodyVelocity => {
-                let k = self.kinematic.evaluate(&self.state, &self.reference);
+                let k = self
+                    .demand_limits()
+                    .shape(self.kinematic.evaluate(&self.state, &self.reference));
                 self.output = Output { kinematic: k, ..Output::default() };
                 (k.vd.is_finite() && k.omega_d.is_finite()).then_some(Command {
                     v_mps: k.vd,

@@ -11,42 +11,15 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::oneshot;
-use ugv_backend::{Backend, Command, Fault, StateSample};
+use ugv_backend::StateSample;
 use ugv_control::State;
 use ugv_gateway::handoff::{Request, Shared};
 use ugv_gateway::runtime::ControlLoop;
 use ugv_gateway::supervisor::{Mode, Reason};
 
-/// A back end that reports whatever the test last wrote, and keeps the last command.
-struct Scripted {
-    state: Arc<Mutex<Option<StateSample>>>,
-    command: Arc<Mutex<Command>>,
-}
-
-impl Backend for Scripted {
-    fn name(&self) -> &'static str {
-        "scripted"
-    }
-    fn latest_state(&mut self) -> Option<StateSample> {
-        *self.state.lock().unwrap()
-    }
-    fn command(&mut self, command: Command) {
-        *self.command.lock().unwrap() = command;
-    }
-    fn arm(&mut self) -> Result<(), Fault> {
-        Ok(())
-    }
-    fn disarm(&mut self) {}
-    fn fault(&self) -> Option<Fault> {
-        None
-    }
-    fn reset(&mut self) {}
-}
-
 fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Mutex<Option<StateSample>>>, Instant) {
-    let state = Arc::new(Mutex::new(None));
-    let command = Arc::new(Mutex::new(Command::STOP));
-    let backend = Scripted { state: state.clone(), command };
+    let backend = support::Scripted::default();
+    let state = backend.state.clone();
     let shared = Shared::new();
     let mut control = ControlLoop::new(Box::new(backend), support::settings(), shared.clone());
     let t0 = Instant::now();

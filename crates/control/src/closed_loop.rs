@@ -7,6 +7,7 @@
 //! by the angle-difference identities.
 
 use crate::adaptive::{ControlLaw, Output};
+use crate::demand::DemandLimits;
 use crate::integrate::Ode;
 use crate::plant::{self, Disturbance, State};
 use crate::reference::{self, Pose, ReferenceInputs, Sample};
@@ -71,7 +72,14 @@ impl<R: ReferenceInputs> ClosedLoop<R> {
         let trig = sin_cos(s.plant.theta);
         let trig_r = sin_cos(s.reference.theta);
         let r = Sample { pose: s.reference, inputs: self.reference.inputs(t) };
-        let out = self.law.evaluate_with_trig(&s.plant, trig, &r, trig_r, s.adaptive);
+        let out = self.law.evaluate_with_trig(
+            &s.plant,
+            trig,
+            &r,
+            trig_r,
+            s.adaptive,
+            &DemandLimits::NONE,
+        );
         let p = plant::rate_with_trig(
             self.law.dynamics(),
             &s.plant,

@@ -20,6 +20,7 @@ extern crate std;
 
 pub mod adaptive;
 pub mod closed_loop;
+pub mod demand;
 pub mod integrate;
 pub mod kinematic;
 pub mod lyapunov;
@@ -34,6 +35,7 @@ pub mod tuning;
 pub mod vehicle;
 
 pub use adaptive::{ControlLaw, Gains, Law, Output};
+pub use demand::DemandLimits;
 pub use plant::{Disturbance, State};
 pub use sampled::Controller;
 pub use tuning::Tuning;

@@ -26,6 +26,7 @@
 use libm::{cos, expm1};
 
 use crate::adaptive::{ControlLaw, Law, Output};
+use crate::demand::DemandLimits;
 use crate::plant::State;
 use crate::reference::Sample;
 
@@ -50,6 +51,7 @@ pub struct Controller {
     /// τ̂n(0) + σ α of that sample).
     estimate: Option<[f64; 2]>,
     bounds: [f64; 2],
+    demand: DemandLimits,
     previous: Option<Previous>,
 }
 
@@ -62,12 +64,25 @@ impl Controller {
     /// A controller whose adaptive states start at `initial` (τ̂d(0) for A and D,
     /// τ̂n(0) for B and C; Table 3 uses 10, 10), N·m, with unbounded estimates.
     pub fn new(law: ControlLaw, initial: [f64; 2]) -> Self {
-        Controller { law, initial, estimate: None, bounds: [f64::INFINITY; 2], previous: None }
+        Controller {
+            law,
+            initial,
+            estimate: None,
+            bounds: [f64::INFINITY; 2],
+            demand: DemandLimits::NONE,
+            previous: None,
+        }
     }
 
     /// The same controller with its estimates projected onto |τ̂i| ≤ `bounds[i]`, N·m.
     pub fn with_bounds(self, bounds: [f64; 2]) -> Self {
         Controller { bounds, ..self }
+    }
+
+    /// Shapes the kinematic loop's demands to `limits` from the next tick on
+    /// ([`crate::demand`]; [`DemandLimits::NONE`] at first).
+    pub fn limit_demands(&mut self, limits: DemandLimits) {
+        self.demand = limits;
     }
 
     /// The law this controller runs.
@@ -111,7 +126,7 @@ impl Controller {
             (None, _) => [self.initial[0] + tuning[0], self.initial[1] + tuning[1]],
         };
         let adaptive = [estimate[0] - tuning[0], estimate[1] - tuning[1]];
-        let out = self.law.evaluate(state, r, adaptive);
+        let out = self.law.evaluate_within(state, r, adaptive, &self.demand);
         if out.is_finite() && estimate.iter().all(|e| e.is_finite()) {
             self.estimate = Some(estimate);
             self.previous = Some(Previous {

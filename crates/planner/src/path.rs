@@ -7,6 +7,7 @@
 //! (curvature times σ), and θr the tangent angle of p′, unwrapped. So eq. (3) holds exactly:
 //! integrating it from the start pose with the planned vr, ωr reproduces the planned pose.
 
+use ugv_control::DemandLimits;
 use ugv_control::reference::{Inputs, Pose, Sample};
 
 use crate::error::{ErrorKind, PlanError};
@@ -64,6 +65,8 @@ pub struct PathReference {
     /// Waypoints per lap, and how many leading points the planner added (the rover's pose).
     points_per_lap: usize,
     added_points: usize,
+    /// The request's limits (waypoints, or a checked pose list), which bound the tracking loop's demands.
+    limits: Option<PathLimits>,
 }
 
 fn dot(a: V2, b: V2) -> f64 {
@@ -134,7 +137,7 @@ pub struct WaypointInput<'a> {
 }
 
 /// Limits, already validated positive.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct PathLimits {
     /// m/s.
     pub speed: f64,
@@ -422,6 +425,7 @@ impl PathReference {
             ending,
             points_per_lap: laps.unwrap_or(n),
             added_points,
+            limits: Some(limits),
         })
     }
 
@@ -451,7 +455,19 @@ impl PathReference {
             ending: Ending::Stop,
             points_per_lap: n,
             added_points: 0,
+            limits: None,
         })
+    }
+
+    /// The same path, marked as planned within `limits`.
+    pub fn within(self, limits: PathLimits) -> Self {
+        PathReference { limits: Some(limits), ..self }
+    }
+
+    /// The speed and yaw-rate limits the path was planned within (where its request set
+    /// them), which the tracking loop's demands keep to ([`DemandLimits`]).
+    pub fn demand_limits(&self) -> Option<DemandLimits> {
+        self.limits.map(|l| DemandLimits { speed_mps: l.speed, yaw_rate_radps: l.angular_rate })
     }
 
     /// Duration of the plan, s (for a loop: up to the end of the first periodic lap).

@@ -1,8 +1,8 @@
 //! From a [`TrajectoryRequest`] to a [`Plan`]: validation (every error names its field and
 //! index), then the waypoint, timed-pose or input-driven reference.
 
-use ugv_control::State;
 use ugv_control::reference::{Inputs, Pose, ReferenceInputs, Sample, SpiralReading};
+use ugv_control::{DemandLimits, State};
 
 use crate::error::{ErrorKind, PlanError, finite, positive};
 use crate::inputs::{InputReference, InputSource};
@@ -55,6 +55,15 @@ impl Plan {
         match self {
             Plan::Path(p) => p.waypoint_index(t),
             Plan::Inputs(_) => 0,
+        }
+    }
+
+    /// The speed and yaw-rate limits the plan was made within, where its request set them
+    /// (a waypoint path or a pose list); the tracking loop's demands keep to them.
+    pub fn demand_limits(&self) -> Option<DemandLimits> {
+        match self {
+            Plan::Path(p) => p.demand_limits(),
+            Plan::Inputs(_) => None,
         }
     }
 
@@ -353,7 +362,7 @@ fn timed_poses(p: &TimedPoses, bounds: &Bounds) -> Result<PathReference, PlanErr
         ));
     }
     check_timed_limits(&plan, &times, &lim)?;
-    Ok(plan)
+    Ok(plan.within(lim))
 }
 
 /// Samples the log's motion densely and names the first pose whose approach breaks a limit.

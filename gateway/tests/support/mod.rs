@@ -1,10 +1,12 @@
-//! An in-process control loop over the embedded simulator, ticked by the test.
+//! An in-process control loop, ticked by the test: over the embedded simulator, or over a
+//! scripted back end whose state the test writes.
 #![allow(dead_code)] // each test file uses a subset
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use tokio::sync::oneshot;
+use ugv_backend::{Backend, Command, Fault, StateSample};
 use ugv_control::{ControlLaw, Disturbance, Gains, Law, State, Vehicle};
 use ugv_embedded_sim::{EmbeddedSim, SimHandle, SimSettings};
 use ugv_gateway::envelope::WatchLimits;
@@ -96,4 +98,31 @@ impl Rig {
         let submit = Request::Submit { id: 1, plan: Arc::new(plan), queue: false, reply };
         assert!(self.shared.inbox.push(submit).is_ok());
     }
+}
+
+/// A back end that reports whatever the test last wrote, and keeps the last command.
+#[derive(Default)]
+pub struct Scripted {
+    pub state: Arc<Mutex<Option<StateSample>>>,
+    pub command: Arc<Mutex<Command>>,
+}
+
+impl Backend for Scripted {
+    fn name(&self) -> &'static str {
+        "scripted"
+    }
+    fn latest_state(&mut self) -> Option<StateSample> {
+        *self.state.lock().unwrap()
+    }
+    fn command(&mut self, command: Command) {
+        *self.command.lock().unwrap() = command;
+    }
+    fn arm(&mut self) -> Result<(), Fault> {
+        Ok(())
+    }
+    fn disarm(&mut self) {}
+    fn fault(&self) -> Option<Fault> {
+        None
+    }
+    fn reset(&mut self) {}
 }

@@ -16,6 +16,7 @@ mod immersion_invariance;
 mod sontag;
 mod traditional;
 
+use crate::demand::DemandLimits;
 use crate::kinematic::{Kinematic, KinematicGains};
 use crate::plant::State;
 use crate::reference::Sample;
@@ -271,7 +272,20 @@ impl ControlLaw {
     /// Evaluates the dual loop for the measured `state`, the reference `r` and the law's two
     /// adaptive states `adaptive` (τ̂d for A and D, τ̂n for B and C).
     pub fn evaluate(&self, state: &State, r: &Sample, adaptive: [f64; 2]) -> Output {
-        self.evaluate_with_trig(state, sin_cos(state.theta), r, sin_cos(r.pose.theta), adaptive)
+        self.evaluate_within(state, r, adaptive, &DemandLimits::NONE)
+    }
+
+    /// [`ControlLaw::evaluate`] with the kinematic loop's demands shaped to `limits`
+    /// ([`crate::demand`]).
+    pub fn evaluate_within(
+        &self,
+        state: &State,
+        r: &Sample,
+        adaptive: [f64; 2],
+        limits: &DemandLimits,
+    ) -> Output {
+        let trig = (sin_cos(state.theta), sin_cos(r.pose.theta));
+        self.evaluate_with_trig(state, trig.0, r, trig.1, adaptive, limits)
     }
 
     /// [`ControlLaw::evaluate`] given (sin θ, cos θ) and (sin θr, cos θr).
@@ -283,8 +297,9 @@ impl ControlLaw {
         r: &Sample,
         trig_r: (f64, f64),
         adaptive: [f64; 2],
+        limits: &DemandLimits,
     ) -> Output {
-        let kin = self.gains.kinematic().evaluate_with_trig(state, trig, r, trig_r);
+        let kin = limits.shape(self.gains.kinematic().evaluate_with_trig(state, trig, r, trig_r));
         let terms = Terms {
             dynamics: &self.dynamics,
             gains: &self.gains,
