@@ -660,16 +660,19 @@ impl Config {
             field: "control.gains".into(),
             value: format!(
                 "{} with vehicle.mass_kg = {}, vehicle.inertia_kg_m2 = {} sampled at {:.0} Hz \
-                 (spectral radius {:.3})",
+                 (spectral radius {:.3}, damping ratio {:.2})",
                 worst.name,
                 self.vehicle.mass_kg,
                 self.vehicle.inertia_kg_m2,
                 1.0 / period,
-                worst.radius
+                worst.radius,
+                worst.damping
             ),
             allowed: format!(
-                "a loop stable with one state period of delay (radius < 1): lower those gains, \
-                 raise control.state_rate_hz, or use [control.tuning]; law {} is refused here",
+                "a loop stable with one state period of delay (radius < 1) and damped \
+                 (ratio ≥ {}): lower those gains, raise control.state_rate_hz, or use \
+                 [control.tuning]; law {} is refused here",
+                ugv_control::stability::MIN_DAMPING,
                 self.control.law.name()
             ),
         })

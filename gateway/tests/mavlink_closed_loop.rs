@@ -29,7 +29,7 @@ fn coming_up_rover(
         component_id: 1,
         signing: None,
     };
-    rover::spawn(RoverSettings { ready_after_s, ..RoverSettings::paper(link) })
+    rover::spawn(RoverSettings { ready_after_s, ..RoverSettings::shipped(link) })
 }
 
 #[tokio::test(flavor = "multi_thread")]

@@ -206,7 +206,7 @@ async fn a_mavlink_run_records_the_rover_links_packets_as_pymavlink_reads_them()
         component_id: 1,
         signing: None,
     };
-    let (rover, _thread) = rover::spawn(RoverSettings::paper(link));
+    let (rover, _thread) = rover::spawn(RoverSettings::shipped(link));
     let text = mavlink_config(port, free_udp_port());
     let (gw, dir) = recording_gateway_on("rec-mavlink", &text, 1 << 30, 10);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;

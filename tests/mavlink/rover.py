@@ -17,10 +17,10 @@ import time
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-# Vehicle::PAPER and the true friction of the Rust sim rover.
-MASS, INERTIA, WHEEL_R, HALF_BASE = 15.0, 15.0, 0.127, 0.25
+# The rover of configs/mavlink.toml (RoverSettings::shipped of the Rust sim rover).
+MASS, INERTIA, WHEEL_R, HALF_BASE = 15.0, 0.6, 0.127, 0.25
 TAU_D = (5.0, 5.0)
-MAX_TORQUE = 100.0
+MAX_TORQUE = 15.0
 
 
 def main() -> int:

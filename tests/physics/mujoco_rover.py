@@ -87,7 +87,8 @@ def main() -> int:
     p.add_argument("--ground-friction", type=float, default=0.8)
     p.add_argument("--odom-hz", type=float, default=100.0)
     p.add_argument("--noise", type=float, default=1.0, help="scale of the sensor noise")
-    p.add_argument("--friction-step", type=float, nargs=2, metavar=("T", "FACTOR"))
+    p.add_argument("--friction-step", type=float, nargs=2, metavar=("T", "FACTOR"),
+                   help="wheel friction times FACTOR, T s after the first arm")
     p.add_argument("--patch", type=float, nargs=5, metavar=("X0", "X1", "Y0", "Y1", "MU"))
     p.add_argument("--x", type=float, default=0.0)
     p.add_argument("--y", type=float, default=0.0)
@@ -108,6 +109,7 @@ def main() -> int:
     last_setpoint = -1.0
     n_setpoints = n_odometry = 0
     stepped = False
+    armed_at = None
     sat = 0
     max_yaw_rate = 0.0
     start = time.monotonic()
@@ -134,7 +136,10 @@ def main() -> int:
         while sim_t + model.opt.timestep <= wall:
             live = armed and sim_t - last_setpoint < 0.5
             data.ctrl[:] = torques if live else (0.0, 0.0)
-            if a.friction_step and not stepped and sim_t >= a.friction_step[0]:
+            if armed and armed_at is None:
+                armed_at = sim_t
+            if (a.friction_step and not stepped and armed_at is not None
+                    and sim_t - armed_at >= a.friction_step[0]):
                 model.dof_frictionloss[6:8] *= a.friction_step[1]
                 model.dof_damping[6:8] *= a.friction_step[1]
                 stepped = True

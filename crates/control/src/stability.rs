@@ -15,6 +15,9 @@ use libm::{exp, expm1, log};
 
 use crate::adaptive::{ControlLaw, Law};
 
+/// The least damping ratio a gradient law's velocity loop may have (see [`LoopMargin`]).
+pub const MIN_DAMPING: f64 = 0.3;
+
 /// One loop's margin.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopMargin {
@@ -22,12 +25,17 @@ pub struct LoopMargin {
     pub name: &'static str,
     /// Spectral radius of its transition matrix with one period of delay: < 1 is stable.
     pub radius: f64,
+    /// Damping ratio ζ = k / (2 √(γ φ²)) of a gradient law's (A, D) velocity loop with its
+    /// estimator, s² + k s + γ φ² (∞ for the other loops). Below [`MIN_DAMPING`] the loop
+    /// rings on every disturbance and, on torque-limited motors, winds into saturation:
+    /// Sontag's formula, whose k is the vehicle's own a² or b², on most rovers.
+    pub damping: f64,
 }
 
 impl LoopMargin {
-    /// Stable with the delay margin.
+    /// Stable with the delay margin, and damped enough.
     pub fn stable(&self) -> bool {
-        self.radius < 1.0
+        self.radius < 1.0 && self.damping >= MIN_DAMPING
     }
 }
 
@@ -97,11 +105,25 @@ pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
             ("velocity loop (k4, sigma1·rho1)", "yaw-rate loop (k5, sigma2·rho2)")
         }
     };
+    let damping = |k: f64, gain: f64, phi: f64| match law.law() {
+        Law::Lyapunov | Law::Sontag => k / (2.0 * libm::sqrt(gain * phi * phi)),
+        Law::Ii | Law::ImprovedIi => f64::INFINITY,
+    };
+    let kinematic =
+        |name, k| LoopMargin { name, radius: delayed_gain(k, t), damping: f64::INFINITY };
     [
-        LoopMargin { name: "along-track loop (k1)", radius: delayed_gain(g.k1, t) },
-        LoopMargin { name: "heading loop (k2)", radius: delayed_gain(g.k2, t) },
-        LoopMargin { name: n1, radius: velocity_loop(law.law(), k4, d.inv_mass, gain1, g.mu1, t) },
-        LoopMargin { name: n2, radius: velocity_loop(law.law(), k5, d.phi2(), gain2, g.mu2, t) },
+        kinematic("along-track loop (k1)", g.k1),
+        kinematic("heading loop (k2)", g.k2),
+        LoopMargin {
+            name: n1,
+            radius: velocity_loop(law.law(), k4, d.inv_mass, gain1, g.mu1, t),
+            damping: damping(k4, gain1, d.inv_mass),
+        },
+        LoopMargin {
+            name: n2,
+            radius: velocity_loop(law.law(), k5, d.phi2(), gain2, g.mu2, t),
+            damping: damping(k5, gain2, d.phi2()),
+        },
     ]
 }
 
@@ -139,11 +161,11 @@ pub fn continuous_stiffness(law: &ControlLaw) -> (&'static str, f64) {
     rates.into_iter().fold(("", 0.0), |a, b| if b.1 > a.1 { b } else { a })
 }
 
-/// The loop with the least margin.
+/// The loop with the least margin: a failing one first, then the largest radius.
 pub fn worst(law: &ControlLaw, state_period_s: f64) -> LoopMargin {
-    margins(law, state_period_s)
-        .into_iter()
-        .fold(LoopMargin { name: "", radius: 0.0 }, |a, b| if b.radius > a.radius { b } else { a })
+    let key = |m: &LoopMargin| (!m.stable(), m.radius);
+    let all = margins(law, state_period_s);
+    all.into_iter().fold(all[0], |a, b| if key(&b) > key(&a) { b } else { a })
 }
 
 #[cfg(test)]
@@ -174,6 +196,29 @@ mod tests {
         assert!((rate - 150.0 / 0.49).abs() < 1e-9);
         let paper = ControlLaw::new(Vehicle::PAPER, Gains::FITTED, Law::ImprovedIi).unwrap();
         assert_eq!(continuous_stiffness(&paper), ("k4", 30.0));
+    }
+
+    #[test]
+    fn a_gradient_loop_that_would_ring_is_refused_for_its_damping() {
+        // Sontag's formula on a 5 kg rover tuned for 20 rad/s and 0.25 s: s² + a² s + γφ²
+        // with a² = 2.5 s⁻¹ against γφ² = 80 s⁻² is stable (radius < 1) but ζ = 0.14.
+        let small = Vehicle { mass_kg: 5.0, inertia_kg_m2: 0.2, ..Vehicle::PAPER };
+        let tuning = crate::Tuning {
+            kinematic_bandwidth_radps: 3.0,
+            design_speed_mps: 1.0,
+            velocity_bandwidth_radps: 20.0,
+            estimator_time_constant_s: 0.25,
+        };
+        let d = ControlLaw::new(small, tuning.gains(&small), Law::Sontag).unwrap();
+        let velocity = margins(&d, 0.01)[2];
+        assert!(velocity.radius < 1.0, "{velocity:?}");
+        let a2 = d.dynamics().a * d.dynamics().a;
+        assert!((velocity.damping - a2 / (2.0 * libm::sqrt(80.0))).abs() < 1e-9, "{velocity:?}");
+        assert!(!velocity.stable() && !worst(&d, 0.01).stable());
+        // Law A with the same tuning: ζ = k4 / (2 √(k4/τe)) = 1.12 on any vehicle.
+        let a = ControlLaw::new(small, tuning.gains(&small), Law::Lyapunov).unwrap();
+        assert!((margins(&a, 0.01)[2].damping - 20.0 / (2.0 * libm::sqrt(80.0))).abs() < 1e-9);
+        assert!(worst(&a, 0.01).stable(), "{:?}", margins(&a, 0.01));
     }
 
     #[test]

@@ -21,16 +21,25 @@ fn a_tick_does_not_allocate() {
             [10.0; 2],
         );
         let mut r = Generator::new(PaperReference::Spiral(SpiralReading::S3), 0.0, init.reference);
-        let region = Region::new(GLOBAL);
-        let mut sum = 0.0;
-        for _ in 0..1000 {
-            let out = c.tick(&init.plant, &r.sample(), 2e-3);
-            r.advance(2e-3);
-            sum += out.tau[0];
+        // The counter is process-wide: the test harness's own threads may allocate during a
+        // region (seen once under load). A tick that allocates does so in every region.
+        let mut counts = Vec::with_capacity(3);
+        for _ in 0..3 {
+            let region = Region::new(GLOBAL);
+            let mut sum = 0.0;
+            for _ in 0..1000 {
+                let out = c.tick(&init.plant, &r.sample(), 2e-3);
+                r.advance(2e-3);
+                sum += out.tau[0];
+            }
+            let stats = region.change();
+            assert!(sum.is_finite());
+            counts.push(stats.allocations + stats.reallocations);
+            if counts.last() == Some(&0) {
+                break;
+            }
         }
-        let stats = region.change();
-        assert!(sum.is_finite());
-        assert_eq!(stats.allocations + stats.reallocations, 0, "{law:?}: {stats:?}");
+        assert_eq!(counts.last(), Some(&0), "{law:?}: allocations per 1000 ticks {counts:?}");
     }
     // The counter does count: a Vec allocates.
     let region = Region::new(GLOBAL);

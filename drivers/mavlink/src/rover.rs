@@ -76,6 +76,22 @@ impl RoverSettings {
     }
 }
 
+impl RoverSettings {
+    /// The rover `configs/mavlink.toml` is set up for: J = 0.6 kg·m² (a 15 kg rover of real
+    /// proportions) and a ±15 N·m actuator range, otherwise as [`RoverSettings::paper`].
+    pub fn shipped(link: LinkSettings) -> Self {
+        let paper = RoverSettings::paper(link);
+        RoverSettings {
+            sim: SimSettings {
+                vehicle: Vehicle { inertia_kg_m2: 0.6, ..Vehicle::PAPER },
+                ..paper.sim
+            },
+            max_wheel_torque_nm: 15.0,
+            ..paper
+        }
+    }
+}
+
 /// Switches and counters of a running rover.
 #[derive(Debug, Default)]
 pub struct RoverHandle {

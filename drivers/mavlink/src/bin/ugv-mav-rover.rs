@@ -41,9 +41,15 @@ struct Args {
     /// Start pose X,Y,THETA (ENU, m and rad).
     #[arg(long, default_value = "0,0,0", allow_hyphen_values = true)]
     start: String,
-    /// Wheel torque of actuator control ±1, N·m.
-    #[arg(long, default_value_t = 100.0)]
+    /// Wheel torque of actuator control ±1, N·m (configs/mavlink.toml's rover).
+    #[arg(long, default_value_t = 15.0)]
     max_wheel_torque: f64,
+    /// Mass m, kg (the paper's wheels and track, r = 0.127 m, R = 0.25 m).
+    #[arg(long, default_value_t = 15.0)]
+    mass: f64,
+    /// Yaw inertia J, kg·m² (the paper's Table 1 has 15).
+    #[arg(long, default_value_t = 0.6)]
+    inertia: f64,
     /// Speed of thrust 1 (ArduPilot-style SET_ATTITUDE_TARGET), m/s.
     #[arg(long, default_value_t = 2.0)]
     cruise_speed: f64,
@@ -99,7 +105,7 @@ fn main() -> anyhow::Result<()> {
             signing,
         },
         sim: SimSettings {
-            vehicle: Vehicle::PAPER,
+            vehicle: Vehicle { mass_kg: a.mass, inertia_kg_m2: a.inertia, ..Vehicle::PAPER },
             disturbance: Disturbance {
                 before: [a.tau_d.0, a.tau_d.1],
                 step: a.step.map(|(t, (p, q))| (t, [p, q])),
@@ -120,6 +126,8 @@ fn main() -> anyhow::Result<()> {
         ("--odometry-hz", a.odometry_hz, 1.0, 10_000.0),
         ("--physics-hz", a.physics_hz, 50.0, 20_000.0),
         ("--max-wheel-torque", a.max_wheel_torque, 1e-3, 1e5),
+        ("--mass", a.mass, 1e-2, 1e4),
+        ("--inertia", a.inertia, 1e-4, 1e4),
         ("--cruise-speed", a.cruise_speed, 1e-3, 100.0),
         ("--yaw-p", a.yaw_p, 1e-3, 1000.0),
         ("--setpoint-timeout", a.setpoint_timeout, 1e-3, 60.0),

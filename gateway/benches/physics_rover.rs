@@ -1,0 +1,132 @@
+//! Issue 20's targets, measured on the MuJoCo rover (`tests/physics/mujoco_rover.py`) through
+//! the MAVLink actuator back end: the gateway on the shipped rover tuning, each run in real
+//! time. Prints numbers; asserts nothing about them (a benchmark, not a test).
+//!
+//! ```sh
+//! cargo bench -p ugv-gateway --bench physics_rover   # after tests/run.sh made target/pyenv
+//! ```
+//!
+//! 1. The default law on the real-sized rover (16 kg, J 0.7 kg·m², 8 N·m, 100 Hz odometry,
+//!    model 15 % off in J): slalom, figure eight, friction step, offset start, 30 % model
+//!    error, low-friction patch.
+//! 2. The vehicle × rate matrix: small, real-sized and heavy rovers at 50, 100 and 500 Hz
+//!    with the default law, each law at 100 Hz, Sontag's formula through the config check.
+#![allow(clippy::unwrap_used)] // a failed run is a loud one
+
+#[path = "../tests/common/mod.rs"]
+mod common;
+#[path = "../tests/physics_rig/mod.rs"]
+mod physics_rig;
+
+use physics_rig::{Case, Run, drive};
+
+/// The friction step: wheel friction ×3, this long after the arm (≈ into the path).
+const STEP_S: f64 = 10.0;
+
+/// The three rovers of the matrix: (name, m, J, per-wheel torque).
+const ROVERS: [(&str, f64, f64, f64); 3] =
+    [("small", 5.0, 0.2, 3.0), ("real-sized", 16.0, 0.7, 8.0), ("heavy", 60.0, 10.0, 40.0)];
+
+fn line(label: &str, run: &Run, from: f64) {
+    let (rms, max, heading) = run.errors_from(from);
+    println!(
+        "{label:<34} {:>9} RMS {:>5.1} mm  max {:>5.1} mm  heading {:.4} rad  saturated {:>4.1} %  max |ω| {:.2} rad/s",
+        run.end_mode,
+        rms * 1e3,
+        max * 1e3,
+        heading,
+        100.0 * run.saturated_share(),
+        run.rover["max_yaw_rate"].as_f64().unwrap(),
+    );
+}
+
+/// The time after the step until every 0.5 s window's RMS is back within twice the RMS of
+/// the 5 s before it, s.
+fn recovery_s(run: &Run) -> (f64, f64) {
+    let before = run.rms_between(STEP_S - 5.0, STEP_S);
+    let end = run.samples.last().map_or(STEP_S, |s| s.t);
+    let windows = ((end - STEP_S) / 0.5).floor() as usize;
+    let last_bad = (0..windows)
+        .filter(|k| {
+            run.rms_between(STEP_S + 0.5 * *k as f64, STEP_S + 0.5 * (*k + 1) as f64) > 2.0 * before
+        })
+        .max();
+    (before, last_bad.map_or(0.0, |k| 0.5 * (k + 1) as f64))
+}
+
+fn refused_by_check(case: &Case) -> String {
+    let file = common::temp_dir("bench-check").join("gateway.toml");
+    std::fs::write(&file, physics_rig::config(case, common::free_udp_port())).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+        .arg("--check-config")
+        .arg(&file)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        "accepted".into()
+    } else {
+        format!("refused: {}", text.lines().last().unwrap_or(""))
+    }
+}
+
+#[tokio::main(flavor = "multi_thread")]
+async fn main() {
+    println!("== default law (improved-ii), real-sized rover, 100 Hz odometry");
+    for path in ["slalom.json", "figure-eight.json"] {
+        let run = drive(&Case::real_sized("bench-target", path)).await;
+        line(path, &run, 0.0);
+    }
+    let step = Case {
+        rover_args: &["--friction-step", "10", "3"],
+        ..Case::real_sized("bench-step", "slalom.json")
+    };
+    let run = drive(&step).await;
+    line("slalom, friction ×3 at 10 s", &run, 0.0);
+    let (before, recovery) = recovery_s(&run);
+    println!(
+        "  pre-step RMS {:.1} mm; back within 2× it {recovery:.1} s after the step",
+        before * 1e3
+    );
+    let offset = Case {
+        rover_args: &["--x=-0.25", "--y=0.15", "--theta=20"],
+        ..Case::real_sized("bench-offset", "slalom.json")
+    };
+    let run = drive(&offset).await;
+    line("slalom, 0.3 m / 20° offset start", &run, 5.0);
+    match run.settled_below(0.02) {
+        Some(t) => println!("  below 2 cm for good from {t:.2} s into the path"),
+        None => println!("  never below 2 cm for good"),
+    }
+    let wrong = Case { model_error: (0.7, 1.3), ..Case::real_sized("bench-model", "slalom.json") };
+    line("slalom, model m −30 %, J +30 %", &drive(&wrong).await, 0.0);
+    let patch = Case {
+        rover_args: &["--patch", "4", "6", "-2", "2", "0.3"],
+        ..Case::real_sized("bench-patch", "slalom.json")
+    };
+    line("slalom, μ 0.3 patch at x 4–6 m", &drive(&patch).await, 0.0);
+
+    println!("== vehicle × rate matrix, figure eight (errors from 5 s on)");
+    for (rover, m, j, torque) in ROVERS {
+        for hz in [50.0, 100.0, 500.0] {
+            for law in ["improved-ii", "ii", "lyapunov", "sontag"] {
+                if law != "improved-ii" && hz != 100.0 {
+                    continue;
+                }
+                let case = Case {
+                    mass_kg: m,
+                    inertia_kg_m2: j,
+                    torque_nm: torque,
+                    odom_hz: hz,
+                    law,
+                    ..Case::real_sized("bench-matrix", "figure-eight.json")
+                };
+                let label = format!("{rover} J {j} @ {hz} Hz, {law}");
+                match refused_by_check(&case) {
+                    verdict if verdict != "accepted" => println!("{label:<34} {verdict}"),
+                    _ => line(&label, &drive(&case).await, 5.0),
+                }
+            }
+        }
+    }
+}
