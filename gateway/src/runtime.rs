@@ -72,11 +72,12 @@ pub enum Injection {
 }
 
 impl Settings {
-    /// The kinematic loop's demands within the envelope: shaped from 1/(1 + headroom) of it.
+    /// The kinematic loop's demands within the envelope: a shaped demand stays under
+    /// [`ENVELOPE_SHARE`] of it, so the dynamic loop's transient on top cannot trip it.
     fn envelope_demands(&self) -> DemandLimits {
         DemandLimits::under(DemandLimits {
-            speed_mps: self.watch.max_speed_mps,
-            yaw_rate_radps: self.watch.max_yaw_rate_radps,
+            speed_mps: ENVELOPE_SHARE * self.watch.max_speed_mps,
+            yaw_rate_radps: ENVELOPE_SHARE * self.watch.max_yaw_rate_radps,
         })
     }
 
@@ -106,6 +107,8 @@ enum Source {
 
 /// A braking stop that has not come to rest by then ends in its fault anyway, s.
 const BRAKING_TIMEOUT_S: f64 = 5.0;
+/// The share of the envelope that shaped demands may reach.
+const ENVELOPE_SHARE: f64 = 0.9;
 /// At rest, for a braking stop: |v| in m/s and |ω| in rad/s below this.
 const AT_REST: f64 = 0.02;
 
@@ -777,7 +780,7 @@ impl ControlLoop {
 
     /// The limits the kinematic loop's demands keep to: a waypoint path's own, the teleop
     /// limits while the reference is a pose or the operator's stream, always within the
-    /// envelope.
+    /// envelope (alone for a controlled stop, which starts at the stopped path's speed).
     fn demand_limits(&self) -> DemandLimits {
         let teleop = DemandLimits {
             speed_mps: self.settings.teleop.max_speed_mps,
@@ -785,8 +788,8 @@ impl ControlLoop {
         };
         let own = match &self.source {
             Source::Plan { plan, .. } => plan.demand_limits(),
-            Source::Hold(_) | Source::Teleop(_) | Source::Stopping(_) => Some(teleop),
-            Source::Braking { .. } => None,
+            Source::Hold(_) | Source::Teleop(_) => Some(teleop),
+            Source::Stopping(_) | Source::Braking { .. } => None,
         };
         let envelope = self.settings.envelope_demands();
         own.map_or(envelope, |l| l.min(envelope))
