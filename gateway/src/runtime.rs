@@ -780,19 +780,21 @@ impl ControlLoop {
 
     /// The limits the kinematic loop's demands keep to: a waypoint path's own, the teleop
     /// limits while the reference is a pose or the operator's stream, always within the
-    /// envelope (alone for a controlled stop, which starts at the stopped path's speed).
+    /// envelope (alone for a controlled stop, which starts at the stopped path's speed). The
+    /// paper's primitives run unshaped, as the paper's law (the envelope still watches).
     fn demand_limits(&self) -> DemandLimits {
         let teleop = DemandLimits {
             speed_mps: self.settings.teleop.max_speed_mps,
             yaw_rate_radps: self.settings.teleop.max_angular_rate_radps,
         };
-        let own = match &self.source {
-            Source::Plan { plan, .. } => plan.demand_limits(),
-            Source::Hold(_) | Source::Teleop(_) => Some(teleop),
-            Source::Stopping(_) | Source::Braking { .. } => None,
-        };
         let envelope = self.settings.envelope_demands();
-        own.map_or(envelope, |l| l.min(envelope))
+        match &self.source {
+            Source::Plan { plan, .. } => {
+                plan.demand_limits().map_or(DemandLimits::NONE, |l| l.min(envelope))
+            }
+            Source::Hold(_) | Source::Teleop(_) => teleop.min(envelope),
+            Source::Stopping(_) | Source::Braking { .. } => envelope,
+        }
     }
 
     /// The command of a driving tick: both loops for a torque-driven vehicle, the kinematic
