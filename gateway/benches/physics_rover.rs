@@ -28,16 +28,7 @@ const ROVERS: [(&str, f64, f64, f64); 3] =
     [("small", 5.0, 0.2, 3.0), ("real-sized", 16.0, 0.7, 8.0), ("heavy", 60.0, 10.0, 40.0)];
 
 fn line(label: &str, run: &Run, from: f64) {
-    let (rms, max, heading) = run.errors_from(from);
-    println!(
-        "{label:<34} {:>9} RMS {:>5.1} mm  max {:>5.1} mm  heading {:.4} rad  saturated {:>4.1} %  max |ω| {:.2} rad/s",
-        run.end_mode,
-        rms * 1e3,
-        max * 1e3,
-        heading,
-        100.0 * run.saturated_share(),
-        run.rover["max_yaw_rate"].as_f64().unwrap(),
-    );
+    println!("{label:<34} {}", run.summary(from));
 }
 
 /// The time after the step until every 0.5 s window's RMS is back within twice the RMS of

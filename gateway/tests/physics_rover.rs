@@ -104,15 +104,10 @@ async fn check(case: &Case, bounds: (f64, f64)) {
     let run = drive(case).await;
     let (rms, max, heading) = run.errors_from(5.0);
     println!(
-        "{} ({}): from 5 s on RMS {:.1} mm, max {:.1} mm, RMS heading {:.4} rad; \
-         saturated {:.1} %, max |ω| {:.2} rad/s, estimates {}",
+        "{} ({}), from 5 s on: {}; estimates {}",
         case.name,
         case.law,
-        rms * 1e3,
-        max * 1e3,
-        heading,
-        100.0 * run.saturated_share(),
-        run.rover["max_yaw_rate"].as_f64().unwrap(),
+        run.summary(5.0),
         run.last["estimate_nm"],
     );
     assert_eq!(run.end_mode, "finished", "{}: {}", case.name, run.last);

@@ -111,6 +111,21 @@ impl Run {
         }
     }
 
+    /// One line of numbers: end mode, errors from `t0` s on, saturation and peak yaw rate.
+    pub fn summary(&self, t0: f64) -> String {
+        let (rms, max, heading) = self.errors_from(t0);
+        format!(
+            "{:>9} RMS {:>5.1} mm  max {:>5.1} mm  heading {:.4} rad  saturated {:>4.1} %  \
+             max |ω| {:.2} rad/s",
+            self.end_mode,
+            rms * 1e3,
+            max * 1e3,
+            heading,
+            100.0 * self.saturated_share(),
+            self.rover["max_yaw_rate"].as_f64().unwrap(),
+        )
+    }
+
     pub fn saturated_share(&self) -> f64 {
         self.rover["saturated_share"].as_f64().unwrap()
     }
