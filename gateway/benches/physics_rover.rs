@@ -18,7 +18,7 @@ mod common;
 #[path = "../tests/physics_rig/mod.rs"]
 mod physics_rig;
 
-use physics_rig::{Case, Run, drive};
+use physics_rig::{Case, OFFSET_START, Run, drive};
 
 /// The friction step: wheel friction ×3, this long after the arm (≈ into the path).
 const STEP_S: f64 = 10.0;
@@ -79,10 +79,8 @@ async fn main() {
         "  pre-step RMS {:.1} mm; back within 2× it {recovery:.1} s after the step",
         before * 1e3
     );
-    let offset = Case {
-        rover_args: &["--x=-0.25", "--y=0.15", "--theta=20"],
-        ..Case::real_sized("bench-offset", "slalom.json")
-    };
+    let offset =
+        Case { start_offset: OFFSET_START, ..Case::real_sized("bench-offset", "slalom.json") };
     let run = drive(&offset).await;
     line("slalom, 0.3 m / 20° offset start", &run, 5.0);
     match run.settled_below(0.02) {

@@ -17,7 +17,7 @@ mod physics_rig;
 use std::process::Command;
 
 use common::*;
-use physics_rig::{Case, drive};
+use physics_rig::{Case, OFFSET_START, drive};
 
 /// A MuJoCo rover stepping in real time and its gateway need the two cores: one pair at a
 /// time.
@@ -35,7 +35,7 @@ async fn rovers_from_small_to_heavy_track_their_paths_on_mujoco() {
         // A 0.3 m / 20° offset start.
         (
             Case {
-                rover_args: &["--x=-0.25", "--y=0.15", "--theta=20"],
+                start_offset: OFFSET_START,
                 ..Case::real_sized("physics-real-sized", "slalom.json")
             },
             TARGET,

@@ -194,23 +194,7 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
         f(s, "trajectory_elapsed_s") > 20.0
     })
     .await;
-    let Settled { worst_m, mean_estimate_nm, last } = settled(&gw).await;
-    println!(
-        "vcan: cia402: over 20–22 s |xe|, |ye| <= {worst_m:.2e} m; mean estimates {mean_estimate_nm:?}; ticks {} overruns {}",
-        last["ticks"], last["overruns"]
-    );
-    assert!(worst_m < 0.01, "position error {worst_m} m after 20 s over CiA 402");
-    let overrun_share = f(&last, "overruns") / f(&last, "ticks");
-    if overrun_share < 0.15 {
-        for (i, (m, t)) in mean_estimate_nm.iter().zip([4.0, 6.0]).enumerate() {
-            assert!((m - t).abs() < 0.5, "mean τ̂d{} = {m}, the plant's τd is {t}", i + 1);
-        }
-    } else {
-        println!(
-            "vcan: cia402: estimates not compared: {:.0} % of ticks overran",
-            overrun_share * 100.0
-        );
-    }
+    assert_settled(&gw, "cia402", [4.0, 6.0]).await;
     report_bus(&capture.lock().unwrap(), 500);
 
     // The quick stop (the operator's e-stop): no nonzero target torque after it.

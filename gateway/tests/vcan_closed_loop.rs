@@ -71,7 +71,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     let (dump, capture) = candump(&iface);
     // Encoder estimates at the tick rate (500 Hz) rather than the plant's default 1 kHz: under
     // QEMU/TCG the halved load keeps the loop's overruns down. The true τd differs per
-    // wheel and from the controller's initial estimate (10, 10).
+    // wheel and from the controller's initial estimate (0, 0).
     const TAU_D: [f64; 2] = [4.0, 6.0];
     let mut plant = Reaper(
         Command::new(&plant_bin)
@@ -98,27 +98,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
         f(s, "trajectory_elapsed_s") > 20.0
     })
     .await;
-    let Settled { worst_m, mean_estimate_nm, last } = settled(&gw).await;
-    println!(
-        "vcan: over 20–22 s |xe|, |ye| <= {worst_m:.2e} m; mean estimates {mean_estimate_nm:?}; ticks {} overruns {}",
-        last["ticks"], last["overruns"]
-    );
-    assert!(worst_m < 0.01, "position error {worst_m} m after 20 s over vcan");
-    // The estimates converge to the plant's τd on a loop that keeps its rate. Under a loaded
-    // QEMU/TCG host a fifth of the ticks can be missed (one CI run: 2312 of 10411, and τ̂d1
-    // settled at 12.2 with |xe|, |ye| still under 7 mm): the estimate then absorbs the delay,
-    // as the paper's lumped τd would, and is not the plant's. Asserted when the loop kept up.
-    let overrun_share = f(&last, "overruns") / f(&last, "ticks");
-    if overrun_share < 0.15 {
-        for (i, (m, t)) in mean_estimate_nm.iter().zip(TAU_D).enumerate() {
-            assert!((m - t).abs() < 0.5, "mean τ̂d{} = {m} over vcan, the plant's τd is {t}", i + 1);
-        }
-    } else {
-        println!(
-            "vcan: estimates not compared: {:.0} % of the ticks overran",
-            overrun_share * 100.0
-        );
-    }
+    assert_settled(&gw, "odrive", TAU_D).await;
 
     report_bus(&capture.lock().unwrap());
     report_jitter(&gw, 500).await;
@@ -157,7 +137,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
         .map(|(_, _, d)| torque(&d))
         .collect();
     assert!(torques.len() > 10_000, "{} torque frames captured", torques.len());
-    assert!(torques.iter().all(|t| t.abs() <= 100.0), "a torque above the limit");
+    assert!(torques.iter().all(|t| t.abs() <= 15.0), "a torque above the 15 N·m limit");
     assert!(torques.iter().filter(|t| **t != 0.0).count() > torques.len() / 2);
 
     // A drive reporting an axis error (a heartbeat with error bits, injected for node 1):
@@ -383,8 +363,15 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     let dropped = ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total") as usize;
 
-    let files = ugv_gateway::recording::recordings(&dir);
-    assert_eq!(files.len(), 1, "{files:?}");
+    // The writer thread opens the file when it takes the arm's transition from its queue:
+    // on a loaded VM that can come after the disarm.
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let mut files = ugv_gateway::recording::recordings(&dir);
+    while files.is_empty() && std::time::Instant::now() < deadline {
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        files = ugv_gateway::recording::recordings(&dir);
+    }
+    assert_eq!(files.len(), 1, "one run, one file: {files:?}");
     // The file is finished CLOSE_GRACE after the disarm, by the writer thread: on a loaded
     // VM that can come after candump has caught up. Wait until it reads whole.
     let whole =

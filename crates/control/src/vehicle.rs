@@ -60,6 +60,10 @@ impl Vehicle {
         half_wheelbase_m: 0.25,
     };
 
+    /// A rover of real proportions, the one the shipped configs are set up for: the paper's
+    /// mass, wheels and track with J = 0.6 kg·m² (0.64·m·R²; the paper's J is 16·m·R²).
+    pub const ROVER: Vehicle = Vehicle { inertia_kg_m2: 0.6, ..Vehicle::PAPER };
+
     /// Checks every parameter is finite and positive.
     pub fn validate(&self) -> Result<(), ParamError> {
         require_positive("mass_kg", self.mass_kg)?;

@@ -8,8 +8,9 @@
 //! (idle with an error until Clear_Errors) and runs the firmware's watchdog (on by default,
 //! fed by every frame addressed to it). The plant sends Heartbeats (default 10 Hz) and
 //! Get_Encoder_Estimates (default 1 kHz), and integrates eq. (1) in real time with the
-//! core's plant model and a configurable true τd (with an optional step). With both axes
-//! enabled the paper's τd acts; otherwise the rover brakes to rest. A wheel can be blocked
+//! core's plant model (the shipped configs' rover, J = 0.6 kg·m², unless `--mass` and
+//! `--inertia` say otherwise) and a configurable true τd (with an optional step). With both
+//! axes enabled the paper's τd acts; otherwise the rover brakes to rest. A wheel can be blocked
 //! from a given time (`--stall-wheel`). Its ground truth goes out on the debug ids 0x7F0
 //! (x, y as f32 m), 0x7F1 (θ f32 rad, v f32 m/s) and 0x7F2 (applied motor torque right,
 //! left, f32 N·m), all in `drivers/odrive-can/odrive.dbc`. Bad frames are counted and
@@ -59,6 +60,12 @@ struct Args {
     /// Optional step T:A,B of the true τd at T seconds.
     #[arg(long)]
     step: Option<String>,
+    /// Mass m, kg (the paper's wheels and track, r = 0.127 m, R = 0.25 m).
+    #[arg(long, default_value_t = Vehicle::ROVER.mass_kg)]
+    mass: f64,
+    /// Yaw inertia J, kg·m² (`configs/paper` and the paper's Table 1 have 15).
+    #[arg(long, default_value_t = Vehicle::ROVER.inertia_kg_m2)]
+    inertia: f64,
     /// Motor revolutions per wheel revolution.
     #[arg(long, default_value_t = 1.0)]
     gear_ratio: f64,
@@ -129,7 +136,10 @@ fn main() -> anyhow::Result<()> {
     };
     let disturbance =
         Disturbance { before: [a.tau_d.0, a.tau_d.1], step: step.map(|(t, (x, y))| (t, [x, y])) };
-    let vehicle = Vehicle::PAPER;
+    for (name, v) in [("--mass", a.mass), ("--inertia", a.inertia)] {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "{name} = {v}: must be a positive number");
+    }
+    let vehicle = Vehicle { mass_kg: a.mass, inertia_kg_m2: a.inertia, ..Vehicle::ROVER };
     let geometry = Geometry {
         wheel_radius_m: vehicle.wheel_radius_m,
         half_wheelbase_m: vehicle.half_wheelbase_m,

@@ -82,10 +82,7 @@ impl RoverSettings {
     pub fn shipped(link: LinkSettings) -> Self {
         let paper = RoverSettings::paper(link);
         RoverSettings {
-            sim: SimSettings {
-                vehicle: Vehicle { inertia_kg_m2: 0.6, ..Vehicle::PAPER },
-                ..paper.sim
-            },
+            sim: SimSettings { vehicle: Vehicle::ROVER, ..paper.sim },
             max_wheel_torque_nm: 15.0,
             ..paper
         }

@@ -17,13 +17,18 @@ pub struct Case {
     pub torque_nm: f64,
     pub odom_hz: f64,
     pub path: &'static str,
-    /// Extra arguments for the MuJoCo rover (start pose, friction step, patch).
+    /// Where the rover starts against the path's own start pose: x, y (m) and heading (deg).
+    pub start_offset: (f64, f64, f64),
+    /// Extra arguments for the MuJoCo rover (friction step, patch).
     pub rover_args: &'static [&'static str],
     /// The model the gateway is given, as factors on the rover's true (m, J).
     pub model_error: (f64, f64),
     /// The dynamic loop (`control.law`).
     pub law: &'static str,
 }
+
+/// The issue's offset start: 0.29 m and 20° off the path's start pose.
+pub const OFFSET_START: (f64, f64, f64) = (-0.25, 0.15, 20.0);
 
 impl Case {
     /// The real-sized rover of the issue (16 kg, J 0.7 kg·m², 8 N·m, 100 Hz odometry) on
@@ -36,6 +41,7 @@ impl Case {
             torque_nm: 8.0,
             odom_hz: 100.0,
             path,
+            start_offset: (0.0, 0.0, 0.0),
             rover_args: &[],
             model_error: (1.0, 1.15),
             law: "improved-ii",
@@ -134,6 +140,11 @@ impl Run {
 /// Drives `case` from the arm to the end of its path (or its first fault).
 pub async fn drive(case: &Case) -> Run {
     let port = free_udp_port();
+    let path = std::fs::read_to_string(workspace().join("configs/paths").join(case.path)).unwrap();
+    let request: ugv_planner::TrajectoryRequest = serde_json::from_str(&path).unwrap();
+    let plan = ugv_planner::plan(&request, None, &ugv_planner::Bounds::default()).unwrap();
+    let start = plan.start_pose();
+    let (dx, dy, dtheta_deg) = case.start_offset;
     let py = python();
     assert!(py.exists(), "no Python at {}: run tests/run.sh or set UGV_PYTHON", py.display());
     let rover = Command::new(py)
@@ -145,6 +156,9 @@ pub async fn drive(case: &Case) -> Run {
             format!("--inertia={}", case.inertia_kg_m2),
             format!("--max-torque={}", case.torque_nm),
             format!("--odom-hz={}", case.odom_hz),
+            format!("--x={}", start.x + dx),
+            format!("--y={}", start.y + dy),
+            format!("--theta={}", start.theta.to_degrees() + dtheta_deg),
         ])
         .args(case.rover_args)
         .stdout(Stdio::piped())
@@ -152,7 +166,6 @@ pub async fn drive(case: &Case) -> Run {
         .spawn()
         .unwrap();
     let mut gw = Gateway::start_with_text(case.name, &config(case, port));
-    let path = std::fs::read_to_string(workspace().join("configs/paths").join(case.path)).unwrap();
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     let (status, body) = post_json(&gw, "/v1/trajectories", &path).await;
     assert_eq!(status, 201, "{body}");

@@ -45,10 +45,10 @@ struct Args {
     #[arg(long, default_value_t = 15.0)]
     max_wheel_torque: f64,
     /// Mass m, kg (the paper's wheels and track, r = 0.127 m, R = 0.25 m).
-    #[arg(long, default_value_t = 15.0)]
+    #[arg(long, default_value_t = Vehicle::ROVER.mass_kg)]
     mass: f64,
     /// Yaw inertia J, kg·m² (the paper's Table 1 has 15).
-    #[arg(long, default_value_t = 0.6)]
+    #[arg(long, default_value_t = Vehicle::ROVER.inertia_kg_m2)]
     inertia: f64,
     /// Speed of thrust 1 (ArduPilot-style SET_ATTITUDE_TARGET), m/s.
     #[arg(long, default_value_t = 2.0)]
@@ -105,7 +105,7 @@ fn main() -> anyhow::Result<()> {
             signing,
         },
         sim: SimSettings {
-            vehicle: Vehicle { mass_kg: a.mass, inertia_kg_m2: a.inertia, ..Vehicle::PAPER },
+            vehicle: Vehicle { mass_kg: a.mass, inertia_kg_m2: a.inertia, ..Vehicle::ROVER },
             disturbance: Disturbance {
                 before: [a.tau_d.0, a.tau_d.1],
                 step: a.step.map(|(t, (p, q))| (t, [p, q])),
