@@ -4,6 +4,7 @@
 //!
 //! ```sh
 //! cargo bench -p ugv-gateway --bench physics_rover   # after tests/run.sh made target/pyenv
+//! cargo bench -p ugv-gateway --bench physics_rover -- matrix   # one part: targets | matrix
 //! ```
 //!
 //! 1. The default law on the real-sized rover (16 kg, J 0.7 kg·m², 8 N·m, 100 Hz odometry,
@@ -51,18 +52,31 @@ fn refused_by_check(case: &Case) -> String {
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
         .arg("--check-config")
         .arg(&file)
+        .env("RUST_BACKTRACE", "0")
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stderr);
     if out.status.success() {
         "accepted".into()
     } else {
-        format!("refused: {}", text.lines().last().unwrap_or(""))
+        format!("refused: {}", text.lines().next().unwrap_or(""))
     }
 }
 
 #[tokio::main(flavor = "multi_thread")]
 async fn main() {
+    // `cargo bench` passes `--bench`; any other argument names the one part to run.
+    let part = std::env::args().skip(1).find(|a| !a.starts_with("--"));
+    let runs = |name: &str| part.as_deref().is_none_or(|p| p == name);
+    if runs("targets") {
+        targets().await;
+    }
+    if runs("matrix") {
+        matrix().await;
+    }
+}
+
+async fn targets() {
     println!("== default law (improved-ii), real-sized rover, 100 Hz odometry");
     for path in ["slalom.json", "figure-eight.json"] {
         let run = drive(&Case::real_sized("bench-target", path)).await;
@@ -94,7 +108,9 @@ async fn main() {
         ..Case::real_sized("bench-patch", "slalom.json")
     };
     line("slalom, μ 0.3 patch at x 4–6 m", &drive(&patch).await, 0.0);
+}
 
+async fn matrix() {
     println!("== vehicle × rate matrix, figure eight (errors from 5 s on)");
     for (rover, m, j, torque) in ROVERS {
         for hz in [50.0, 100.0, 500.0] {

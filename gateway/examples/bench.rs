@@ -151,15 +151,15 @@ async fn main() {
         tokio::time::sleep(Duration::from_secs(10)).await;
         let m =
             http.get(format!("{}/metrics", gw.base)).send().await.unwrap().text().await.unwrap();
-        let b = ugv_gateway::telemetry::jitter_buckets(&m);
+        let b = ugv_gateway::service::telemetry::jitter_buckets(&m);
         println!(
             "control {rate} Hz over 10 s tracking: jitter p50 <= {:.0} us, p99 <= {:.0} us, max {:.0} us, overruns {}, ticks {}, last compute {:.1} us",
-            ugv_gateway::telemetry::bucket_quantile(&b, 0.5) * 1e6,
-            ugv_gateway::telemetry::bucket_quantile(&b, 0.99) * 1e6,
-            ugv_gateway::telemetry::metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
-            ugv_gateway::telemetry::metric(&m, "ugv_tick_overruns_total"),
-            ugv_gateway::telemetry::metric(&m, "ugv_ticks_total"),
-            ugv_gateway::telemetry::metric(&m, "ugv_tick_compute_seconds") * 1e6,
+            ugv_gateway::service::telemetry::bucket_quantile(&b, 0.5) * 1e6,
+            ugv_gateway::service::telemetry::bucket_quantile(&b, 0.99) * 1e6,
+            ugv_gateway::service::telemetry::metric(&m, "ugv_tick_jitter_max_seconds") * 1e6,
+            ugv_gateway::service::telemetry::metric(&m, "ugv_tick_overruns_total"),
+            ugv_gateway::service::telemetry::metric(&m, "ugv_ticks_total"),
+            ugv_gateway::service::telemetry::metric(&m, "ugv_tick_compute_seconds") * 1e6,
         );
         if rate != 500 {
             report_recorder(&http, &gw).await;
@@ -299,9 +299,9 @@ async fn report_recorder(http: &reqwest::Client, gw: &Gateway) {
             .map(|d| d.filter_map(|e| e.ok()?.metadata().ok()).map(|m| m.len()).sum())
             .unwrap_or(0);
         (
-            ugv_gateway::telemetry::metric(&m, "ugv_recording_written_total"),
+            ugv_gateway::service::telemetry::metric(&m, "ugv_recording_written_total"),
             size,
-            ugv_gateway::telemetry::metric(&m, "ugv_recording_dropped_total"),
+            ugv_gateway::service::telemetry::metric(&m, "ugv_recording_dropped_total"),
         )
     };
     let (n0, b0, _) = metrics().await;

@@ -15,10 +15,10 @@ use ugv_can_backend::{
 use ugv_control::{ControlLaw, Disturbance, State};
 use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
-use ugv_gateway::handoff::Shared;
-use ugv_gateway::params::{self, Params};
+use ugv_gateway::core::handoff::Shared;
 use ugv_gateway::service::Service;
-use ugv_gateway::{http, runtime, telemetry};
+use ugv_gateway::service::params::{self, Params};
+use ugv_gateway::{core::runtime, http, service::telemetry};
 use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
 use ugv_planner::Bounds;
 
@@ -78,7 +78,7 @@ fn main() -> anyhow::Result<()> {
         let saved = Params::new(config.clone(), None)
             .candidate(&changes)
             .with_context(|| format!("--params-file {}", path.display()))?;
-        saved.write_into(&mut config);
+        config.set_tunables(&saved);
     }
     tokio::runtime::Builder::new_multi_thread().enable_all().build()?.block_on(serve(
         config,
@@ -95,7 +95,7 @@ async fn serve(
     let recording = config.recording.as_ref().filter(|r| r.enabled);
     let (tap, wire) = match recording {
         Some(_) => {
-            let (tap, inbox) = WireTap::bounded(ugv_gateway::recording::WIRE_QUEUE);
+            let (tap, inbox) = WireTap::bounded(ugv_gateway::sinks::recording::WIRE_QUEUE);
             (tap, Some(inbox))
         }
         None => (WireTap::off(), None),
@@ -142,8 +142,14 @@ async fn serve(
     let recorder = match recording {
         Some(r) => {
             let ros2 = config.ros2.as_ref().filter(|_| config.zenoh.enabled);
-            let recorder =
-                ugv_gateway::recording::start(r, &config.robot_id, ros2, &service.hub, wire)?;
+            let recorder = ugv_gateway::sinks::recording::start(
+                r,
+                &config.robot_id,
+                ros2,
+                &service.hub,
+                wire,
+                schemas(),
+            )?;
             tracing::info!(dir = %r.dir.display(), "recording every arming to MCAP");
             Some(recorder)
         }
@@ -151,7 +157,7 @@ async fn serve(
     };
     let foxglove = match &config.foxglove {
         Some(f) if f.enabled => {
-            let live = ugv_gateway::foxglove_live::start(f, &service.hub).await?;
+            let live = ugv_gateway::sinks::foxglove::start(f, &service.hub, schemas()).await?;
             tracing::info!("Foxglove live on ws://{}:{}", f.bind.ip(), live.port());
             Some(live)
         }
@@ -159,13 +165,13 @@ async fn serve(
     };
     let app = http::App::new(service.clone(), config.http.token.clone());
     let zenoh = if config.zenoh.enabled {
-        let public = ugv_gateway::zenoh_link::PublicConfig {
+        let public = ugv_gateway::zenoh::PublicConfig {
             robot_id: &config.robot_id,
             control: &config.control,
             vehicle: &config.vehicle,
             limits: &config.limits,
         };
-        let link = ugv_gateway::zenoh_link::start(
+        let link = ugv_gateway::zenoh::start(
             &config.zenoh,
             &config.robot_id,
             service.clone(),
@@ -183,7 +189,7 @@ async fn serve(
         None
     };
     if let Some(gcs) = &config.ground_station {
-        ugv_gateway::ground_station::start(gcs, service.clone(), tokio::runtime::Handle::current())
+        ugv_gateway::gcs::start(gcs, service.clone(), tokio::runtime::Handle::current())
             .with_context(|| format!("opening the ground-station link {}", gcs.link.address))?;
         tracing::info!("ground-station link on {}", gcs.link.address);
     }
@@ -204,7 +210,7 @@ async fn serve(
     if !h.bind.ip().is_loopback() && h.token.is_none() {
         tracing::warn!(bind = %h.bind, "serving the network without a token (http.allow_unauthenticated_network)");
     }
-    let guard = ugv_gateway::http_guard::Guard {
+    let guard = ugv_gateway::http::guard::Guard {
         hosts: h.allowed_hosts.clone(),
         origins: h.allowed_origins.clone(),
         any_origin: h.cors_any_origin,
@@ -215,13 +221,13 @@ async fn serve(
     };
     let api = http::router(app.clone(), body, guard.clone());
     let reserve = http::estop_only_router(app, body, guard);
-    let limits = ugv_gateway::http_server::ConnectionLimits {
+    let limits = ugv_gateway::http::server::ConnectionLimits {
         max_connections: h.max_connections,
         reserved_connections: h.reserved_connections,
         header_timeout: Duration::from_secs_f64(h.header_timeout_s),
     };
-    ugv_gateway::systemd::ready();
-    ugv_gateway::systemd::spawn_watchdog(shared.clone())
+    ugv_gateway::sinks::systemd::ready();
+    ugv_gateway::sinks::systemd::spawn_watchdog(shared.clone())
         .context("starting the systemd watchdog")?;
     // The control thread only ends on its own by a panic: then the whole gateway stops.
     let (ended_tx, mut ended) = tokio::sync::watch::channel(None::<Result<(), String>>);
@@ -236,8 +242,8 @@ async fn serve(
             _ = ended_early.wait_for(Option::is_some) => {},
         }
     };
-    ugv_gateway::http_server::serve(listener, api, reserve, limits, shutdown).await;
-    ugv_gateway::systemd::stopping();
+    ugv_gateway::http::server::serve(listener, api, reserve, limits, shutdown).await;
+    ugv_gateway::sinks::systemd::stopping();
     let died = ended.borrow().is_some();
     tracing::info!("shutting down: zero torque, disarm");
     if let Some(link) = zenoh {
@@ -399,4 +405,9 @@ async fn shutdown_signal() {
         () = ctrl_c => {},
         () = term => {},
     }
+}
+
+/// The recording's and Foxglove's channel schemas, from the HTTP API's OpenAPI document.
+fn schemas() -> ugv_gateway::sinks::schemas::Schemas {
+    ugv_gateway::sinks::schemas::Schemas::of_api_document(&http::api_document())
 }

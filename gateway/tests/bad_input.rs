@@ -196,15 +196,15 @@ async fn metrics_health_and_openapi() {
     ] {
         assert!(text.contains(name), "{name} missing from\n{text}");
     }
-    let ticks = ugv_gateway::telemetry::metric(&text, "ugv_ticks_total");
+    let ticks = ugv_gateway::service::telemetry::metric(&text, "ugv_ticks_total");
     assert!(ticks > 50.0, "{ticks} ticks in 0.3 s at 500 Hz");
     // The histogram reads back: cumulative, ending at +Inf with every tick but the first.
-    let buckets = ugv_gateway::telemetry::jitter_buckets(&text);
+    let buckets = ugv_gateway::service::telemetry::jitter_buckets(&text);
     assert!(buckets.len() > 3 && buckets.windows(2).all(|w| w[0].0 < w[1].0 && w[0].1 <= w[1].1));
     let last = buckets.last().unwrap();
     assert!(last.0.is_infinite() && last.1 as f64 >= ticks - 2.0, "{buckets:?} vs {ticks} ticks");
-    let p50 = ugv_gateway::telemetry::bucket_quantile(&buckets, 0.5);
-    assert!(p50 <= ugv_gateway::telemetry::bucket_quantile(&buckets, 0.99));
+    let p50 = ugv_gateway::service::telemetry::bucket_quantile(&buckets, 0.5);
+    assert!(p50 <= ugv_gateway::service::telemetry::bucket_quantile(&buckets, 0.99));
     let health: serde_json::Value =
         client().get(gw.url("/healthz")).send().await.unwrap().json().await.unwrap();
     assert_eq!(health["mode"], "disarmed");

@@ -16,9 +16,9 @@ use ugv_backend::StateSample;
 use ugv_control::integrate::rk4_step;
 use ugv_control::plant::HeldInputs;
 use ugv_control::{ControlLaw, Law, State, Tuning, Vehicle};
-use ugv_gateway::handoff::{Request, Shared};
-use ugv_gateway::runtime::{ControlLoop, Settings};
-use ugv_gateway::supervisor::Mode;
+use ugv_gateway::core::handoff::{Request, Shared};
+use ugv_gateway::core::runtime::{ControlLoop, Settings};
+use ugv_gateway::core::supervisor::Mode;
 use ugv_planner::{Bounds, TrajectoryRequest};
 
 const ROVER: Vehicle =

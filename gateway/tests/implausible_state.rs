@@ -13,9 +13,9 @@ use std::time::{Duration, Instant};
 use tokio::sync::oneshot;
 use ugv_backend::StateSample;
 use ugv_control::State;
-use ugv_gateway::handoff::{Request, Shared};
-use ugv_gateway::runtime::ControlLoop;
-use ugv_gateway::supervisor::{Mode, Reason};
+use ugv_gateway::core::handoff::{Request, Shared};
+use ugv_gateway::core::runtime::ControlLoop;
+use ugv_gateway::core::supervisor::{Mode, Reason};
 
 fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Mutex<Option<StateSample>>>, Instant) {
     let backend = support::Scripted::default();

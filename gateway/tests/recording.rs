@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use serde_json::{Value, json};
-use ugv_gateway::recording::recordings;
+use ugv_gateway::sinks::recording::recordings;
 
 /// A gateway recording into a directory of its own, bounded by `max_bytes` and `max_files`.
 fn recording_gateway(name: &str, max_bytes: u64, max_files: usize) -> (Gateway, PathBuf) {
@@ -126,8 +126,11 @@ async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
         assert!((f(last, key) - f(&end, key)).abs() < 1e-3, "{key}: {last} vs {end}");
     }
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_recording_files_total"), 1.0);
-    assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total"), 0.0);
+    assert_eq!(ugv_gateway::service::telemetry::metric(&metrics, "ugv_recording_files_total"), 1.0);
+    assert_eq!(
+        ugv_gateway::service::telemetry::metric(&metrics, "ugv_recording_dropped_total"),
+        0.0
+    );
 }
 
 #[tokio::test(flavor = "multi_thread")]

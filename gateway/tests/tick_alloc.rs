@@ -11,9 +11,9 @@ use std::alloc::System;
 use stats_alloc::{INSTRUMENTED_SYSTEM, Region, StatsAlloc};
 use support::*;
 use tokio::sync::oneshot;
-use ugv_gateway::handoff::Request;
-use ugv_gateway::params::{ParamError, Tunables};
-use ugv_gateway::supervisor::Mode;
+use ugv_gateway::core::handoff::Request;
+use ugv_gateway::core::supervisor::Mode;
+use ugv_gateway::core::tunables::{RetuneError, Tunables};
 
 #[global_allocator]
 static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
@@ -75,7 +75,7 @@ fn a_parameter_change_is_applied_and_a_refusal_answered_within_ticks_that_do_not
     let stats = region.change();
     assert!(taken_answer.try_recv().unwrap().is_ok(), "a ×1.5 step is taken while tracking");
     let refusal = refused_answer.try_recv().unwrap();
-    assert!(matches!(refusal, Err(ParamError::Unsafe { name: "K1", .. })), "{refusal:?}");
+    assert!(matches!(refusal, Err(RetuneError::Unsafe { name: "K1", .. })), "{refusal:?}");
     let t = last.unwrap();
     assert_eq!((t.mode, t.param_changes), (Mode::Tracking, 1));
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");

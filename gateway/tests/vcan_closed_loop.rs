@@ -50,7 +50,7 @@ fn report_bus(lines: &[String]) {
 
 /// Prints (never asserts) the control tick's period jitter from the gateway's histogram.
 async fn report_jitter(gw: &Gateway, rate_hz: u32) {
-    use ugv_gateway::telemetry::{bucket_quantile, jitter_buckets, metric};
+    use ugv_gateway::service::telemetry::{bucket_quantile, jitter_buckets, metric};
     let m = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     let b = jitter_buckets(&m);
     println!(
@@ -148,7 +148,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     tokio::time::sleep(Duration::from_millis(500)).await;
     let before = capture.lock().unwrap().len();
     // Injected every 100 ms until the fault (the plant's own heartbeats say "no error" in
-    // between); how many it took is printed — see README, "Known limitations".
+    // between); how many it took is printed — see `docs/limitations.md`.
     let mut injections = 0;
     let s = loop {
         let s = state(&gw).await;
@@ -361,15 +361,16 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
     tokio::time::sleep(Duration::from_secs(2)).await;
     assert_eq!(post(&gw, "/v1/disarm").await.0, 200);
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    let dropped = ugv_gateway::telemetry::metric(&metrics, "ugv_recording_dropped_total") as usize;
+    let dropped =
+        ugv_gateway::service::telemetry::metric(&metrics, "ugv_recording_dropped_total") as usize;
 
     // The writer thread opens the file when it takes the arm's transition from its queue:
     // on a loaded VM that can come after the disarm.
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
-    let mut files = ugv_gateway::recording::recordings(&dir);
+    let mut files = ugv_gateway::sinks::recording::recordings(&dir);
     while files.is_empty() && std::time::Instant::now() < deadline {
         tokio::time::sleep(Duration::from_millis(100)).await;
-        files = ugv_gateway::recording::recordings(&dir);
+        files = ugv_gateway::sinks::recording::recordings(&dir);
     }
     assert_eq!(files.len(), 1, "one run, one file: {files:?}");
     // The file is finished CLOSE_GRACE after the disarm, by the writer thread: on a loaded

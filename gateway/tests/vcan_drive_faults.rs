@@ -257,7 +257,7 @@ async fn bad_values_estops_and_slow_feedback_are_handled_at_the_edge() {
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("BadValue"), "classified as a bad value");
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    assert_eq!(ugv_gateway::telemetry::metric(&metrics, "ugv_link_bad_values_total"), 1.0);
+    assert_eq!(ugv_gateway::service::telemetry::metric(&metrics, "ugv_link_bad_values_total"), 1.0);
     // The source stopped sending them: reset, arm and track work again.
     rearm(gw).await;
     tokio::time::sleep(Duration::from_millis(1000)).await;

@@ -8,8 +8,8 @@ mod support;
 use std::time::Instant;
 
 use support::*;
-use ugv_gateway::handoff::Request;
-use ugv_gateway::supervisor::Mode;
+use ugv_gateway::core::handoff::Request;
+use ugv_gateway::core::supervisor::Mode;
 
 #[test]
 fn stale_state_faults_with_zero_torque_within_the_timeout() {
@@ -97,9 +97,9 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
         left: 1.0,
     }));
     let backend = Poisoned { calls: 0, armed: armed.clone(), last: last.clone() };
-    let shared = ugv_gateway::handoff::Shared::new();
+    let shared = ugv_gateway::core::handoff::Shared::new();
     let mut control =
-        ugv_gateway::runtime::ControlLoop::new(Box::new(backend), settings(), shared.clone());
+        ugv_gateway::core::runtime::ControlLoop::new(Box::new(backend), settings(), shared.clone());
     let (tx, _rx) = tokio::sync::oneshot::channel();
     assert!(shared.inbox.push(Request::Arm(tx)).is_ok());
     let mut mode = Mode::Disarmed;
@@ -111,7 +111,8 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
             nonzero_while_armed |= t.mode == Mode::Armed && t.torque.right != 0.0;
             // What GET /v1/state and the SSE stream would say: numbers, never null.
             let mut report =
-                serde_json::to_value(ugv_gateway::telemetry::StateReport::from(&t)).unwrap();
+                serde_json::to_value(ugv_gateway::service::telemetry::StateReport::from(&t))
+                    .unwrap();
             // Null only where the schema says so: no latch yet, no autopilot mode.
             let fields = report.as_object_mut().unwrap();
             for optional in ["latched", "vehicle_mode"] {

@@ -13,6 +13,10 @@ use ugv_control::reference::{Inputs, Pose, Sample};
 use crate::error::{ErrorKind, PlanError};
 use crate::spline::{Jet, Knot, Spline, V2};
 
+/// How far above a path's requested speed the speed demand may go to catch up with the
+/// reference (the envelope still caps it).
+pub const CATCH_UP_SPEED: f64 = 1.25;
+
 /// Fewest speed-profile samples per spline segment.
 pub const SAMPLES_PER_SEGMENT: usize = 8;
 /// Most tangent turning between two profile samples, rad (3°): tight turns get more samples.
@@ -464,10 +468,16 @@ impl PathReference {
         PathReference { limits: Some(limits), ..self }
     }
 
-    /// The speed and yaw-rate limits the path was planned within (where its request set
-    /// them), which the tracking loop's demands keep to ([`DemandLimits`]).
+    /// The limits the tracking loop's demands keep to ([`DemandLimits`]), where the request
+    /// set them: its yaw rate, and its speed with [`CATCH_UP_SPEED`] of headroom. The
+    /// reference runs at up to the request's speed; a rover behind it (an offset start, a
+    /// slip) needs to go faster than the reference to close the gap, which a demand capped at
+    /// that same speed never lets it do while the path cruises at its limit.
     pub fn demand_limits(&self) -> Option<DemandLimits> {
-        self.limits.map(|l| DemandLimits { speed_mps: l.speed, yaw_rate_radps: l.angular_rate })
+        self.limits.map(|l| DemandLimits {
+            speed_mps: l.speed * CATCH_UP_SPEED,
+            yaw_rate_radps: l.angular_rate,
+        })
     }
 
     /// Duration of the plan, s (for a loop: up to the end of the first periodic lap).

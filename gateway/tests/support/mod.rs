@@ -9,10 +9,10 @@ use tokio::sync::oneshot;
 use ugv_backend::{Backend, Command, Fault, StateSample};
 use ugv_control::{ControlLaw, Disturbance, Gains, Law, State, Vehicle};
 use ugv_embedded_sim::{EmbeddedSim, SimHandle, SimSettings};
-use ugv_gateway::envelope::WatchLimits;
-use ugv_gateway::handoff::{Request, Shared, Telemetry};
-use ugv_gateway::runtime::{ControlLoop, Settings};
-use ugv_gateway::supervisor::Mode;
+use ugv_gateway::core::envelope::WatchLimits;
+use ugv_gateway::core::handoff::{Request, Shared, Telemetry};
+use ugv_gateway::core::runtime::{ControlLoop, Settings};
+use ugv_gateway::core::supervisor::Mode;
 use ugv_planner::request::{Primitive, Shape};
 use ugv_planner::{Bounds, TeleopLimits, TrajectoryRequest};
 
@@ -74,7 +74,7 @@ impl Rig {
         self.last.expect("a tick publishes telemetry")
     }
 
-    pub fn request(&mut self, make: fn(ugv_gateway::handoff::Reply) -> Request) -> Mode {
+    pub fn request(&mut self, make: fn(ugv_gateway::core::handoff::Reply) -> Request) -> Mode {
         let (tx, mut rx) = oneshot::channel();
         assert!(self.shared.inbox.push(make(tx)).is_ok());
         self.tick();

@@ -10,8 +10,8 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, watch};
 
-use crate::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
-use crate::supervisor::{Latched, Mode, Reason, Transition};
+use crate::core::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
+use crate::core::supervisor::{Latched, Mode, Reason, Transition};
 
 /// The back end's link counters since start.
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
@@ -101,6 +101,19 @@ pub struct StateReport {
     pub compute_s: f64,
 }
 
+impl StateReport {
+    /// The measured vehicle state of eq. (1).
+    pub fn vehicle_state(&self) -> ugv_control::State {
+        ugv_control::State {
+            x: self.x_m,
+            y: self.y_m,
+            theta: self.theta_rad,
+            v: self.v_mps,
+            omega: self.omega_radps,
+        }
+    }
+}
+
 impl From<&Telemetry> for StateReport {
     fn from(t: &Telemetry) -> Self {
         let (s, r, o) = (&t.state, &t.reference, &t.output);
@@ -175,9 +188,9 @@ pub struct Hub {
     /// Fault counters.
     pub faults: Arc<FaultCounts>,
     /// What the service took, from any source.
-    pub events: broadcast::Sender<crate::events::ServiceEvent>,
+    pub events: broadcast::Sender<crate::service::events::ServiceEvent>,
     /// The recorder's counters (zero while not recording).
-    pub recording: Arc<crate::recording::RecordingCounts>,
+    pub recording: Arc<RecordingCounts>,
 }
 
 /// Starts the drain task.
@@ -244,7 +257,7 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
 pub fn metrics_text(
     t: Option<&Telemetry>,
     faults: &FaultCounts,
-    recording: &crate::recording::RecordingCounts,
+    recording: &RecordingCounts,
 ) -> String {
     use std::fmt::Write;
     let mut s = String::new();
@@ -359,4 +372,15 @@ pub fn metric(metrics: &str, name: &str) -> f64 {
         .lines()
         .find_map(|l| l.strip_prefix(name).and_then(|v| v.trim().parse().ok()))
         .unwrap_or(f64::NAN)
+}
+
+/// What the recorder counts (`/metrics`).
+#[derive(Debug, Default)]
+pub struct RecordingCounts {
+    /// Records written.
+    pub written: AtomicU64,
+    /// Records lost: the recorder fell behind the telemetry fan-out, or its queue was full.
+    pub dropped: AtomicU64,
+    /// Files finished.
+    pub files: AtomicU64,
 }

@@ -11,7 +11,7 @@
 
 use ugv_control::State;
 
-use crate::supervisor::Reason;
+use crate::core::supervisor::Reason;
 
 /// The limits watched, from `[limits.envelope]` and `[limits.tracking]`.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -1,6 +1,6 @@
 //! Tunable parameters: the controller's gains (k1…k3 of the kinematic loop, eq. 6; k4, k5,
 //! ρ, σ, γ of the adaptive dynamic loop, eqs. 13–21), the torque limits and the teleop
-//! limits, as one named table that MAVLink (PARAM_*), HTTP (`/v1/params`) and the README
+//! limits, as one named table that MAVLink (PARAM_*), HTTP (`/v1/params`) and `docs/gateway.md`
 //! share.
 //!
 //! A change is checked by the config file's own validation (a candidate config with the new
@@ -14,214 +14,12 @@ use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::Serialize;
-use ugv_control::Gains;
-use ugv_planner::TeleopLimits;
 
 use crate::config::{Config, ConfigError};
-use crate::supervisor::Mode;
-
-/// When a parameter may change.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
-#[serde(rename_all = "snake_case")]
-pub enum Live {
-    /// Any time; while driving by at most a factor of [`LIVE_FACTOR`] per change.
-    Tunable,
-    /// Only while disarmed: it bounds the run in progress.
-    Disarmed,
-}
-
-/// The largest factor a gain may change by in one step while the rover is driving.
-pub const LIVE_FACTOR: f64 = 2.0;
-
-/// The values the control thread runs with (Copy: a change moves no heap memory).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Tunables {
-    /// The gains of both loops.
-    pub gains: Gains,
-    /// Per-wheel torque limit, N·m.
-    pub max_wheel_torque_nm: f64,
-    /// Per-wheel torque slew limit, N·m/s.
-    pub max_torque_slew_nm_per_s: f64,
-    /// Teleop limits (also the controlled stop's deceleration).
-    pub teleop: TeleopLimits,
-}
-
-impl Tunables {
-    /// The tunables of `config`.
-    pub fn of(config: &Config) -> Self {
-        let l = &config.limits;
-        Tunables {
-            gains: config.gains(),
-            max_wheel_torque_nm: l.max_wheel_torque_nm,
-            max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
-            teleop: l.teleop,
-        }
-    }
-
-    /// Writes them into `config`.
-    pub fn write_into(&self, config: &mut Config) {
-        // A changed gain is a raw gain: the tuning it may have come from no longer holds.
-        config.control.gains = Some(self.gains);
-        config.control.tuning = None;
-        let l = &mut config.limits;
-        l.max_wheel_torque_nm = self.max_wheel_torque_nm;
-        l.max_torque_slew_nm_per_s = self.max_torque_slew_nm_per_s;
-        l.teleop = self.teleop;
-    }
-
-    /// The value of parameter `index` of [`PARAMS`].
-    pub fn get(&self, index: usize) -> f64 {
-        let mut copy = *self;
-        *(PARAMS[index].field)(&mut copy)
-    }
-}
-
-/// One parameter.
-#[derive(Debug)]
-pub struct Param {
-    /// The MAVLink `param_id` and HTTP name (at most 16 characters).
-    pub name: &'static str,
-    /// The config file's field it overrides.
-    pub config: &'static str,
-    /// Unit.
-    pub unit: &'static str,
-    /// Range, as the config file's validation states it.
-    pub range: &'static str,
-    /// When it may change.
-    pub live: Live,
-    /// What it is.
-    pub description: &'static str,
-    field: fn(&mut Tunables) -> &mut f64,
-}
-
-macro_rules! param {
-    ($name:literal, $config:literal, $unit:literal, $range:literal, $live:ident, $what:literal, |$t:ident| $place:expr) => {
-        Param {
-            name: $name,
-            config: $config,
-            unit: $unit,
-            range: $range,
-            live: Live::$live,
-            description: $what,
-            field: |$t: &mut Tunables| &mut $place,
-        }
-    };
-}
-
-/// Every parameter, in MAVLink `param_index` order.
-pub static PARAMS: [Param; 18] = [
-    param!("K1", "control.gains.k1", "1/s", "> 0", Tunable, "along-track gain (eq. 6)", |t| t
-        .gains
-        .k1),
-    param!("K2", "control.gains.k2", "1/m²", "> 0", Tunable, "cross-track gain (eq. 6)", |t| t
-        .gains
-        .k2),
-    param!("K3", "control.gains.k3", "1/m", "> 0", Tunable, "heading gain (eq. 6)", |t| t.gains.k3),
-    param!("K4", "control.gains.k4", "1/s", "> 0", Tunable, "speed-error gain (eq. 13)", |t| t
-        .gains
-        .k4),
-    param!("K5", "control.gains.k5", "1/s", "> 0", Tunable, "yaw-rate-error gain (eq. 13)", |t| t
-        .gains
-        .k5),
-    param!("RHO1", "control.gains.rho1", "-", "> 0", Tunable, "I&I gain ρ1 (eq. 19)", |t| t
-        .gains
-        .rho1),
-    param!("RHO2", "control.gains.rho2", "-", "> 0", Tunable, "I&I gain ρ2 (eq. 19)", |t| t
-        .gains
-        .rho2),
-    param!("SIGMA1", "control.gains.sigma1", "-", "> 0", Tunable, "I&I gain σ1 (eq. 20)", |t| t
-        .gains
-        .sigma1),
-    param!("SIGMA2", "control.gains.sigma2", "-", "> 0", Tunable, "I&I gain σ2 (eq. 20)", |t| t
-        .gains
-        .sigma2),
-    param!(
-        "GAMMA1",
-        "control.gains.gamma1",
-        "-",
-        "> 0",
-        Tunable,
-        "adaptation gain γ1 (eqs. 14, 21)",
-        |t| t.gains.gamma1
-    ),
-    param!(
-        "GAMMA2",
-        "control.gains.gamma2",
-        "-",
-        "> 0",
-        Tunable,
-        "adaptation gain γ2 (eqs. 14, 21)",
-        |t| t.gains.gamma2
-    ),
-    param!(
-        "MAX_TORQUE",
-        "limits.max_wheel_torque_nm",
-        "N·m",
-        "[0.001, 100000]",
-        Disarmed,
-        "per-wheel torque limit",
-        |t| t.max_wheel_torque_nm
-    ),
-    param!(
-        "TORQUE_SLEW",
-        "limits.max_torque_slew_nm_per_s",
-        "N·m/s",
-        "[0.001, 1e7]",
-        Disarmed,
-        "per-wheel torque slew limit",
-        |t| t.max_torque_slew_nm_per_s
-    ),
-    param!(
-        "TELEOP_SPEED",
-        "limits.teleop.max_speed_mps",
-        "m/s",
-        "(0, envelope speed]",
-        Disarmed,
-        "teleop |v| cap",
-        |t| t.teleop.max_speed_mps
-    ),
-    param!(
-        "TELEOP_ACCEL",
-        "limits.teleop.max_accel_mps2",
-        "m/s²",
-        "(0, envelope accel]",
-        Disarmed,
-        "teleop |v̇| cap, also the controlled stop's",
-        |t| t.teleop.max_accel_mps2
-    ),
-    param!(
-        "TELEOP_YAW_RATE",
-        "limits.teleop.max_angular_rate_radps",
-        "rad/s",
-        "(0, envelope yaw rate]",
-        Disarmed,
-        "teleop |ω| cap",
-        |t| t.teleop.max_angular_rate_radps
-    ),
-    param!(
-        "TELEOP_YAW_ACC",
-        "limits.teleop.max_angular_accel_radps2",
-        "rad/s²",
-        "(0, 1000]",
-        Disarmed,
-        "teleop |ω̇| cap",
-        |t| t.teleop.max_angular_accel_radps2
-    ),
-    param!(
-        "TELEOP_DEADLINE",
-        "limits.teleop.deadline_s",
-        "s",
-        "(0, 60]",
-        Disarmed,
-        "teleop stops after this long without a setpoint",
-        |t| t.teleop.deadline_s
-    ),
-];
-
-/// The index of the parameter called `name` (MAVLink names are matched without case).
-pub fn index_of(name: &str) -> Option<usize> {
-    PARAMS.iter().position(|p| p.name.eq_ignore_ascii_case(name))
-}
+use crate::core::supervisor::Mode;
+pub use crate::core::tunables::{
+    LIVE_FACTOR, Live, PARAMS, Param, RetuneError, Tunables, check_live, index_of,
+};
 
 /// Why a change was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -263,28 +61,13 @@ impl ParamError {
     }
 }
 
-/// Whether the step `from` → `to` may be taken in `mode` (the control thread's check, at a
-/// tick boundary): while driving, limits stay as the run began and a gain changes by at most
-/// [`LIVE_FACTOR`], so no single step throws the loop far from what it was tracking with.
-pub fn check_live(from: &Tunables, to: &Tunables, mode: Mode) -> Result<(), ParamError> {
-    if !mode.driving() {
-        return Ok(());
-    }
-    for (i, p) in PARAMS.iter().enumerate() {
-        let (a, b) = (from.get(i), to.get(i));
-        if a == b {
-            continue;
-        }
-        let refuse = |why| Err(ParamError::Unsafe { name: p.name, mode, why });
-        match p.live {
-            Live::Disarmed => return refuse("only while disarmed"),
-            Live::Tunable if b > a * LIVE_FACTOR || b * LIVE_FACTOR < a => {
-                return refuse("by at most a factor of 2 at a time while the rover drives");
-            }
-            Live::Tunable => {}
+impl From<RetuneError> for ParamError {
+    fn from(e: RetuneError) -> Self {
+        match e {
+            RetuneError::Unsafe { name, mode, why } => ParamError::Unsafe { name, mode, why },
+            RetuneError::Law(e) => ParamError::Law(e),
         }
     }
-    Ok(())
 }
 
 /// The current parameters, owned by the async side; the control thread holds its own copy.
@@ -326,7 +109,7 @@ impl Params {
 
     /// The values now.
     pub fn tunables(&self) -> Tunables {
-        Tunables::of(&self.lock())
+        self.lock().tunables()
     }
 
     /// Changes applied so far (for "has anything changed since").
@@ -355,11 +138,11 @@ impl Params {
     /// The values with `changes` made, checked by the config file's validation.
     pub fn candidate(&self, changes: &[(usize, f64)]) -> Result<Tunables, ParamError> {
         let mut config = self.lock().clone();
-        let mut t = Tunables::of(&config);
+        let mut t = config.tunables();
         for &(i, v) in changes {
-            *(PARAMS[i].field)(&mut t) = v;
+            t.set(i, v);
         }
-        t.write_into(&mut config);
+        config.set_tunables(&t);
         config.validate().map_err(|error| {
             let name = PARAMS.iter().find(|p| p.config == error.field).map_or("", |p| p.name);
             ParamError::Invalid { name, error }
@@ -370,8 +153,8 @@ impl Params {
     /// Records `t` as applied by the control thread (and saves it with `--params-file`).
     pub fn commit(&self, t: Tunables) -> std::io::Result<()> {
         let mut config = self.lock();
-        let old = Tunables::of(&config);
-        t.write_into(&mut config);
+        let old = config.tunables();
+        config.set_tunables(&t);
         for (i, p) in PARAMS.iter().enumerate() {
             if old.get(i) != t.get(i) {
                 tracing::info!(
@@ -438,8 +221,8 @@ mod tests {
             let others = (0..PARAMS.len()).filter(|&j| j != i);
             assert!(others.clone().all(|j| t.get(j) == params.tunables().get(j)), "{}", p.name);
             let mut c = config();
-            t.write_into(&mut c);
-            assert_eq!(Tunables::of(&c), t);
+            c.set_tunables(&t);
+            assert_eq!(c.tunables(), t);
         }
     }
 

@@ -18,6 +18,10 @@
 // and QGroundControl still send them.
 #![allow(deprecated)]
 
+pub mod params;
+pub mod telemetry;
+pub mod vehicle_mode;
+
 use std::sync::atomic::{AtomicU16, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
@@ -35,13 +39,12 @@ use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
 
 use crate::config::GroundStationConfig;
-use crate::gcs_params::{self, ParamRequest};
-use crate::gcs_telemetry;
-use crate::handoff::Telemetry;
-use crate::params::{PARAMS, Tunables};
+use crate::core::handoff::Telemetry;
+use crate::core::supervisor::{Mode, Transition};
+use crate::gcs::vehicle_mode::{Ours, VehicleMode, displayed};
+use crate::service::params::{PARAMS, Tunables};
 use crate::service::{ModeCommand, Service, ServiceError, SubmitMode};
-use crate::supervisor::{Mode, Transition};
-use crate::vehicle_mode::{Ours, VehicleMode, displayed};
+use params::ParamRequest;
 
 /// The mission being followed: its trajectory id and the mission seq of each path point.
 #[derive(Debug, Default)]
@@ -237,7 +240,7 @@ impl GroundStation {
                 continue;
             }
             if let Some(r) =
-                gcs_params::request(&msg, (self.link.system_id(), self.link.component_id()))
+                params::request(&msg, (self.link.system_id(), self.link.component_id()))
             {
                 self.param(r);
                 continue;
@@ -317,10 +320,10 @@ impl GroundStation {
             ParamRequest::List => {
                 let t = params.tunables();
                 for i in 0..PARAMS.len() {
-                    self.send(&gcs_params::value(&t, i));
+                    self.send(&params::value(&t, i));
                 }
             }
-            ParamRequest::Read(i) => self.send(&gcs_params::value(&params.tunables(), i)),
+            ParamRequest::Read(i) => self.send(&params::value(&params.tunables(), i)),
             ParamRequest::Set(i, v) => {
                 if let Err(e) = self.runtime.block_on(self.app.set_params(&[(i, v)])) {
                     tracing::warn!("ground station PARAM_SET refused: {e}");
@@ -328,7 +331,7 @@ impl GroundStation {
                 }
                 let t = params.tunables();
                 *lock(&self.announced) = t;
-                self.send(&gcs_params::value(&t, i));
+                self.send(&params::value(&t, i));
             }
             ParamRequest::Unknown(name) => {
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("unknown parameter {name:?}"));
@@ -341,7 +344,7 @@ impl GroundStation {
         let now = self.app.params.tunables();
         let mut announced = lock(&self.announced);
         for i in (0..PARAMS.len()).filter(|&i| announced.get(i) != now.get(i)) {
-            self.send(&gcs_params::value(&now, i));
+            self.send(&params::value(&now, i));
         }
         *announced = now;
     }
@@ -668,16 +671,16 @@ impl GroundStation {
                 let armed = latest.is_some_and(|t| t.mode.driving() && !t.arm_pending);
                 heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode), armed, shown)
             }
-            (AUTOPILOT_VERSION, _) => MavMessage::AUTOPILOT_VERSION(
-                gcs_telemetry::autopilot_version(u64::from(self.link.system_id())),
-            ),
+            (AUTOPILOT_VERSION, _) => MavMessage::AUTOPILOT_VERSION(telemetry::autopilot_version(
+                u64::from(self.link.system_id()),
+            )),
             (EXTENDED_SYS_STATE, _) => {
-                MavMessage::EXTENDED_SYS_STATE(gcs_telemetry::extended_sys_state())
+                MavMessage::EXTENDED_SYS_STATE(telemetry::extended_sys_state())
             }
-            (HOME_POSITION, _) => MavMessage::HOME_POSITION(gcs_telemetry::home_position(home?)),
-            (GPS_GLOBAL_ORIGIN, _) => MavMessage::GPS_GLOBAL_ORIGIN(gcs_telemetry::origin(home?)),
+            (HOME_POSITION, _) => MavMessage::HOME_POSITION(telemetry::home_position(home?)),
+            (GPS_GLOBAL_ORIGIN, _) => MavMessage::GPS_GLOBAL_ORIGIN(telemetry::origin(home?)),
             (SYS_STATUS, Some(t)) => {
-                MavMessage::SYS_STATUS(gcs_telemetry::sys_status(t, self.app.hub.control_hz))
+                MavMessage::SYS_STATUS(telemetry::sys_status(t, self.app.hub.control_hz))
             }
             (LOCAL_POSITION_NED, Some(t)) => {
                 MavMessage::LOCAL_POSITION_NED(frames::position_attitude_from_state(&t.state, ms).0)
@@ -690,14 +693,14 @@ impl GroundStation {
                 MavMessage::ODOMETRY(frames::odometry_from_state(&t.state, us))
             }
             (GLOBAL_POSITION_INT, Some(t)) => {
-                MavMessage::GLOBAL_POSITION_INT(gcs_telemetry::global_position(t, home?, ms))
+                MavMessage::GLOBAL_POSITION_INT(telemetry::global_position(t, home?, ms))
             }
             (NAV_CONTROLLER_OUTPUT, Some(t)) => {
                 let next = {
                     let p = lock(&self.progress);
                     p.at.get(p.next).copied().filter(|_| p.trajectory_id.is_some())
                 };
-                MavMessage::NAV_CONTROLLER_OUTPUT(gcs_telemetry::nav_controller(t, next))
+                MavMessage::NAV_CONTROLLER_OUTPUT(telemetry::nav_controller(t, next))
             }
             _ => return None,
         };

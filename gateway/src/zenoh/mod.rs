@@ -14,10 +14,12 @@
 //!   *drop*; and `status` (the mode transition) on every supervisor change;
 //! - sets the Encoding `application/json` on every publication and reply;
 //! - holds the liveliness token `alive`;
-//! - with `[ros2]`, is also a ROS 2 node on rmw_zenoh ([`crate::ros2`]).
+//! - with `[ros2]`, is also a ROS 2 node on rmw_zenoh ([`ros2`]).
 //!
 //! Peer mode with multicast scouting off by default; routers and listen endpoints come from
 //! the configuration. Several gateways share one network under their own ids.
+
+pub mod ros2;
 
 use std::sync::Arc;
 use std::time::Duration;
@@ -27,12 +29,12 @@ use serde::{Deserialize, Serialize};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
-use crate::decimation::Decimator;
+use crate::service::decimation::Decimator;
 
-use crate::api_error::ErrorBody;
 use crate::config::ZenohConfig;
+use crate::service::error_body::ErrorBody;
+use crate::service::telemetry::StateReport;
 use crate::service::{ModeCommand, Service, SubmitMode, parse_trajectory};
-use crate::telemetry::StateReport;
 
 /// A command on `ugv/<id>/cmd` in its JSON form.
 #[derive(Debug, Deserialize)]
@@ -124,7 +126,7 @@ pub async fn start(
         }
     };
     if let Some(ros2) = ros2 {
-        tasks.extend(crate::ros2::start(&session, ros2, app.clone(), errors.clone()).await?);
+        tasks.extend(crate::zenoh::ros2::start(&session, ros2, app.clone(), errors.clone()).await?);
     }
 
     // reference (replace) and reference/queue

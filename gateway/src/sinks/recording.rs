@@ -9,7 +9,7 @@
 //! each a JSON channel whose JSON Schema comes from the API's own OpenAPI types; with
 //! `[ros2]`, also the odometry topic (`nav_msgs/msg/Odometry` in CDR with its `ros2msg`
 //! schema, at `ros2.rate_hz`), as a ROS 2 bag would hold it; and the back end's raw traffic
-//! ([`crate::wire_json`]): `/can`, every frame on the bus with its kernel receive time, or
+//! ([`crate::sinks::wire_json`]): `/can`, every frame on the bus with its kernel receive time, or
 //! `/mavlink`, every packet on the rover link, each channel added with its first record. A file opens
 //! when the rover arms and is finished (summary, footer, and the drop count as metadata)
 //! [`CLOSE_GRACE`] after it leaves the driving modes (so it holds the command that ended the
@@ -27,48 +27,24 @@ use std::fs::File;
 use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::Ordering;
 use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
-use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 use ugv_backend::WireInbox;
 
 use crate::config::Ros2Config;
-use crate::decimation::Decimator;
-use crate::events::ServiceEvent;
-use crate::handoff::Telemetry;
-use crate::ros2::messages::{Odometry, RosMessage, Time, to_cdr};
-use crate::supervisor::Transition;
-use crate::telemetry::{Hub, StateReport};
-use crate::wire_json::{self, WireChannel};
-
-/// `[recording]`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct RecordingConfig {
-    /// Record at all.
-    pub enabled: bool,
-    /// The directory the files go to (created if missing).
-    pub dir: PathBuf,
-    /// The most the directory's recordings may take, bytes.
-    pub max_bytes: u64,
-    /// The most files kept.
-    pub max_files: usize,
-}
-
-/// What the recorder counts (`/metrics`).
-#[derive(Debug, Default)]
-pub struct RecordingCounts {
-    /// Records written.
-    pub written: AtomicU64,
-    /// Records lost: the recorder fell behind the telemetry fan-out, or its queue was full.
-    pub dropped: AtomicU64,
-    /// Files finished.
-    pub files: AtomicU64,
-}
+use crate::config::sinks::RecordingConfig;
+use crate::core::handoff::Telemetry;
+use crate::core::supervisor::Transition;
+use crate::ros2_wire::messages::{Odometry, RosMessage, Time, to_cdr};
+use crate::service::decimation::Decimator;
+use crate::service::events::ServiceEvent;
+use crate::service::telemetry::{Hub, RecordingCounts, StateReport};
+use crate::sinks::schemas::{Schemas, transition_json};
+use crate::sinks::wire_json::{self, WireChannel};
 
 /// Records between the fan-out and the writer thread: two seconds of ticks at 500 Hz.
 const QUEUE: usize = 1000;
@@ -122,24 +98,25 @@ impl Drop for Recorder {
 }
 
 /// Starts recording `hub`'s ticks, transitions and events, and the back end's traffic from
-/// `wire`, to `cfg.dir`.
+/// `wire`, to `cfg.dir`, each channel with its JSON Schema from `schemas`.
 pub fn start(
     cfg: &RecordingConfig,
     robot_id: &str,
     ros2: Option<&Ros2Config>,
     hub: &Hub,
     wire: Option<WireInbox>,
+    schemas: Schemas,
 ) -> anyhow::Result<Recorder> {
     std::fs::create_dir_all(&cfg.dir)
         .with_context(|| format!("recording.dir {}: cannot create it", cfg.dir.display()))?;
     let (queue, inbox) = sync_channel(QUEUE);
     let counts = hub.recording.clone();
     let odometry = ros2.map(|r| RosOdometry {
-        topic: crate::ros2::graph::resolve(&r.namespace, &r.topics.odom),
+        topic: crate::ros2_wire::graph::resolve(&r.namespace, &r.topics.odom),
         frames: (r.odom_frame.clone(), r.base_frame.clone()),
         decimator: Decimator::new(r.rate_hz, hub.control_hz),
     });
-    let files = Files::new(cfg, robot_id, counts.clone(), Schemas::of_the_api(), odometry);
+    let files = Files::new(cfg, robot_id, counts.clone(), schemas, odometry);
     let writer = std::thread::Builder::new()
         .name("recorder".into())
         .spawn(move || write_all(files, inbox, wire))
@@ -197,35 +174,6 @@ fn write_all(mut files: Files, inbox: Receiver<Entry>, wire: Option<WireInbox>) 
         files.close_if_ended(Instant::now());
     }
     files.close("the gateway stopped");
-}
-
-/// The JSON Schemas of the three channels, from the API's OpenAPI components.
-pub(crate) struct Schemas {
-    pub(crate) telemetry: String,
-    pub(crate) transition: String,
-    pub(crate) event: String,
-}
-
-impl Schemas {
-    pub(crate) fn of_the_api() -> Self {
-        let doc = crate::http::api_document();
-        let defs =
-            doc["components"]["schemas"].to_string().replace("#/components/schemas/", "#/$defs/");
-        let defs: serde_json::Value = serde_json::from_str(&defs).unwrap_or_default();
-        let schema = |name: &str| {
-            serde_json::json!({
-                "$schema": "https://json-schema.org/draft/2020-12/schema",
-                "$ref": format!("#/$defs/{name}"),
-                "$defs": defs,
-            })
-            .to_string()
-        };
-        Schemas {
-            telemetry: schema("StateReport"),
-            transition: schema("Transition"),
-            event: schema("ServiceEvent"),
-        }
-    }
 }
 
 /// The ROS 2 odometry topic, recorded as the ROS node publishes it.
@@ -303,9 +251,13 @@ impl Files {
                     self.write(TELEMETRY, at, &json);
                     let odometry = self.odometry.as_mut().and_then(|o| {
                         let stamp = Time::from_ns(at as i64);
-                        o.decimator
-                            .keep(t.seq)
-                            .then(|| to_cdr(&crate::ros2::odometry(&report, stamp, &o.frames)))
+                        o.decimator.keep(t.seq).then(|| {
+                            to_cdr(&crate::ros2_wire::odometry(
+                                &report.vehicle_state(),
+                                stamp,
+                                &o.frames,
+                            ))
+                        })
                     });
                     if let Some(cdr) = odometry {
                         self.write(ODOMETRY, at, &cdr);
@@ -457,7 +409,7 @@ impl Files {
             0,
         ];
         if let Some(o) = &self.odometry {
-            let def = crate::ros2::ODOMETRY_MSGDEF.as_bytes();
+            let def = crate::ros2_wire::ODOMETRY_MSGDEF.as_bytes();
             let schema = writer.add_schema(Odometry::NAME, "ros2msg", def)?;
             channels[ODOMETRY] = writer.add_channel(schema, &o.topic, "cdr", &none)?;
         }
@@ -546,17 +498,10 @@ fn file_name(robot_id: &str, at: SystemTime) -> String {
     format!("{robot_id}-{stamp}.mcap")
 }
 
-/// A transition as JSON, its back-end fault included.
-pub(crate) fn transition_json(t: &Transition) -> Vec<u8> {
-    let mut v = serde_json::to_value(t).unwrap_or_default();
-    v["fault"] = serde_json::to_value(t.fault.map(|f| format!("{f:?}"))).unwrap_or_default();
-    serde_json::to_vec(&v).unwrap_or_default()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::supervisor::{Mode, Reason};
+    use crate::core::supervisor::{Mode, Reason};
 
     #[test]
     fn file_names_sort_by_start_time() {
@@ -576,7 +521,13 @@ mod tests {
         let cfg =
             RecordingConfig { enabled: true, dir: dir.clone(), max_bytes: 1 << 30, max_files: 4 };
         std::fs::create_dir_all(&dir).unwrap();
-        let mut files = Files::new(&cfg, "rover1", Arc::default(), Schemas::of_the_api(), None);
+        let mut files = Files::new(
+            &cfg,
+            "rover1",
+            Arc::default(),
+            Schemas::of_api_document(&serde_json::Value::Null),
+            None,
+        );
         let change = |from, to, reason| Transition { from, to, reason, fault: None };
         let tick = |seq, mode| Box::new(Telemetry { seq, mode, ..Telemetry::default() });
         let disarm = ServiceEvent::Command { command: "disarm", result: "ok: Disarmed".into() };

@@ -9,7 +9,7 @@ use std::time::{Duration, Instant};
 
 use sd_notify::NotifyState;
 
-use crate::handoff::Shared;
+use crate::core::handoff::Shared;
 
 /// Tells systemd the gateway is up.
 pub fn ready() {

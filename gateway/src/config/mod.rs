@@ -2,6 +2,8 @@
 //! explicit [`Config::validate`] that names the field, the value and the allowed range.
 //! Secrets may come from the environment: `UGV_API_TOKEN` overrides `http.token`.
 
+pub mod sinks;
+
 use std::net::SocketAddr;
 use std::path::Path;
 
@@ -9,6 +11,8 @@ use anyhow::Context;
 use serde::Deserialize;
 use ugv_control::{ControlLaw, Gains, Law, Tuning, Vehicle};
 use ugv_planner::TeleopLimits;
+
+use crate::core::tunables::Tunables;
 
 /// The environment variable that overrides `http.token`.
 pub const TOKEN_ENV: &str = "UGV_API_TOKEN";
@@ -120,10 +124,10 @@ pub struct Config {
     pub ros2: Option<Ros2Config>,
     /// Every arming to MCAP (optional).
     #[serde(default)]
-    pub recording: Option<crate::recording::RecordingConfig>,
+    pub recording: Option<sinks::RecordingConfig>,
     /// Foxglove live (optional).
     #[serde(default)]
-    pub foxglove: Option<crate::foxglove_live::FoxgloveConfig>,
+    pub foxglove: Option<sinks::FoxgloveConfig>,
 }
 
 /// The gateway as a ROS 2 node on rmw_zenoh (`[ros2]`): on the `[zenoh]` session, which must
@@ -188,8 +192,8 @@ pub struct MavlinkConfig {
     pub target_system: u8,
     /// The rover's component id (1 = autopilot).
     pub target_component: u8,
-    /// `actuator`, `velocity-px4`, `velocity-yaw-rate` or `velocity-ardupilot` (README: what
-    /// each controls).
+    /// `actuator`, `velocity-px4`, `velocity-yaw-rate` or `velocity-ardupilot` (`docs/mavlink.md`:
+    /// what each controls).
     pub profile: String,
     /// Wheel torque that actuator control ±1 means, N·m.
     pub max_wheel_torque_nm: f64,
@@ -430,8 +434,8 @@ impl LimitsConfig {
     }
 
     /// What the supervisor watches each tick.
-    pub fn watch_limits(&self) -> crate::envelope::WatchLimits {
-        crate::envelope::WatchLimits {
+    pub fn watch_limits(&self) -> crate::core::envelope::WatchLimits {
+        crate::core::envelope::WatchLimits {
             max_speed_mps: self.envelope.max_speed_mps,
             max_yaw_rate_radps: self.envelope.max_yaw_rate_radps,
             envelope_grace_s: self.envelope.grace_s,
@@ -571,6 +575,28 @@ impl MavlinkLinkConfig {
 }
 
 impl Config {
+    /// The tunable parameters of this self.
+    pub fn tunables(&self) -> Tunables {
+        let l = &self.limits;
+        Tunables {
+            gains: self.gains(),
+            max_wheel_torque_nm: l.max_wheel_torque_nm,
+            max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
+            teleop: l.teleop,
+        }
+    }
+
+    /// Sets the tunable parameters to `t`.
+    pub fn set_tunables(&mut self, t: &Tunables) {
+        // A changed gain is a raw gain: the tuning it may have come from no longer holds.
+        self.control.gains = Some(t.gains);
+        self.control.tuning = None;
+        let l = &mut self.limits;
+        l.max_wheel_torque_nm = t.max_wheel_torque_nm;
+        l.max_torque_slew_nm_per_s = t.max_torque_slew_nm_per_s;
+        l.teleop = t.teleop;
+    }
+
     /// Reads and validates a file; `UGV_API_TOKEN` overrides the token.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text =
@@ -627,7 +653,7 @@ impl Config {
                 "control.gains".into(),
                 "missing".into(),
                 "[control.gains] (the paper's gains) or [control.tuning] (loop bandwidths, \
-                 README)",
+                 docs/gateway.md)",
             )),
         }
     }
@@ -708,7 +734,7 @@ impl Config {
     }
 
     fn validate_ros2(&self, r: &Ros2Config) -> Result<(), ConfigError> {
-        use crate::ros2::graph::is_valid_name;
+        use crate::ros2_wire::graph::is_valid_name;
         let bad = |field: &str, value: &str, allowed: &str| ConfigError {
             field: field.into(),
             value: format!("{value:?}"),

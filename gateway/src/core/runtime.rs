@@ -1,11 +1,12 @@
-//! The control thread: one tick of CONTROL.md per period (default 500 Hz) on a dedicated OS
-//! thread. Each tick takes the newest state from the back end (dt from its timestamps), the
-//! reference from the active source (held pose, planned trajectory sampled at the state's
-//! stamp, teleop stream or a controlled stop), runs the dual-loop law (eqs. 4–6, then 13,
-//! 15–19 or 31) once per new state sample and holds its command in between, passes the
-//! torque through the supervisor and hands it to the back end. No allocation, lock or await in the steady-state tick: inputs
-//! arrive through lock-free queues, telemetry leaves through drop-oldest ones, and replaced
-//! plans are handed back to be freed elsewhere.
+//! The control thread: one tick of the control law (`docs/control.md`) per period
+//! (default 500 Hz) on a dedicated OS thread. Each tick takes the newest state from the back
+//! end (dt from its timestamps), the reference from the active source (held pose, planned
+//! trajectory sampled at the state's stamp, teleop stream or a controlled stop), runs the
+//! dual-loop law (eqs. 4–6, then 13, 15–19 or 31) once per new state sample and holds its
+//! command in between, passes the torque through the supervisor and hands it to the back end.
+//! No allocation, lock or await in the steady-state tick: inputs arrive through lock-free
+//! queues, telemetry leaves through drop-oldest ones, and replaced plans are handed back to
+//! be freed elsewhere.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
@@ -20,11 +21,13 @@ use ugv_control::{ControlLaw, Controller, DemandLimits, Output, State, Vehicle};
 use ugv_planner::path::Ending;
 use ugv_planner::{Plan, Teleop, TeleopLimits};
 
-use crate::divergence::{Divergence, Plausible};
-use crate::envelope::{TrackingErrors, Watch, WatchLimits};
-use crate::handoff::{Answer, JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats};
-use crate::params::{ParamError, Tunables, check_live};
-use crate::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
+use crate::core::divergence::{Divergence, Plausible};
+use crate::core::envelope::{TrackingErrors, Watch, WatchLimits};
+use crate::core::handoff::{
+    Answer, JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats,
+};
+use crate::core::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
+use crate::core::tunables::{RetuneError, Tunables, check_live};
 
 /// Most trajectories waiting behind the active one.
 pub const QUEUE_CAPACITY: usize = 16;
@@ -197,8 +200,8 @@ fn not_ready_hint(kind: ugv_backend::FaultKind) -> &'static str {
     match kind {
         K::FeedbackTooSlow => {
             ": the drives' feedback is too slow (encoder estimates must come at 100 Hz or \
-             faster, heartbeats within half of backend.feedback_timeout_s); see the README's \
-             drive settings"
+             faster, heartbeats within half of backend.feedback_timeout_s); see docs/gateway.md, \
+             \"Drive settings the gateway expects\""
         }
         K::LinkLost | K::StateTimeout => ": no link to the vehicle yet; retry when it reports",
         _ => ": the back end is not ready; retry",
@@ -358,7 +361,7 @@ impl ControlLoop {
                 let stale =
                     self.last_stamp.is_none_or(|s| seconds(now, s) > self.settings.state_timeout_s);
                 if stale && self.supervisor.mode() == Mode::Disarmed {
-                    let _ = reply.send(Err(crate::supervisor::Refusal {
+                    let _ = reply.send(Err(crate::core::supervisor::Refusal {
                         action: "arm",
                         mode: Mode::Disarmed,
                         hint: ": no fresh state from the vehicle yet; retry when it reports",
@@ -384,7 +387,7 @@ impl ControlLoop {
                                 .ok()
                                 .map(|t| Transition { reason: Reason::NotReady, ..t });
                             self.publish(t);
-                            let _ = reply.send(Err(crate::supervisor::Refusal {
+                            let _ = reply.send(Err(crate::core::supervisor::Refusal {
                                 action: "arm",
                                 mode: Mode::Disarmed,
                                 hint: not_ready_hint(f.kind),
@@ -410,7 +413,7 @@ impl ControlLoop {
                     }
                 }
                 let result = result.and_then(|_| match self.supervisor.mode() {
-                    Mode::Fault => Err(crate::supervisor::Refusal {
+                    Mode::Fault => Err(crate::core::supervisor::Refusal {
                         action: "arm",
                         mode: Mode::Fault,
                         hint: ": the back end refused (see the fault in the log), POST /v1/reset",
@@ -441,14 +444,14 @@ impl ControlLoop {
                 let mode = self.supervisor.mode();
                 let busy = matches!(self.source, Source::Plan { .. } | Source::Teleop(_));
                 let rejection = if matches!(mode, Mode::Fault | Mode::EStopped) {
-                    Some(Rejection::Mode(crate::supervisor::Refusal {
+                    Some(Rejection::Mode(crate::core::supervisor::Refusal {
                         action: "accept a trajectory",
                         mode,
                         hint: ": POST /v1/reset first",
                     }))
                 } else if self.stopping_for.is_some() {
                     // A limit was exceeded: nothing may cancel the stop and its fault.
-                    Some(Rejection::Mode(crate::supervisor::Refusal {
+                    Some(Rejection::Mode(crate::core::supervisor::Refusal {
                         action: "accept a trajectory",
                         mode,
                         hint: ": a limit was exceeded and the rover is stopping to a fault",
@@ -489,7 +492,7 @@ impl ControlLoop {
 
     /// New gains and limits from the next tick on, unless unsafe in this mode; the adaptive
     /// estimates carry over (a gain change is not a new run).
-    fn retune(&mut self, t: &Tunables) -> Result<(), ParamError> {
+    fn retune(&mut self, t: &Tunables) -> Result<(), RetuneError> {
         check_live(&self.tunables, t, self.supervisor.mode())?;
         let law = self.settings.law.with_gains(t.gains)?;
         self.settings.law = law;

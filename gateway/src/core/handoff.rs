@@ -12,7 +12,7 @@ use ugv_control::reference::Sample;
 use ugv_control::{Output, State, WheelTorques};
 use ugv_planner::{Plan, TeleopSetpoint};
 
-use crate::supervisor::{Mode, Refusal, Transition};
+use crate::core::supervisor::{Mode, Refusal, Transition};
 
 /// The reply to a mode request: the new mode and the tick that took it, or why it was
 /// refused.
@@ -61,9 +61,9 @@ pub enum Request {
     /// ticks unless unsafe in the current mode.
     Retune {
         /// The values.
-        tunables: crate::params::Tunables,
+        tunables: crate::core::tunables::Tunables,
         /// The tick that applied them, or why not.
-        reply: oneshot::Sender<Result<u64, crate::params::ParamError>>,
+        reply: oneshot::Sender<Result<u64, crate::core::tunables::RetuneError>>,
     },
 }
 
@@ -109,7 +109,7 @@ pub struct Telemetry {
     /// The back end's name (`sim`, `odrive-can`, `mavlink`).
     pub backend: &'static str,
     /// Why Fault or EStopped latched.
-    pub latched: Option<crate::supervisor::Latched>,
+    pub latched: Option<crate::core::supervisor::Latched>,
     /// Armed, and the vehicle has not yet confirmed it (an autopilot being asked).
     pub arm_pending: bool,
     /// Parameter changes applied so far.

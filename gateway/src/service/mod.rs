@@ -12,6 +12,13 @@
 //!   read of the state or of the current trajectory already shows it.
 //! - Records are kept only for trajectories that can still be active or queued.
 
+pub mod decimation;
+pub mod error_body;
+pub mod events;
+pub mod params;
+pub mod plan_path;
+pub mod telemetry;
+
 use std::collections::BTreeMap;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -21,13 +28,13 @@ use serde::{Deserialize, Serialize};
 use tokio::sync::{Mutex, Semaphore, oneshot};
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
-use crate::events::ServiceEvent;
-use crate::handoff::{Answer, Rejection, Reply, Request, Shared, TeleopMessage};
-use crate::params::{ParamError, ParamView, Params};
-use crate::plan_path::PlanPath;
-use crate::runtime::QUEUE_CAPACITY;
-use crate::supervisor::{Mode, Refusal};
-use crate::telemetry::Hub;
+use crate::core::handoff::{Answer, Rejection, Reply, Request, Shared, TeleopMessage};
+use crate::core::runtime::QUEUE_CAPACITY;
+use crate::core::supervisor::{Mode, Refusal};
+use crate::service::events::ServiceEvent;
+use crate::service::params::{ParamError, ParamView, Params};
+use crate::service::plan_path::PlanPath;
+use crate::service::telemetry::Hub;
 
 /// Requests planned at once; more wait. One, so that on a two-core computer a core stays
 /// free for the control thread and the API whatever is being planned.
@@ -531,7 +538,7 @@ impl Service {
         self.enqueue(Request::Retune { tunables, reply })?;
         let tick = match tokio::time::timeout(ANSWER_WITHIN, answer).await {
             Ok(Ok(Ok(tick))) => tick,
-            Ok(Ok(Err(e))) => return Err(ServiceError::Param(e)),
+            Ok(Ok(Err(e))) => return Err(ServiceError::Param(e.into())),
             _ => return Err(ServiceError::Unresponsive),
         };
         if let Err(e) = self.params.commit(tunables) {
@@ -566,12 +573,12 @@ impl Service {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::handoff::Telemetry;
+    use crate::core::handoff::Telemetry;
 
     /// A service on `configs/sim.toml`'s parameters, with no control thread behind it.
     fn service_of_sim() -> (Arc<Shared>, Hub, Arc<Service>) {
         let shared = Shared::new();
-        let hub = crate::telemetry::spawn(shared.clone(), 500.0);
+        let hub = crate::service::telemetry::spawn(shared.clone(), 500.0);
         let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
         let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
         let service = Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params);

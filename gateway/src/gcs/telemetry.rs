@@ -13,8 +13,8 @@ use mavlink::dialects::common::{
 };
 use ugv_mavlink::mission::Home;
 
-use crate::handoff::Telemetry;
-use crate::supervisor::Mode;
+use crate::core::handoff::Telemetry;
+use crate::core::supervisor::Mode;
 
 /// Compass heading in degrees (0 north, clockwise) of an ENU angle (0 east, anticlockwise).
 fn compass_deg(theta_rad: f64) -> f64 {

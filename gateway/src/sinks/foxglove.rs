@@ -10,35 +10,18 @@
 //! `foxglove.websocket.v1` under a new name); a client offering only the old name is
 //! refused by the SDK with a 400.
 
-use std::net::SocketAddr;
 use std::sync::Arc;
 
 use anyhow::anyhow;
 use foxglove::{
     ChannelBuilder, Context, RawChannel, Schema, WebSocketServer, WebSocketServerHandle,
 };
-use serde::Deserialize;
 use tokio::sync::broadcast::error::RecvError;
 
-use crate::decimation::Decimator;
-use crate::recording::{Schemas, transition_json};
-use crate::telemetry::{Hub, StateReport};
-
-/// `[foxglove]`.
-#[derive(Debug, Clone, PartialEq, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct FoxgloveConfig {
-    /// Serve at all.
-    pub enabled: bool,
-    /// Listen address (Foxglove's default is 127.0.0.1:8765).
-    pub bind: SocketAddr,
-    /// Rate of `/telemetry`, Hz.
-    pub rate_hz: f64,
-    /// Serve a non-loopback address although the server has no authentication (read-only
-    /// telemetry to anyone who can reach it).
-    #[serde(default)]
-    pub allow_network: bool,
-}
+use crate::config::sinks::FoxgloveConfig;
+use crate::service::decimation::Decimator;
+use crate::service::telemetry::{Hub, StateReport};
+use crate::sinks::schemas::{Schemas, transition_json};
 
 /// The running server; dropping it stops it.
 pub struct FoxgloveLive {
@@ -65,9 +48,12 @@ impl Drop for FoxgloveLive {
 }
 
 /// Starts the server and the task that feeds it from `hub`.
-pub async fn start(cfg: &FoxgloveConfig, hub: &Hub) -> anyhow::Result<FoxgloveLive> {
+pub async fn start(
+    cfg: &FoxgloveConfig,
+    hub: &Hub,
+    schemas: Schemas,
+) -> anyhow::Result<FoxgloveLive> {
     let ctx = Context::new();
-    let schemas = Schemas::of_the_api();
     let channel = |topic: &str, name: &str, schema: &str| -> anyhow::Result<Arc<RawChannel>> {
         ChannelBuilder::new(topic)
             .context(&ctx)

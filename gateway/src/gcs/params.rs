@@ -1,4 +1,4 @@
-//! The MAVLink parameter protocol over [`crate::params`]: PARAM_REQUEST_LIST answers every
+//! The MAVLink parameter protocol over [`crate::service::params`]: PARAM_REQUEST_LIST answers every
 //! parameter as PARAM_VALUE (REAL32, `param_index` in [`PARAMS`] order, `param_count`),
 //! PARAM_REQUEST_READ one (by name, or by index when `param_index` ≥ 0), and PARAM_SET is
 //! answered with the value in force afterwards: the new one, or, when refused, the old one,
@@ -6,7 +6,7 @@
 
 use mavlink::dialects::common::{MavMessage, MavParamType, PARAM_VALUE_DATA};
 
-use crate::params::{PARAMS, Tunables, index_of};
+use crate::service::params::{PARAMS, Tunables, index_of};
 
 /// A parameter request for us.
 #[derive(Debug, Clone, PartialEq)]
@@ -117,7 +117,7 @@ mod tests {
     #[test]
     fn a_value_names_its_parameter_index_and_count() {
         let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
-        let t = Tunables::of(&crate::config::Config::load(path.as_ref()).unwrap());
+        let t = crate::config::Config::load(path.as_ref()).unwrap().tunables();
         let MavMessage::PARAM_VALUE(v) = value(&t, 15) else { panic!() };
         assert_eq!(v.param_id.to_str().unwrap().trim_end_matches('\0'), "TELEOP_YAW_RATE");
         assert_eq!((v.param_index, v.param_count), (15, PARAMS.len() as u16));

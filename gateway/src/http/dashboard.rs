@@ -8,16 +8,16 @@ use axum::extract::Path;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
-use crate::api_error::ApiError;
+use crate::service::error_body::ApiError;
 
 /// The page's files: name, content type, content.
 const FILES: [(&str, &str, &str); 6] = [
-    ("index.html", "text/html; charset=utf-8", include_str!("../web/index.html")),
-    ("app.js", "text/javascript; charset=utf-8", include_str!("../web/app.js")),
-    ("map.js", "text/javascript; charset=utf-8", include_str!("../web/map.js")),
-    ("plots.js", "text/javascript; charset=utf-8", include_str!("../web/plots.js")),
-    ("joystick.js", "text/javascript; charset=utf-8", include_str!("../web/joystick.js")),
-    ("style.css", "text/css; charset=utf-8", include_str!("../web/style.css")),
+    ("index.html", "text/html; charset=utf-8", include_str!("../../web/index.html")),
+    ("app.js", "text/javascript; charset=utf-8", include_str!("../../web/app.js")),
+    ("map.js", "text/javascript; charset=utf-8", include_str!("../../web/map.js")),
+    ("plots.js", "text/javascript; charset=utf-8", include_str!("../../web/plots.js")),
+    ("joystick.js", "text/javascript; charset=utf-8", include_str!("../../web/joystick.js")),
+    ("style.css", "text/css; charset=utf-8", include_str!("../../web/style.css")),
 ];
 
 /// Only this origin: scripts, styles, fetches, the SSE stream and the WebSocket.

@@ -2,6 +2,11 @@
 //! (WebSocket), Prometheus metrics, health and the OpenAPI document. Every mutating
 //! endpoint needs the bearer token when one is configured; bodies are size-limited JSON.
 
+pub mod dashboard;
+pub mod guard;
+pub mod openapi;
+pub mod server;
+
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -20,17 +25,17 @@ use serde::{Deserialize, Serialize};
 use tokio_stream::wrappers::BroadcastStream;
 use ugv_planner::{TeleopSetpoint, TrajectoryRequest};
 
-use crate::api_error::{ApiError, ErrorBody};
-use crate::decimation::Decimator;
-use crate::http_guard::Guard;
-use crate::params::{self, ParamError, ParamView};
-use crate::plan_path::PlanPath;
+use crate::core::supervisor::Mode;
+use crate::http::guard::Guard;
+use crate::service::decimation::Decimator;
+use crate::service::error_body::{ApiError, ErrorBody};
+use crate::service::params::{self, ParamError, ParamView};
+use crate::service::plan_path::PlanPath;
+use crate::service::telemetry::{StateReport, metrics_text};
 use crate::service::{
     CurrentTrajectory, ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo,
     parse_trajectory,
 };
-use crate::supervisor::Mode;
-use crate::telemetry::{StateReport, metrics_text};
 
 /// What the handlers share: the command service and the HTTP-only settings.
 pub struct App {
@@ -95,8 +100,8 @@ pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
         .route("/v1/trajectories", post(submit))
         .route("/v1/trajectories/current", get(current).delete(stop))
         .route("/v1/trajectories/{id}/path", get(trajectory_path))
-        .route("/", get(crate::dashboard::index))
-        .route("/ui/{file}", get(crate::dashboard::file))
+        .route("/", get(crate::http::dashboard::index))
+        .route("/ui/{file}", get(crate::http::dashboard::file))
         .route("/v1/arm", post(arm))
         .route("/v1/disarm", post(disarm))
         .route("/v1/estop", post(estop))
@@ -139,7 +144,7 @@ fn behind_the_door(
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(limits.bytes))
         .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(limits.timeout))
-        .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::http_guard::guard))
+        .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::http::guard::guard))
         .with_state(app);
     if cors_any_origin { router.layer(tower_http::cors::CorsLayer::permissive()) } else { router }
 }
@@ -505,19 +510,19 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         PlanPath,
         Mode,
         SubmitMode,
-        crate::supervisor::Transition,
-        crate::events::ServiceEvent
+        crate::core::supervisor::Transition,
+        crate::service::events::ServiceEvent
     ))
 )]
 struct ApiDoc;
 
 /// The OpenAPI document (without security schemes): the recorder's schemas come from it.
 pub fn api_document() -> serde_json::Value {
-    crate::openapi::document(&<ApiDoc as utoipa::OpenApi>::openapi(), false)
+    crate::http::openapi::document(&<ApiDoc as utoipa::OpenApi>::openapi(), false)
 }
 
 /// The OpenAPI document of this API, generated from its types.
 async fn openapi(State(app): State<Arc<App>>) -> impl IntoResponse {
     let generated = <ApiDoc as utoipa::OpenApi>::openapi();
-    Json(crate::openapi::document(&generated, app.token.is_some()))
+    Json(crate::http::openapi::document(&generated, app.token.is_some()))
 }

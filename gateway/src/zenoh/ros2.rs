@@ -17,10 +17,6 @@
 //!
 //! With `http.token` set, the session must be authenticated as for every Zenoh command.
 
-pub mod attachment;
-pub mod graph;
-pub mod messages;
-
 use std::sync::Arc;
 
 use anyhow::anyhow;
@@ -30,14 +26,15 @@ use zenoh::bytes::Encoding;
 use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 
-use crate::api_error::ErrorBody;
 use crate::config::Ros2Config;
-use crate::decimation::Decimator;
+use crate::ros2_wire::attachment::{Attachment, Sequence};
+use crate::ros2_wire::graph::{Endpoint, Node, Role, gid, resolve};
+use crate::ros2_wire::messages::*;
+use crate::ros2_wire::odometry;
+use crate::service::decimation::Decimator;
+use crate::service::error_body::ErrorBody;
+use crate::service::telemetry::StateReport;
 use crate::service::{Service, SubmitMode};
-use crate::telemetry::StateReport;
-use attachment::{Attachment, Sequence};
-use graph::{Endpoint, Node, Role, gid, resolve};
-use messages::*;
 
 /// The values on the tracking topic, in order.
 pub const TRACKING_FIELDS: [&str; 9] = [
@@ -51,9 +48,6 @@ pub const TRACKING_FIELDS: [&str; 9] = [
     "torque_right_nm",
     "torque_left_nm",
 ];
-
-/// `nav_msgs/msg/Odometry` as MCAP's `ros2msg` schema: the `.msg` text with its dependencies.
-pub const ODOMETRY_MSGDEF: &str = include_str!("odometry.msg");
 
 /// History depth announced for every endpoint (KEEP_LAST, as rclcpp's default 10).
 const DEPTH: u32 = 10;
@@ -122,7 +116,7 @@ pub async fn start(
                     Ok(t) if decimator.keep(t.seq) => {
                         let s = StateReport::from(&t);
                         let now_ns = now_ns();
-                        let odom = odometry(&s, Time::from_ns(now_ns), &frames);
+                        let odom = odometry(&s.vehicle_state(), Time::from_ns(now_ns), &frames);
                         let payloads = [to_cdr(&odom), to_cdr(&tracking_array(&s))];
                         for ((publisher, seq), payload) in publishers.iter_mut().zip(payloads) {
                             let attachment = seq.next(now_ns).to_bytes().to_vec();
@@ -159,7 +153,7 @@ pub async fn start(
                     }
                 };
                 if let Err(body) = taken {
-                    crate::zenoh_link::report(&errors, body).await;
+                    crate::zenoh::report(&errors, body).await;
                 }
             }
         }));
@@ -242,28 +236,6 @@ fn waypoints(path: &Path, odom_frame: &str) -> Result<TrajectoryRequest, ErrorBo
         looped: false,
         start_from_current_pose: false,
     }))
-}
-
-/// The odometry of one tick, stamped `stamp`; `frames` = (odom, base).
-pub(crate) fn odometry(s: &StateReport, stamp: Time, frames: &(String, String)) -> Odometry {
-    Odometry {
-        header: Header { stamp, frame_id: frames.0.clone() },
-        child_frame_id: frames.1.clone(),
-        pose: PoseWithCovariance {
-            pose: Pose {
-                position: Vector3 { x: s.x_m, y: s.y_m, z: 0.0 },
-                orientation: Quaternion::yaw(s.theta_rad),
-            },
-            covariance: Covariance::default(),
-        },
-        twist: TwistWithCovariance {
-            twist: Twist {
-                linear: Vector3 { x: s.v_mps, ..Vector3::default() },
-                angular: Vector3 { z: s.omega_radps, ..Vector3::default() },
-            },
-            covariance: Covariance::default(),
-        },
-    }
 }
 
 /// The tracking values of one tick, in the order of [`TRACKING_FIELDS`].
