@@ -1,7 +1,7 @@
 //! Control core of the UGV gateway: the dual-loop adaptive tracking controller of
 //! Zhang et al., "Adaptive Asymptotic Tracking Control for the Dynamic Models of
 //! Differential-Drive Unmanned Ground Vehicles Under Parametric Uncertainties"
-//! (Drones 2026, 10, 465), with the signs restored in `CONTROL.md`.
+//! (Drones 2026, 10, 465), with the signs restored in `docs/control.md`.
 //!
 //! The crate reads no clock and opens no socket: time and step sizes are arguments. It is
 //! `#![no_std]` (math from `libm`, whose `sincos` is also faster here than std's `sin_cos`)

@@ -59,7 +59,7 @@ pub(crate) fn pose_rate_with_trig(u: &Inputs, (sin_t, cos_t): (f64, f64)) -> [f6
     [u.v * cos_t, u.v * sin_t, u.omega]
 }
 
-/// The spiral's four readings of the seed text (CONTROL.md, "Open points").
+/// The spiral's four readings of the seed text (`docs/control.md`, "The reference").
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub enum SpiralReading {

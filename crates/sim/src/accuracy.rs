@@ -1,7 +1,7 @@
 //! `ugv-sim accuracy`: how coarse a step keeps the whole closed-loop state within 1e-8 of a
 //! dt = 1e-5 RK4 reference, and what it costs, for fixed-step RK4 and for the adaptive
 //! Dormand–Prince 5(4) of the `ode_solvers` crate (dense output at the same instants).
-//! The numbers it prints are the README's "equal accuracy" comparison.
+//! The numbers it prints are the "equal accuracy" comparison of `docs/performance.md`.
 
 use std::time::Instant;
 

@@ -137,7 +137,8 @@ impl Scenario {
         Ok(s)
     }
 
-    /// Sets one named value of Tables 1–3 (names as in the README, e.g. `k1`, `tau_d1`, `x0`).
+    /// Sets one named value of Tables 1–3 (names as in `docs/reproduction.md`, e.g. `k1`,
+    /// `tau_d1`, `x0`).
     pub fn set_param(&mut self, name: &str, value: f64) -> anyhow::Result<()> {
         let slot = self.param_slot(name).with_context(|| {
             format!("unknown parameter {name:?}: expected one of {}", PARAM_NAMES.join(", "))

@@ -115,7 +115,7 @@ impl Gains {
         paper_literal: false,
     };
 
-    /// Table 2 with k1 = k2 = k3 = 10, the gains that reproduce Table 4 (see the README).
+    /// Table 2 with k1 = k2 = k3 = 10, the gains that reproduce Table 4 (`docs/reproduction.md`).
     pub const FITTED: Gains = Gains { k1: 10.0, k2: 10.0, k3: 10.0, ..Gains::PAPER_TABLE2 };
 
     /// Checks every gain is finite and positive.

@@ -1,5 +1,5 @@
 //! (D) Sontag's universal formula, the paper's second baseline (its refs. 14, 15, which give
-//! no equations; this instantiation is CONTROL.md's). With V = Vk + ½ve² + ½ωe² and the
+//! no equations; this instantiation is `docs/control.md`'s). With V = Vk + ½ve² + ½ωe² and the
 //! law-A estimates τ̂d in f1 = v̇d − φ1 τ̂d1, f2 = ω̇d − φ2 τ̂d2:
 //! LfV = −k1 xe² − (k2/k3) sin²θe + ve (xe + f1) + ωe (sin θe / k3 + f2),
 //! β = LgV = [−a ve, −b ωe], τ = −(LfV + √(LfV² + |β|⁴)) / |β|² · β (0 when β = 0),

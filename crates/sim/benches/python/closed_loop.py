@@ -1,7 +1,7 @@
 """The closed loop of `ugv-sim` (improved I&I, eq. 31; spiral S3; fitted gains; Table 3)
 written the way a control engineer would in Python, timed with a plain RK4 loop and with
 scipy's solve_ivp, and compared with a dt = 1e-5 run of ugv-sim. This is the baseline of
-the README's "against Python" numbers; it is a benchmark, not a test.
+the "against Python" numbers of docs/performance.md; it is a benchmark, not a test.
 
     python3 -m venv /tmp/venv && /tmp/venv/bin/pip install numpy scipy
     ugv-sim run --dt 1e-5 --sample-every 0.1 --csv /tmp/ref.csv
