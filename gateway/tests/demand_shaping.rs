@@ -56,8 +56,8 @@ fn drive_sideways() -> Run {
     let backend = support::Scripted::default();
     let (state_slot, command) = (backend.state.clone(), backend.command.clone());
     let shared = Shared::new();
-    let mut control = ControlLoop::new(Box::new(backend), settings(), shared.clone());
     let t0 = Instant::now();
+    let mut control = ControlLoop::new(Box::new(backend), settings(), shared.clone(), t0);
     let mut state = State::default();
     let mut mode = Mode::Disarmed;
     let (mut max_omega, mut max_demand) = (0.0f64, 0.0f64);

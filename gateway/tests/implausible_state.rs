@@ -21,8 +21,8 @@ fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Mutex<Option<StateSample>>>
     let backend = support::Scripted::default();
     let state = backend.state.clone();
     let shared = Shared::new();
-    let mut control = ControlLoop::new(Box::new(backend), support::settings(), shared.clone());
     let t0 = Instant::now();
+    let mut control = ControlLoop::new(Box::new(backend), support::settings(), shared.clone(), t0);
     *state.lock().unwrap() = Some(StateSample { stamp: t0, state: State::default() });
     control.tick(t0);
     let (tx, mut rx) = oneshot::channel();

@@ -98,8 +98,12 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
     }));
     let backend = Poisoned { calls: 0, armed: armed.clone(), last: last.clone() };
     let shared = ugv_gateway::core::handoff::Shared::new();
-    let mut control =
-        ugv_gateway::core::runtime::ControlLoop::new(Box::new(backend), settings(), shared.clone());
+    let mut control = ugv_gateway::core::runtime::ControlLoop::new(
+        Box::new(backend),
+        settings(),
+        shared.clone(),
+        Instant::now(),
+    );
     let (tx, _rx) = tokio::sync::oneshot::channel();
     assert!(shared.inbox.push(Request::Arm(tx)).is_ok());
     let mut mode = Mode::Disarmed;

@@ -264,9 +264,10 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
             assert!(all.contains(&serde_json::json!(format!("ugv/{robot}/{name}"))), "{all:?}");
         }
     }
+    // The refusal says what a Zenoh client does about it, not what an HTTP client would.
     assert!(
         r["errors"].as_array().unwrap().iter().any(|e| e["error"] == "refused"
-            && e["detail"].as_str().unwrap().starts_with("cannot teleop while Disarmed")),
+            && e["detail"] == "cannot teleop while Disarmed: not armed: publish arm on cmd first"),
         "{r}"
     );
     assert_eq!(r["encodings"]["errors"], "application/json");

@@ -15,7 +15,6 @@ import json
 import sys
 
 import jsonschema
-from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
@@ -61,7 +60,9 @@ def main():
                         channels[record.id] = record
                     elif isinstance(record, Message) and channels[record.channel_id].message_encoding == "json":
                         messages.append((channels[record.channel_id], record))
-            except (McapError, EOFError, ValueError) as e:
+            except Exception as e:  # noqa: BLE001 - the kill cuts a record or chunk anywhere
+                # (a short read, a truncated compressed chunk): whatever the reader raises at
+                # the tail is the cut-off; the caller checks how much came before it.
                 cut_off = type(e).__name__
             summary = None
         else:

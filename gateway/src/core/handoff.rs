@@ -12,7 +12,8 @@ use ugv_control::reference::Sample;
 use ugv_control::{Output, State, WheelTorques};
 use ugv_planner::{Plan, TeleopSetpoint};
 
-use crate::core::supervisor::{Mode, Refusal, Transition};
+use crate::core::refusal::Refusal;
+use crate::core::supervisor::{Mode, Transition};
 
 /// The reply to a mode request: the new mode and the tick that took it, or why it was
 /// refused.

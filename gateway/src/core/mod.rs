@@ -6,6 +6,7 @@
 pub mod divergence;
 pub mod envelope;
 pub mod handoff;
+pub mod refusal;
 pub mod runtime;
 pub mod supervisor;
 pub mod tunables;

@@ -26,6 +26,7 @@ use crate::core::envelope::{TrackingErrors, Watch, WatchLimits};
 use crate::core::handoff::{
     Answer, JITTER_BUCKETS_S, Rejection, Request, Shared, Telemetry, TickStats,
 };
+use crate::core::refusal::{Action, Refusal};
 use crate::core::supervisor::{Mode, Reason, Supervisor, TorqueLimiter, Transition};
 use crate::core::tunables::{RetuneError, Tunables, check_live};
 
@@ -160,7 +161,7 @@ pub fn spawn(
     shared: Arc<Shared>,
 ) -> std::io::Result<JoinHandle<Result<(), String>>> {
     std::thread::Builder::new().name("control".into()).spawn(move || {
-        let mut l = ControlLoop::new(backend, settings, shared);
+        let mut l = ControlLoop::new(backend, settings, shared, Instant::now());
         let run = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| l.run()));
         run.map_err(|panic| {
             let what = panic
@@ -195,26 +196,19 @@ pub fn make_realtime<T>(control: &JoinHandle<T>, priority: u8) -> Result<(), Str
 }
 
 /// Why a back end that answered "not ready" refused to arm, for the operator.
-fn not_ready_hint(kind: ugv_backend::FaultKind) -> &'static str {
-    use ugv_backend::FaultKind as K;
-    match kind {
-        K::FeedbackTooSlow => {
-            ": the drives' feedback is too slow (encoder estimates must come at 100 Hz or \
-             faster, heartbeats within half of backend.feedback_timeout_s); see docs/gateway.md, \
-             \"Drive settings the gateway expects\""
-        }
-        K::LinkLost | K::StateTimeout => ": no link to the vehicle yet; retry when it reports",
-        _ => ": the back end is not ready; retry",
-    }
-}
-
 fn seconds(a: Instant, b: Instant) -> f64 {
     a.saturating_duration_since(b).as_secs_f64()
 }
 
 impl ControlLoop {
-    /// A loop over `backend`, taking requests from and publishing to `shared`.
-    pub fn new(backend: Box<dyn Backend>, settings: Settings, shared: Arc<Shared>) -> Self {
+    /// A loop over `backend`, taking requests from and publishing to `shared`, started at
+    /// `now` (every instant it sees comes from its caller: tests drive it on a synthetic clock).
+    pub fn new(
+        backend: Box<dyn Backend>,
+        settings: Settings,
+        shared: Arc<Shared>,
+        now: Instant,
+    ) -> Self {
         shared.set_tick_rate(settings.rate_hz);
         ControlLoop {
             backend,
@@ -230,7 +224,7 @@ impl ControlLoop {
             queue: VecDeque::with_capacity(QUEUE_CAPACITY),
             shared,
             stats: TickStats::default(),
-            start: Instant::now(),
+            start: now,
             last_tick: None,
             last_stamp: None,
             state: State::default(),
@@ -361,11 +355,7 @@ impl ControlLoop {
                 let stale =
                     self.last_stamp.is_none_or(|s| seconds(now, s) > self.settings.state_timeout_s);
                 if stale && self.supervisor.mode() == Mode::Disarmed {
-                    let _ = reply.send(Err(crate::core::supervisor::Refusal {
-                        action: "arm",
-                        mode: Mode::Disarmed,
-                        hint: ": no fresh state from the vehicle yet; retry when it reports",
-                    }));
+                    let _ = reply.send(Err(Refusal::NoFreshState));
                     return;
                 }
                 let result = self.supervisor.arm();
@@ -387,11 +377,7 @@ impl ControlLoop {
                                 .ok()
                                 .map(|t| Transition { reason: Reason::NotReady, ..t });
                             self.publish(t);
-                            let _ = reply.send(Err(crate::core::supervisor::Refusal {
-                                action: "arm",
-                                mode: Mode::Disarmed,
-                                hint: not_ready_hint(f.kind),
-                            }));
+                            let _ = reply.send(Err(Refusal::NotReady(f.kind)));
                             return;
                         }
                     } else if let Source::Plan { plan, .. } = &self.source
@@ -413,11 +399,7 @@ impl ControlLoop {
                     }
                 }
                 let result = result.and_then(|_| match self.supervisor.mode() {
-                    Mode::Fault => Err(crate::core::supervisor::Refusal {
-                        action: "arm",
-                        mode: Mode::Fault,
-                        hint: ": the back end refused (see the fault in the log), POST /v1/reset",
-                    }),
+                    Mode::Fault => Err(Refusal::BackendFault),
                     mode => Ok(self.answer(mode)),
                 });
                 let _ = reply.send(result);
@@ -444,18 +426,13 @@ impl ControlLoop {
                 let mode = self.supervisor.mode();
                 let busy = matches!(self.source, Source::Plan { .. } | Source::Teleop(_));
                 let rejection = if matches!(mode, Mode::Fault | Mode::EStopped) {
-                    Some(Rejection::Mode(crate::core::supervisor::Refusal {
-                        action: "accept a trajectory",
+                    Some(Rejection::Mode(Refusal::Latched {
+                        action: Action::AcceptTrajectory,
                         mode,
-                        hint: ": POST /v1/reset first",
                     }))
                 } else if self.stopping_for.is_some() {
                     // A limit was exceeded: nothing may cancel the stop and its fault.
-                    Some(Rejection::Mode(crate::core::supervisor::Refusal {
-                        action: "accept a trajectory",
-                        mode,
-                        hint: ": a limit was exceeded and the rover is stopping to a fault",
-                    }))
+                    Some(Rejection::Mode(Refusal::Stopping(Action::AcceptTrajectory)))
                 } else {
                     (queue && busy && self.queue.len() >= QUEUE_CAPACITY)
                         .then_some(Rejection::QueueFull)
@@ -478,7 +455,7 @@ impl ControlLoop {
             }
             // Already stopping for an exceeded limit: that stop and its fault stand.
             Request::Stop if self.stopping_for.is_some() => {}
-            Request::Stop => self.begin_stop(),
+            Request::Stop => self.begin_stop(now),
             Request::Retune { tunables, reply } => {
                 let _ = reply.send(self.retune(&tunables).map(|()| self.stats.ticks));
             }
@@ -516,9 +493,9 @@ impl ControlLoop {
         self.publish(Some(t));
     }
 
-    fn begin_stop(&mut self) {
+    fn begin_stop(&mut self, now: Instant) {
         let r = self.reference;
-        let t = seconds(Instant::now(), self.start);
+        let t = seconds(now, self.start);
         self.release_source();
         if self.supervisor.mode().driving() {
             self.source = Source::Stopping(Teleop::stopping(

@@ -8,6 +8,8 @@ use serde::Serialize;
 use ugv_backend::FaultKind;
 use ugv_control::WheelTorques;
 
+use crate::core::refusal::{Action, Refusal};
+
 /// The gateway's mode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, utoipa::ToSchema)]
 #[serde(rename_all = "snake_case")]
@@ -96,18 +98,6 @@ pub struct Transition {
     pub fault: Option<FaultKind>,
 }
 
-/// A request the current mode does not allow.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("cannot {action} while {mode:?}{hint}")]
-pub struct Refusal {
-    /// What was asked.
-    pub action: &'static str,
-    /// The mode that refused it.
-    pub mode: Mode,
-    /// What to do instead.
-    pub hint: &'static str,
-}
-
 /// Why the supervisor latched Fault or EStopped (`GET /v1/state` until a reset).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, utoipa::ToSchema)]
 pub struct Latched {
@@ -151,10 +141,10 @@ impl Supervisor {
     pub fn arm(&mut self) -> Result<Transition, Refusal> {
         match self.mode {
             Mode::Disarmed => Ok(self.go(Mode::Armed, Reason::ArmRequested)),
-            Mode::Fault | Mode::EStopped => {
-                Err(Refusal { action: "arm", mode: self.mode, hint: ": POST /v1/reset first" })
+            mode @ (Mode::Fault | Mode::EStopped) => {
+                Err(Refusal::Latched { action: Action::Arm, mode })
             }
-            mode => Err(Refusal { action: "arm", mode, hint: ": already armed" }),
+            mode => Err(Refusal::AlreadyArmed(mode)),
         }
     }
 
@@ -162,10 +152,8 @@ impl Supervisor {
     pub fn disarm(&mut self) -> Result<Transition, Refusal> {
         match self.mode {
             m if m.driving() => Ok(self.go(Mode::Disarmed, Reason::DisarmRequested)),
-            Mode::Disarmed => {
-                Err(Refusal { action: "disarm", mode: Mode::Disarmed, hint: ": already disarmed" })
-            }
-            mode => Err(Refusal { action: "disarm", mode, hint: ": latched, POST /v1/reset" }),
+            Mode::Disarmed => Err(Refusal::AlreadyDisarmed),
+            mode => Err(Refusal::Latched { action: Action::Disarm, mode }),
         }
     }
 
@@ -182,7 +170,7 @@ impl Supervisor {
                 self.latched = None;
                 Ok(self.go(Mode::Disarmed, Reason::Reset))
             }
-            mode => Err(Refusal { action: "reset", mode, hint: ": nothing is latched" }),
+            mode => Err(Refusal::NothingLatched(mode)),
         }
     }
 
@@ -262,7 +250,8 @@ mod tests {
         assert_eq!(s.fault(Reason::StaleState, None).unwrap().to, Mode::Fault);
         assert!(s.fault(Reason::NotFinite, None).is_none(), "latched: the first fault stays");
         let refusal = s.arm().unwrap_err();
-        assert!(refusal.to_string().contains("reset"), "{refusal}");
+        assert_eq!(refusal, Refusal::Latched { action: Action::Arm, mode: Mode::Fault });
+        assert_eq!(refusal.remedy(), crate::core::refusal::Remedy::Reset);
         assert!(
             s.follow(Mode::Tracking, Reason::TrajectoryStarted).is_none(),
             "no tracking while faulted"

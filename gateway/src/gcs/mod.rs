@@ -40,6 +40,7 @@ use ugv_planner::request::{Waypoint, WaypointPath};
 
 use crate::config::GroundStationConfig;
 use crate::core::handoff::Telemetry;
+use crate::core::refusal::Remedy;
 use crate::core::supervisor::{Mode, Transition};
 use crate::gcs::vehicle_mode::{Ours, VehicleMode, displayed};
 use crate::service::params::{PARAMS, Tunables};
@@ -451,8 +452,8 @@ impl GroundStation {
             .and_then(|f| f.strip_prefix("points[")?.split(']').next()?.parse::<usize>().ok())
             .and_then(|k| plan.points.get(k.checked_sub(added)?));
         match item {
-            Some(p) => format!("item {}: {e}", p.seq),
-            None => e.to_string(),
+            Some(p) => format!("item {}: {}", p.seq, words(e)),
+            None => words(e),
         }
     }
 
@@ -520,7 +521,7 @@ impl GroundStation {
         let info = self
             .runtime
             .block_on(self.app.submit(&request, SubmitMode::Replace))
-            .map_err(|e| e.to_string())?;
+            .map_err(|e| words(&e))?;
         lock(&self.mode).ours.rtl = Some(info.id);
         Ok(())
     }
@@ -644,7 +645,7 @@ impl GroundStation {
                         }
                     }
                     Err(e) => {
-                        tracing::warn!("ground station arm/disarm refused: {e}");
+                        tracing::warn!("ground station arm/disarm refused: {}", words(&e));
                         MavResult::MAV_RESULT_DENIED
                     }
                 }
@@ -832,4 +833,41 @@ fn heartbeat(mode: Mode, armed: bool, shown: VehicleMode) -> MavMessage {
         system_status,
         mavlink_version: 3,
     })
+}
+
+/// A service error as a ground station operator reads it: what was wrong, and what to do
+/// about a refusal (a ground station has no reset of a latched mode: that is HTTP's or
+/// Zenoh's).
+fn words(e: &ServiceError) -> String {
+    let advice = match e.remedy() {
+        Remedy::Reset => ": reset it over HTTP (POST /v1/reset) or Zenoh (cmd reset) first",
+        Remedy::Arm => ": arm first",
+        Remedy::Retry => "; retry when the vehicle reports",
+        Remedy::DriveSettings => "; see docs/gateway.md, \"Drive settings the gateway expects\"",
+        Remedy::WaitThenReset => ": wait for the stop, then reset over HTTP or Zenoh",
+        Remedy::Nothing => "",
+    };
+    format!("{e}{advice}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::refusal::{Action, Refusal};
+
+    #[test]
+    fn a_ground_station_is_told_where_a_latched_mode_is_reset() {
+        let latched = Refusal::Latched { action: Action::AcceptTrajectory, mode: Mode::Fault };
+        assert_eq!(
+            words(&ServiceError::Refused(latched)),
+            "cannot accept a trajectory while Fault: reset it over HTTP (POST /v1/reset) or \
+             Zenoh (cmd reset) first"
+        );
+        let teleop = Refusal::NotArmed { action: Action::Teleop, mode: Mode::Disarmed };
+        assert_eq!(
+            words(&ServiceError::Refused(teleop)),
+            "cannot teleop while Disarmed: not armed: arm first"
+        );
+        assert_eq!(words(&ServiceError::QueueFull), ServiceError::QueueFull.to_string());
+    }
 }

@@ -8,7 +8,7 @@ use axum::extract::Path;
 use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::{IntoResponse, Response};
 
-use crate::service::error_body::ApiError;
+use crate::http::error::ApiError;
 
 /// The page's files: name, content type, content.
 const FILES: [(&str, &str, &str); 6] = [

@@ -19,7 +19,7 @@ use axum::http::{HeaderMap, Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
 
-use crate::service::error_body::ApiError;
+use crate::http::error::ApiError;
 
 /// The header a non-browser client may send instead of a JSON content type.
 pub const CLIENT_HEADER: &str = "x-ugv-client";

@@ -3,6 +3,7 @@
 //! endpoint needs the bearer token when one is configured; bodies are size-limited JSON.
 
 pub mod dashboard;
+pub mod error;
 pub mod guard;
 pub mod openapi;
 pub mod server;
@@ -26,9 +27,9 @@ use tokio_stream::wrappers::BroadcastStream;
 use ugv_planner::{TeleopSetpoint, TrajectoryRequest};
 
 use crate::core::supervisor::Mode;
+use crate::http::error::ApiError;
 use crate::http::guard::Guard;
-use crate::service::decimation::Decimator;
-use crate::service::error_body::{ApiError, ErrorBody};
+use crate::service::error_body::ErrorBody;
 use crate::service::params::{self, ParamError, ParamView};
 use crate::service::plan_path::PlanPath;
 use crate::service::telemetry::{StateReport, metrics_text};
@@ -377,14 +378,14 @@ async fn telemetry(
         )
         .with_field("rate_hz"));
     }
-    let mut decimator = Decimator::new(rate, app.service.hub.control_hz);
-    let ticks =
-        BroadcastStream::new(app.service.hub.ticks.subscribe()).filter_map(move |t| {
-            let keep = t.ok().filter(|t| decimator.keep(t.seq));
-            futures::future::ready(keep.and_then(|t| {
-                Event::default().event("state").json_data(StateReport::from(&t)).ok()
-            }))
-        });
+    let ticks = futures::stream::unfold(app.service.hub.ticks_at(rate), |mut ticks| async move {
+        ticks.next().await.map(|t| (t, ticks))
+    })
+    .filter_map(|t| {
+        futures::future::ready(
+            Event::default().event("state").json_data(StateReport::from(&t)).ok(),
+        )
+    });
     let transitions =
         BroadcastStream::new(app.service.hub.transitions.subscribe()).filter_map(|t| {
             futures::future::ready(

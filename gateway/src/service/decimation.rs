@@ -3,6 +3,12 @@
 //! is each tick at most once, the same ticks for every subscriber at that rate, exactly
 //! `rate_hz` per second of ticks (every tick when asked for more), and no dependence on when
 //! the subscriber's task happens to run. A new subscriber's first tick is sent at once.
+//! [`DecimatedTicks`] is the loop every telemetry subscriber runs: the hub's ticks at its
+//! rate, lagged ones skipped.
+
+use tokio::sync::broadcast::{self, error::RecvError};
+
+use crate::core::handoff::Telemetry;
 
 /// Chooses the ticks a subscriber at one rate receives.
 #[derive(Debug, Clone, Copy)]
@@ -24,6 +30,31 @@ impl Decimator {
         let new = self.last_slot != Some(slot);
         self.last_slot = Some(slot);
         new
+    }
+}
+
+/// The hub's ticks at one rate: each kept tick once, those the subscriber fell behind on
+/// skipped (telemetry is for now, not a backlog).
+pub struct DecimatedTicks {
+    ticks: broadcast::Receiver<Telemetry>,
+    decimator: Decimator,
+}
+
+impl DecimatedTicks {
+    /// `rate_hz` of the ticks of a `control_hz` loop arriving on `ticks`.
+    pub fn new(ticks: broadcast::Receiver<Telemetry>, rate_hz: f64, control_hz: f64) -> Self {
+        DecimatedTicks { ticks, decimator: Decimator::new(rate_hz, control_hz) }
+    }
+
+    /// The next kept tick; `None` once the hub is gone. Cancel-safe (for `select!`).
+    pub async fn next(&mut self) -> Option<Telemetry> {
+        loop {
+            match self.ticks.recv().await {
+                Ok(t) if self.decimator.keep(t.seq) => return Some(t),
+                Ok(_) | Err(RecvError::Lagged(_)) => {}
+                Err(RecvError::Closed) => return None,
+            }
+        }
     }
 }
 

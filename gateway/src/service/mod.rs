@@ -29,8 +29,9 @@ use tokio::sync::{Mutex, Semaphore, oneshot};
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
 use crate::core::handoff::{Answer, Rejection, Reply, Request, Shared, TeleopMessage};
+use crate::core::refusal::{Action, Refusal, Remedy};
 use crate::core::runtime::QUEUE_CAPACITY;
-use crate::core::supervisor::{Mode, Refusal};
+use crate::core::supervisor::Mode;
 use crate::service::events::ServiceEvent;
 use crate::service::params::{ParamError, ParamView, Params};
 use crate::service::plan_path::PlanPath;
@@ -132,6 +133,14 @@ impl ServiceError {
             }
             ServiceError::Param(e) => e.name(),
             _ => None,
+        }
+    }
+
+    /// What clears it, when it is a refusal of the current mode (each adapter words it).
+    pub fn remedy(&self) -> Remedy {
+        match self {
+            ServiceError::Refused(r) => r.remedy(),
+            _ => Remedy::Nothing,
         }
     }
 }
@@ -558,11 +567,7 @@ impl Service {
         }
         let mode = self.hub.latest.borrow().map_or(Mode::Disarmed, |t| t.mode);
         if !mode.driving() {
-            return Err(ServiceError::Refused(Refusal {
-                action: "teleop",
-                mode,
-                hint: ": arm first (POST /v1/arm or cmd arm)",
-            }));
+            return Err(ServiceError::Refused(Refusal::NotArmed { action: Action::Teleop, mode }));
         }
         let _ = self.shared.teleop.force_push(TeleopMessage { at: Instant::now(), setpoint: sp });
         self.record(ServiceEvent::Teleop { setpoint: sp });

@@ -193,6 +193,17 @@ pub struct Hub {
     pub recording: Arc<RecordingCounts>,
 }
 
+impl Hub {
+    /// A new subscription to the ticks at `rate_hz`.
+    pub fn ticks_at(&self, rate_hz: f64) -> crate::service::decimation::DecimatedTicks {
+        crate::service::decimation::DecimatedTicks::new(
+            self.ticks.subscribe(),
+            rate_hz,
+            self.control_hz,
+        )
+    }
+}
+
 /// Starts the drain task.
 pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
     let (latest_tx, latest) = watch::channel(None);

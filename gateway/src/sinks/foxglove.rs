@@ -19,7 +19,6 @@ use foxglove::{
 use tokio::sync::broadcast::error::RecvError;
 
 use crate::config::sinks::FoxgloveConfig;
-use crate::service::decimation::Decimator;
 use crate::service::telemetry::{Hub, StateReport};
 use crate::sinks::schemas::{Schemas, transition_json};
 
@@ -73,18 +72,17 @@ pub async fn start(
         .await
         .map_err(|e| anyhow!("foxglove.bind {}: {e}", cfg.bind))?;
     let (mut ticks, mut changes, mut taken) =
-        (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
-    let mut decimator = Decimator::new(cfg.rate_hz, hub.control_hz);
+        (hub.ticks_at(cfg.rate_hz), hub.transitions.subscribe(), hub.events.subscribe());
     let task = tokio::spawn(async move {
         loop {
             tokio::select! {
-                t = ticks.recv() => match t {
-                    Ok(t) if decimator.keep(t.seq) && telemetry.has_sinks() => {
+                t = ticks.next() => match t {
+                    Some(t) if telemetry.has_sinks() => {
                         let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
                         telemetry.log(&json);
                     }
-                    Err(RecvError::Closed) => break,
-                    _ => {}
+                    Some(_) => {}
+                    None => break,
                 },
                 t = changes.recv() => match t {
                     Ok(t) => transitions.log(&transition_json(&t)),

@@ -29,12 +29,11 @@ use serde::{Deserialize, Serialize};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
 
-use crate::service::decimation::Decimator;
-
 use crate::config::ZenohConfig;
+use crate::core::refusal::Remedy;
 use crate::service::error_body::ErrorBody;
 use crate::service::telemetry::StateReport;
-use crate::service::{ModeCommand, Service, SubmitMode, parse_trajectory};
+use crate::service::{ModeCommand, Service, ServiceError, SubmitMode, parse_trajectory};
 
 /// A command on `ugv/<id>/cmd` in its JSON form.
 #[derive(Debug, Deserialize)]
@@ -184,7 +183,7 @@ pub async fn start(
                         detail: e.to_string(),
                         field: None,
                     })
-                    .and_then(|sp| app.teleop(sp).map_err(|e| ErrorBody::from(&e)));
+                    .and_then(|sp| app.teleop(sp).map_err(|e| error_body(&e)));
                 if let Err(body) = result {
                     report(body).await;
                 }
@@ -217,7 +216,7 @@ pub async fn start(
                         continue;
                     }
                 };
-                let result = result.map_err(|e| ErrorBody::from(&e));
+                let result = result.map_err(|e| error_body(&e));
                 if let Err(body) = result {
                     report(body).await;
                 }
@@ -233,18 +232,11 @@ pub async fn start(
         .await
         .map_err(|e| anyhow!("{e}"))?;
     {
-        let mut ticks = app.hub.ticks.subscribe();
-        let mut decimator = Decimator::new(cfg.telemetry_rate_hz, app.hub.control_hz);
+        let mut ticks = app.hub.ticks_at(cfg.telemetry_rate_hz);
         tasks.push(tokio::spawn(async move {
-            loop {
-                match ticks.recv().await {
-                    Ok(t) if decimator.keep(t.seq) => {
-                        let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
-                        let _ = publisher.put(json).await;
-                    }
-                    Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
-                    Err(_) => break,
-                }
+            while let Some(t) = ticks.next().await {
+                let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
+                let _ = publisher.put(json).await;
             }
         }));
     }
@@ -334,8 +326,8 @@ async fn submit(
         detail: e.to_string(),
         field: None,
     })?;
-    let request = parse_trajectory(value).map_err(|e| ErrorBody::from(&e))?;
-    app.submit(&request, mode).await.map_err(|e| ErrorBody::from(&e))
+    let request = parse_trajectory(value).map_err(|e| error_body(&e))?;
+    app.submit(&request, mode).await.map_err(|e| error_body(&e))
 }
 
 /// Whether a Zenoh configuration guards its keys: access control, or user/password
@@ -357,4 +349,19 @@ pub struct PublicConfig<'a> {
     pub vehicle: &'a ugv_control::Vehicle,
     /// Limits.
     pub limits: &'a crate::config::LimitsConfig,
+}
+
+/// What a Zenoh or ROS 2 client is answered with on `errors`: the service's error, with what
+/// such a client does about a refusal.
+pub(crate) fn error_body(e: &ServiceError) -> ErrorBody {
+    let mut body = ErrorBody::from(e);
+    body.detail.push_str(match e.remedy() {
+        Remedy::Reset => ": publish reset on cmd first",
+        Remedy::Arm => ": publish arm on cmd first",
+        Remedy::Retry => "; retry when the vehicle reports",
+        Remedy::DriveSettings => "; see docs/gateway.md, \"Drive settings the gateway expects\"",
+        Remedy::WaitThenReset => ": wait for the stop, then publish reset on cmd",
+        Remedy::Nothing => "",
+    });
+    body
 }

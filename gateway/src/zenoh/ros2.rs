@@ -31,7 +31,6 @@ use crate::ros2_wire::attachment::{Attachment, Sequence};
 use crate::ros2_wire::graph::{Endpoint, Node, Role, gid, resolve};
 use crate::ros2_wire::messages::*;
 use crate::ros2_wire::odometry;
-use crate::service::decimation::Decimator;
 use crate::service::error_body::ErrorBody;
 use crate::service::telemetry::StateReport;
 use crate::service::{Service, SubmitMode};
@@ -107,24 +106,17 @@ pub async fn start(
         tokens.push(declare(token).await?);
     }
     {
-        let mut ticks = app.hub.ticks.subscribe();
-        let mut decimator = Decimator::new(cfg.rate_hz, app.hub.control_hz);
+        let mut ticks = app.hub.ticks_at(cfg.rate_hz);
         let frames = (cfg.odom_frame.clone(), cfg.base_frame.clone());
         tasks.push(tokio::spawn(async move {
-            loop {
-                match ticks.recv().await {
-                    Ok(t) if decimator.keep(t.seq) => {
-                        let s = StateReport::from(&t);
-                        let now_ns = now_ns();
-                        let odom = odometry(&s.vehicle_state(), Time::from_ns(now_ns), &frames);
-                        let payloads = [to_cdr(&odom), to_cdr(&tracking_array(&s))];
-                        for ((publisher, seq), payload) in publishers.iter_mut().zip(payloads) {
-                            let attachment = seq.next(now_ns).to_bytes().to_vec();
-                            let _ = publisher.put(payload).attachment(attachment).await;
-                        }
-                    }
-                    Ok(_) | Err(tokio::sync::broadcast::error::RecvError::Lagged(_)) => {}
-                    Err(_) => break,
+            while let Some(t) = ticks.next().await {
+                let s = StateReport::from(&t);
+                let now_ns = now_ns();
+                let odom = odometry(&s.vehicle_state(), Time::from_ns(now_ns), &frames);
+                let payloads = [to_cdr(&odom), to_cdr(&tracking_array(&s))];
+                for ((publisher, seq), payload) in publishers.iter_mut().zip(payloads) {
+                    let attachment = seq.next(now_ns).to_bytes().to_vec();
+                    let _ = publisher.put(payload).attachment(attachment).await;
                 }
             }
         }));
@@ -199,12 +191,12 @@ async fn receive(
             let path = from_cdr::<Path>(payload).map_err(malformed)?;
             let request = waypoints(&path, odom_frame)?;
             let submitted = app.submit(&request, SubmitMode::Replace).await;
-            return submitted.map(|_| ()).map_err(|e| ErrorBody::from(&e));
+            return submitted.map(|_| ()).map_err(|e| super::error_body(&e));
         }
     };
     let t = twist.map_err(malformed)?;
     let sp = TeleopSetpoint { v_mps: t.linear.x, omega_radps: t.angular.z };
-    app.teleop(sp).map_err(|e| ErrorBody::from(&e))
+    app.teleop(sp).map_err(|e| super::error_body(&e))
 }
 
 /// A `nav_msgs/Path` in `odom_frame` as a waypoint path through its positions.

@@ -58,7 +58,8 @@ impl Rig {
             brake_time_constant_s: 0.2,
         });
         let shared = Shared::new();
-        let control = ControlLoop::new(Box::new(backend), settings(), shared.clone());
+        let control =
+            ControlLoop::new(Box::new(backend), settings(), shared.clone(), Instant::now());
         // Let the simulator publish its first state.
         std::thread::sleep(Duration::from_millis(20));
         Rig { control, shared, sim, last: None }
