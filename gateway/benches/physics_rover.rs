@@ -59,7 +59,9 @@ fn refused_by_check(case: &Case) -> String {
     if out.status.success() {
         "accepted".into()
     } else {
-        format!("refused: {}", text.lines().next().unwrap_or(""))
+        // The innermost cause is the reason (the first line only names the file).
+        let reason = text.lines().map(str::trim).rfind(|l| !l.is_empty());
+        format!("refused: {}", reason.unwrap_or(""))
     }
 }
 

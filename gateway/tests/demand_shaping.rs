@@ -63,7 +63,7 @@ fn drive_sideways() -> Run {
     let (mut max_omega, mut max_demand) = (0.0f64, 0.0f64);
     for k in 0..600u32 {
         let at = t0 + PERIOD * k;
-        *state_slot.lock().unwrap() = Some(StateSample { stamp: at, state });
+        *state_slot.lock() = Some(StateSample { stamp: at, state });
         match k {
             1 => {
                 let (tx, _) = oneshot::channel();
@@ -86,7 +86,7 @@ fn drive_sideways() -> Run {
         while let Some(t) = shared.transitions.pop() {
             mode = t.to;
         }
-        let torques = command.lock().unwrap().torques;
+        let torques = command.lock().torques;
         let held = HeldInputs {
             vehicle: ROVER,
             tau: Vehicle::generalised_inputs(torques),

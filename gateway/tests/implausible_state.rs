@@ -7,23 +7,23 @@
 
 mod support;
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use tokio::sync::oneshot;
-use ugv_backend::StateSample;
+use ugv_backend::{Lock, StateSample};
 use ugv_control::State;
 use ugv_gateway::core::handoff::{Request, Shared};
 use ugv_gateway::core::runtime::ControlLoop;
 use ugv_gateway::core::supervisor::{Mode, Reason};
 
-fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Mutex<Option<StateSample>>>, Instant) {
+fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Lock<Option<StateSample>>>, Instant) {
     let backend = support::Scripted::default();
     let state = backend.state.clone();
     let shared = Shared::new();
     let t0 = Instant::now();
     let mut control = ControlLoop::new(Box::new(backend), support::settings(), shared.clone(), t0);
-    *state.lock().unwrap() = Some(StateSample { stamp: t0, state: State::default() });
+    *state.lock() = Some(StateSample { stamp: t0, state: State::default() });
     control.tick(t0);
     let (tx, mut rx) = oneshot::channel();
     assert!(shared.inbox.push(Request::Arm(tx)).is_ok());
@@ -32,7 +32,7 @@ fn armed_at_rest() -> (ControlLoop, Arc<Shared>, Arc<Mutex<Option<StateSample>>>
     // Ten samples at rest, 10 ms apart: nothing is wrong.
     for k in 1..=10 {
         let at = t0 + Duration::from_millis(10 * k);
-        *state.lock().unwrap() = Some(StateSample { stamp: at, state: State::default() });
+        *state.lock() = Some(StateSample { stamp: at, state: State::default() });
         control.tick(at);
     }
     (control, shared, state, t0 + Duration::from_millis(100))
@@ -52,7 +52,7 @@ fn a_pose_that_jumps_20_m_faults_on_the_sample_that_carries_it() {
     let _ = last_transition(&shared);
     let at = t + Duration::from_millis(10);
     let jumped = State { x: 20.0, ..State::default() };
-    *state.lock().unwrap() = Some(StateSample { stamp: at, state: jumped });
+    *state.lock() = Some(StateSample { stamp: at, state: jumped });
     control.tick(at);
     assert_eq!(last_transition(&shared), Some((Mode::Fault, Reason::ImplausibleState)));
 }
@@ -61,7 +61,7 @@ fn a_pose_that_jumps_20_m_faults_on_the_sample_that_carries_it() {
 fn a_sample_older_than_the_last_faults() {
     let (mut control, shared, state, t) = armed_at_rest();
     let _ = last_transition(&shared);
-    *state.lock().unwrap() =
+    *state.lock() =
         Some(StateSample { stamp: t - Duration::from_millis(50), state: State::default() });
     control.tick(t + Duration::from_millis(10));
     assert_eq!(last_transition(&shared), Some((Mode::Fault, Reason::ImplausibleState)));
@@ -75,7 +75,7 @@ fn a_rover_that_really_moves_fast_is_not_implausible() {
     for k in 1..=5 {
         let at = t + Duration::from_millis(10 * k);
         let moving = State { x: 0.03 * k as f64, v: 3.0, ..State::default() };
-        *state.lock().unwrap() = Some(StateSample { stamp: at, state: moving });
+        *state.lock() = Some(StateSample { stamp: at, state: moving });
         control.tick(at);
     }
     assert_ne!(last_transition(&shared).map(|t| t.1), Some(Reason::ImplausibleState));

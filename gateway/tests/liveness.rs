@@ -89,9 +89,9 @@ async fn a_panicking_control_thread_stops_the_rover_and_exits_non_zero() {
     let log = gw.log_handle();
     let status = gw.exit_status(Duration::from_secs(15));
     assert!(!status.success(), "exit status {status}");
-    let logged = |text: &str| log.lock().unwrap().iter().any(|l| l.contains(text));
-    assert!(logged("the control thread panicked"), "{:?}", log.lock().unwrap());
-    assert!(logged("zero_torque_sent=true"), "{:?}", log.lock().unwrap());
+    let logged = |text: &str| log.lock().iter().any(|l| l.contains(text));
+    assert!(logged("the control thread panicked"), "{:?}", log.lock());
+    assert!(logged("zero_torque_sent=true"), "{:?}", log.lock());
 }
 
 /// The shipped unit file is what this test exercised: `Type=notify` with a watchdog, and

@@ -201,6 +201,9 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     let n = r["global_in_2s_at_5hz"].as_u64().unwrap();
     assert!((8..=12).contains(&n), "{n} GLOBAL_POSITION_INT in 2 s at 5 Hz");
     assert_eq!(r["set_interval_unknown"], 3, "MAV_RESULT_UNSUPPORTED for a message we do not send");
+    assert_eq!(r["set_interval_huge"], 2, "MAV_RESULT_DENIED for 3.4e38 µs: {r}");
+    assert_eq!(r["arm_odd"], serde_json::json!([3, 3, 3]), "ARM_DISARM 2, -1, NaN: {r}");
+    assert_eq!(r["alive_after"], true, "the link still answers: {r}");
     assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
     // RTL: from metres east of home back to it.
     assert!(r["away"][1].as_f64().unwrap() > 0.5, "AUTO drove the mission east: {r}");
@@ -236,8 +239,8 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
     println!("MAVProxy session, frame {frame}: {r}");
     assert_eq!(
         r["param_show"],
-        // configs/sim.toml's [control.tuning]: k1 = ωk, k2 = 2ωk, k3 = ωk²/v², k4 = k5 = ωv.
-        serde_json::json!({"K1": 3.0, "K2": 6.0, "K3": 9.0, "K4": 20.0, "K5": 20.0})
+        // configs/sim.toml's [control.tuning] (ωk = 3, v = 0.8, ωv = 20): k1 = ωk, k2 = 2ωk, k3 = ωk²/v², k4 = k5 = ωv.
+        serde_json::json!({"K1": 3.0, "K2": 6.0, "K3": 14.0625, "K4": 20.0, "K5": 20.0})
     );
     assert_eq!(r["k1_http"], 12.0, "param set K1 12 shows in /v1/params");
     let listed: Vec<String> = serde_json::from_value(r["listed"].clone()).unwrap();

@@ -1,6 +1,7 @@
 //! A steady-state control tick — state in, trajectory sample, dual-loop law, supervisor,
-//! command out, telemetry pushed — allocates nothing (counting global allocator), nor does
-//! one that applies or refuses a parameter change.
+//! command out, telemetry pushed — allocates nothing (counting global allocator) and takes
+//! no lock (`ugv_backend::Lock` counts them; clippy forbids any other mutex), nor does one
+//! that applies or refuses a parameter change.
 
 #![allow(clippy::unwrap_used)] // tests fail loudly
 
@@ -19,11 +20,11 @@ use ugv_gateway::core::tunables::{RetuneError, Tunables};
 static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 /// The counter is global: one test counts at a time.
-static COUNTING: std::sync::Mutex<()> = std::sync::Mutex::new(());
+static COUNTING: ugv_backend::Lock<()> = ugv_backend::Lock::new(());
 
 #[test]
-fn a_tracking_tick_does_not_allocate() {
-    let _alone = COUNTING.lock().unwrap_or_else(|e| e.into_inner());
+fn a_tracking_tick_does_not_allocate_or_lock() {
+    let _alone = COUNTING.lock();
     let mut rig = Rig::new();
     rig.submit_line();
     assert_eq!(rig.request(Request::Arm), Mode::Tracking);
@@ -31,6 +32,7 @@ fn a_tracking_tick_does_not_allocate() {
         rig.tick();
     }
     let region = Region::new(GLOBAL);
+    let locks = ugv_backend::locks_taken();
     let mut last = None;
     for _ in 0..500 {
         last = Some(rig.tick());
@@ -40,11 +42,12 @@ fn a_tracking_tick_does_not_allocate() {
     assert_eq!(t.mode, Mode::Tracking);
     assert!(t.state.v > 0.2);
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
+    assert_eq!(ugv_backend::locks_taken(), locks, "locks taken by the ticks");
 }
 
 #[test]
 fn a_parameter_change_is_applied_and_a_refusal_answered_within_ticks_that_do_not_allocate() {
-    let _alone = COUNTING.lock().unwrap_or_else(|e| e.into_inner());
+    let _alone = COUNTING.lock();
     let mut rig = Rig::new();
     rig.submit_line();
     assert_eq!(rig.request(Request::Arm), Mode::Tracking);
@@ -66,6 +69,7 @@ fn a_parameter_change_is_applied_and_a_refusal_answered_within_ticks_that_do_not
     let (taken, mut taken_answer) = oneshot::channel();
     let (refused, mut refused_answer) = oneshot::channel();
     let region = Region::new(GLOBAL);
+    let locks = ugv_backend::locks_taken();
     assert!(rig.shared.inbox.push(Request::Retune { tunables: step, reply: taken }).is_ok());
     assert!(rig.shared.inbox.push(Request::Retune { tunables: leap, reply: refused }).is_ok());
     let mut last = None;
@@ -79,4 +83,5 @@ fn a_parameter_change_is_applied_and_a_refusal_answered_within_ticks_that_do_not
     let t = last.unwrap();
     assert_eq!((t.mode, t.param_changes), (Mode::Tracking, 1));
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
+    assert_eq!(ugv_backend::locks_taken(), locks, "locks taken by the ticks");
 }

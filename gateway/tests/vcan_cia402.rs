@@ -165,7 +165,7 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
     let body = arm_when_ready(&gw, Duration::from_secs(15)).await;
     assert_eq!(body["mode"], "tracking", "{body}");
     // The bring-up on the bus: NMT pre-operational, SDOs each answered, NMT start.
-    let frames: Vec<_> = capture.lock().unwrap().iter().filter_map(|l| parse(l)).collect();
+    let frames: Vec<_> = capture.lock().iter().filter_map(|l| parse(l)).collect();
     for node in [RIGHT, LEFT] {
         let requests = frames.iter().filter(|f| f.1 == 0x600 + node).count();
         let answers = frames.iter().filter(|f| f.1 == 0x580 + node).count();
@@ -195,10 +195,10 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
     })
     .await;
     assert_settled(&gw, "cia402", [4.0, 6.0]).await;
-    report_bus(&capture.lock().unwrap(), 500);
+    report_bus(&capture.lock(), 500);
 
     // The quick stop (the operator's e-stop): no nonzero target torque after it.
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     let (status, body) = post(&gw, "/v1/estop").await;
     assert_eq!(status, 200, "{body}");
     let lines = caught_up(&capture, Duration::from_millis(300)).await;
@@ -225,7 +225,7 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
 
     // Reset (a fault reset to the drive), re-arm, kill the plant: Fault within the timeout.
     rearm(&gw).await;
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     plant.0.kill().unwrap();
     let killed = Instant::now();
     let s = wait_for(&gw, Duration::from_secs(5), "the fault after the plant died", |s| {
@@ -270,7 +270,7 @@ async fn a_sigkilled_gateway_leaves_cia402_drives_to_their_heartbeat_consumer() 
     assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
     arm_when_ready(&gw, Duration::from_secs(15)).await;
     wait_for(&gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     gw.kill();
     let lines = caught_up(&capture, Duration::from_millis(800)).await;
     let after: Vec<_> = lines[before..].iter().filter_map(|l| parse(l)).collect();
@@ -327,7 +327,7 @@ async fn cia402_at_one_kilohertz() {
     })
     .await;
     let overrun_share = f(&s, "overruns") / f(&s, "ticks");
-    report_bus(&capture.lock().unwrap(), 1000);
+    report_bus(&capture.lock(), 1000);
     if s["mode"] == "fault" {
         assert!(overrun_share > 0.1, "a fault at a rate the machine held: {s}");
         // Only frames after the capture caught up with the fault (candump lags under TCG, and

@@ -100,11 +100,11 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     .await;
     assert_settled(&gw, "odrive", TAU_D).await;
 
-    report_bus(&capture.lock().unwrap());
+    report_bus(&capture.lock());
     report_jitter(&gw, 500).await;
 
     // An Estop from outside (cansend, node 1 = right wheel): torque to zero within two ticks.
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     assert!(Command::new("cansend").args([&iface, "022#"]).status().unwrap().success());
     let s = wait_for(&gw, Duration::from_secs(5), "the fault", |s| s["mode"] == "fault").await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
@@ -146,7 +146,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     // Past the back end's post-reset window (feedback_timeout_s) in which drive errors from
     // heartbeats still in flight are ignored.
     tokio::time::sleep(Duration::from_millis(500)).await;
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     // Injected every 100 ms until the fault (the plant's own heartbeats say "no error" in
     // between); how many it took is printed — see `docs/limitations.md`.
     let mut injections = 0;
@@ -199,7 +199,7 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
 
     // Reset, re-arm, then kill the plant: the back end faults within its timeout.
     rearm(&gw).await;
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     plant.0.kill().unwrap();
     let killed = Instant::now();
     let s = wait_for(&gw, Duration::from_secs(5), "the fault after the plant died", |s| {
@@ -272,7 +272,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     .await;
     let overrun_share = f(&s, "overruns") / f(&s, "ticks");
     report_jitter(&gw, 1000).await;
-    report_bus(&capture.lock().unwrap());
+    report_bus(&capture.lock());
     let mode = s["mode"].clone();
     if mode == "fault" {
         assert!(
@@ -301,7 +301,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     // ENOBUFS: a qdisc that drops everything makes every send fail for 100 ms. The loop
     // keeps running, nothing is queued behind the failures: when the bus is back the
     // torque frames resume at one pair per tick (1 kHz here), not as a burst of stale commands.
-    let before = capture.lock().unwrap().len();
+    let before = capture.lock().len();
     sends_fail(&iface, true);
     std::thread::sleep(Duration::from_millis(100));
     sends_fail(&iface, false);

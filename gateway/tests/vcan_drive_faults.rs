@@ -9,8 +9,10 @@ mod common;
 mod vcan_bus;
 
 use std::process::Command;
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
 use std::time::Duration;
+
+use ugv_backend::Lock;
 
 use common::*;
 use vcan_bus::*;
@@ -46,7 +48,7 @@ async fn drive(gw: &Gateway) {
 struct Rig {
     gw: Gateway,
     plant: Reaper,
-    capture: Arc<Mutex<Vec<String>>>,
+    capture: Arc<Lock<Vec<String>>>,
     _dump: Reaper,
 }
 
@@ -72,7 +74,7 @@ impl Rig {
     }
 
     fn captured(&self) -> usize {
-        self.capture.lock().unwrap().len()
+        self.capture.lock().len()
     }
 }
 
@@ -125,7 +127,7 @@ async fn kill_while_driving(plant_args: &[&str]) -> (AfterKill, Reaper) {
     tokio::time::sleep(Duration::from_millis(500)).await;
     rig.gw.kill();
     tokio::time::sleep(Duration::from_millis(2500)).await;
-    (after_kill(&rig.capture.lock().unwrap()), rig.plant)
+    (after_kill(&rig.capture.lock()), rig.plant)
 }
 
 #[tokio::test(flavor = "multi_thread")]
@@ -160,7 +162,7 @@ async fn a_killed_gateway_leaves_the_drives_to_their_watchdogs() {
     let (dump, capture) = candump(&iface);
     let gw = Gateway::start_with_text("vcan-restart", &config(&iface));
     tokio::time::sleep(Duration::from_millis(1500)).await;
-    let lines = capture.lock().unwrap().clone();
+    let lines = capture.lock().clone();
     let frames: Vec<_> = lines.iter().filter_map(|l| parse(l)).collect();
     let last_heartbeats: Vec<u8> = [0x001u16, 0x021]
         .iter()

@@ -25,21 +25,24 @@ fn stale_state_faults_with_zero_torque_within_the_timeout() {
     assert!(t.torque.right.abs() + t.torque.left.abs() > 0.0);
 
     rig.sim.set_publishing(false);
-    let silenced = Instant::now();
+    let silenced = rig.now();
     let faulted_after = loop {
         let t = rig.tick();
+        let after = rig.now().duration_since(silenced).as_secs_f64();
         if t.mode == Mode::Fault {
             assert_eq!(
                 (t.torque.right, t.torque.left),
                 (0.0, 0.0),
                 "zero torque in the faulting tick"
             );
-            break silenced.elapsed().as_secs_f64();
+            break after;
         }
-        assert!(silenced.elapsed().as_secs_f64() < 1.0, "no fault after 1 s of silence");
+        assert!(after < 1.0, "no fault after 1 s of silence");
     };
+    // Synthetic time: the first tick past the timeout (one 2 ms period, the last sample up
+    // to one 1 ms plant step older than the silencing tick).
     assert!(
-        (TIMEOUT_S * 0.9..TIMEOUT_S + 0.15).contains(&faulted_after),
+        (TIMEOUT_S - 0.001..=TIMEOUT_S + 0.002).contains(&faulted_after),
         "faulted after {faulted_after} s"
     );
     assert!(!rig.sim.armed(), "the back end was disarmed");
@@ -58,7 +61,7 @@ fn stale_state_faults_with_zero_torque_within_the_timeout() {
 struct Poisoned {
     calls: u32,
     armed: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    last: std::sync::Arc<std::sync::Mutex<ugv_control::WheelTorques>>,
+    last: std::sync::Arc<ugv_backend::Lock<ugv_control::WheelTorques>>,
 }
 
 impl ugv_backend::Backend for Poisoned {
@@ -74,7 +77,7 @@ impl ugv_backend::Backend for Poisoned {
         })
     }
     fn command(&mut self, command: ugv_backend::Command) {
-        *self.last.lock().unwrap() = command.torques;
+        *self.last.lock() = command.torques;
     }
     fn arm(&mut self) -> Result<(), ugv_backend::Fault> {
         self.armed.store(true, std::sync::atomic::Ordering::Release);
@@ -92,7 +95,7 @@ impl ugv_backend::Backend for Poisoned {
 #[test]
 fn a_nan_in_the_state_faults_with_zero_torque() {
     let armed = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let last = std::sync::Arc::new(std::sync::Mutex::new(ugv_control::WheelTorques {
+    let last = std::sync::Arc::new(ugv_backend::Lock::new(ugv_control::WheelTorques {
         right: 1.0,
         left: 1.0,
     }));
@@ -129,7 +132,7 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
     }
     assert!(nonzero_while_armed, "the loop drove before the NaN");
     assert_eq!(mode, Mode::Fault);
-    assert_eq!(*last.lock().unwrap(), ugv_control::WheelTorques { right: 0.0, left: 0.0 });
+    assert_eq!(*last.lock(), ugv_control::WheelTorques { right: 0.0, left: 0.0 });
     assert!(!armed.load(std::sync::atomic::Ordering::Acquire), "disarmed on the NaN");
 }
 

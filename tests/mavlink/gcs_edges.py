@@ -9,7 +9,9 @@ gateway's ground-station link (home at 47.0, 8.0). Used by gateway/tests/mavlink
 - a MISSION_CLEAR_ALL addressed to system 42, fence and rally uploads and clears: the mission
   stays; a mission with a NAV_LAND or a latitude of 95° is refused with the reason;
 - MISSION_SET_CURRENT past the end is answered with the unchanged MISSION_CURRENT and a
-  STATUSTEXT; DO_SET_MISSION_CURRENT and MISSION_START are acknowledged.
+  STATUSTEXT; DO_SET_MISSION_CURRENT and MISSION_START are acknowledged;
+- a message interval of 3.4e38 µs is denied, ARM_DISARM with param1 2, -1 or NaN is
+  unsupported, and the link answers after both.
 
 Prints a JSON summary."""
 
@@ -170,6 +172,19 @@ def main() -> int:
     m.mav.command_long_send(1, 1, L.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 77, 1000, 0, 0, 0, 0, 0)
     ack = recv(["COMMAND_ACK"])
     out["set_interval_unknown"] = ack.result if ack else None
+    # An interval no Duration holds (3.4e38 µs: one datagram used to kill the link) is
+    # denied, and the link still answers.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_SET_MESSAGE_INTERVAL, 0, 33, 3.4e38, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["set_interval_huge"] = ack.result if ack else None
+    # ARM_DISARM knows only 0 and 1 (ArduPilot answers others UNSUPPORTED); nothing changes.
+    out["arm_odd"] = []
+    for odd in (2.0, -1.0, float("nan")):
+        m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, odd, 0, 0, 0, 0, 0, 0)
+        ack = recv(["COMMAND_ACK"])
+        out["arm_odd"].append(ack.result if ack else None)
+    m.mav.command_long_send(1, 1, L.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
+    out["alive_after"] = recv(["AUTOPILOT_VERSION"]) is not None
     # Armed in HOLD: it holds (and the transition is said). MISSION_START drives the mission
     # east; 4 s later RTL brings it back to home.
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)

@@ -7,11 +7,15 @@
 //! its tick. Back ends with I/O of their own run it elsewhere (a thread or a Tokio task)
 //! and exchange values with these methods through latest-value slots.
 
+mod lock;
 mod slot;
 mod wire;
 
 use std::time::Instant;
 
+pub use lock::Lock;
+#[cfg(feature = "lock-count")]
+pub use lock::locks_taken;
 pub use slot::FaultSlot;
 pub use wire::{MAX_MAVLINK_PACKET, WireFrame, WireInbox, WireRecord, WireTap};
 

@@ -9,6 +9,8 @@
 //! their brakes on would: a rover that loses its inputs stops.
 //!
 //! State and commands cross threads through lock-free triple buffers (latest value wins).
+//! The vehicle itself is [`Plant`], with no thread and no clock: tests step it on synthetic
+//! time.
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -78,6 +80,61 @@ struct Braking {
     tau: f64,
 }
 
+/// The simulated vehicle, sans thread and clock: eq. (1) under a held command while armed,
+/// braking to rest while not, one RK4 step of `1 / rate_hz` at a time.
+#[derive(Debug, Clone)]
+pub struct Plant {
+    settings: SimSettings,
+    y: [f64; 5],
+    t: f64,
+}
+
+impl Plant {
+    /// The vehicle of `settings` at its initial state, at time 0.
+    pub fn new(settings: SimSettings) -> Self {
+        Plant { settings, y: settings.initial.to_array(), t: 0.0 }
+    }
+
+    /// One step, with the drives enabled (`armed`, under `torques`) or braking.
+    pub fn step(&mut self, armed: bool, torques: WheelTorques) {
+        let dt = self.step_s();
+        self.y = if armed {
+            let tau = Vehicle::generalised_inputs(torques);
+            let tau_d = self.settings.disturbance.at(self.t);
+            rk4_step(
+                &HeldInputs { vehicle: self.settings.vehicle, tau, tau_d },
+                self.t,
+                &self.y,
+                dt,
+            )
+        } else {
+            rk4_step(&Braking { tau: self.settings.brake_time_constant_s }, self.t, &self.y, dt)
+        };
+        self.t += dt;
+    }
+
+    /// Steps until the next step would pass `t_s`.
+    pub fn run_until(&mut self, t_s: f64, armed: bool, torques: WheelTorques) {
+        while self.t + self.step_s() <= t_s {
+            self.step(armed, torques);
+        }
+    }
+
+    /// The simulated time, s.
+    pub fn time_s(&self) -> f64 {
+        self.t
+    }
+
+    /// The state now.
+    pub fn state(&self) -> State {
+        State::from_array(self.y)
+    }
+
+    fn step_s(&self) -> f64 {
+        1.0 / self.settings.rate_hz
+    }
+}
+
 impl Ode<5> for Braking {
     fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
         let (s, c) = y[2].sin_cos();
@@ -114,10 +171,9 @@ fn simulate(
     // The wall instant of simulated time 0: the state at simulated time t is the vehicle's
     // state at `origin + t`, which is the stamp it is published with.
     let mut origin = Instant::now();
-    let mut y = settings.initial.to_array();
-    let mut t = 0.0;
+    let mut plant = Plant::new(settings);
     while !switches.stop.load(Ordering::Acquire) {
-        let behind = origin.elapsed().as_secs_f64() - t;
+        let behind = origin.elapsed().as_secs_f64() - plant.time_s();
         if behind > MAX_CATCH_UP_S {
             // Stalled far too long (a debugger, a suspended process): resume from now
             // rather than replay the gap.
@@ -125,19 +181,11 @@ fn simulate(
         }
         // Catch up with the wall clock in fixed steps under the newest command: a thread
         // woken late still simulates every millisecond that passed.
-        while t + dt <= origin.elapsed().as_secs_f64() {
-            y = if switches.armed.load(Ordering::Acquire) {
-                let tau = Vehicle::generalised_inputs(*cmd_out.read());
-                let tau_d = settings.disturbance.at(t);
-                rk4_step(&HeldInputs { vehicle: settings.vehicle, tau, tau_d }, t, &y, dt)
-            } else {
-                rk4_step(&Braking { tau: settings.brake_time_constant_s }, t, &y, dt)
-            };
-            t += dt;
-        }
-        let stamp = origin + Duration::from_secs_f64(t);
+        let armed = switches.armed.load(Ordering::Acquire);
+        plant.run_until(origin.elapsed().as_secs_f64(), armed, *cmd_out.read());
+        let stamp = origin + Duration::from_secs_f64(plant.time_s());
         if switches.publishing.load(Ordering::Acquire) {
-            state_in.write(Some(StateSample { stamp, state: State::from_array(y) }));
+            state_in.write(Some(StateSample { stamp, state: plant.state() }));
         }
         let next = stamp + Duration::from_secs_f64(dt);
         if let Some(wait) = next.checked_duration_since(Instant::now()) {

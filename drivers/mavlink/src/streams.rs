@@ -1,6 +1,6 @@
 //! Which periodic messages are due, sans I/O: each stream has a default interval (or none:
 //! sent only on request), `MAV_CMD_SET_MESSAGE_INTERVAL` changes it (−1 off, 0 the default,
-//! otherwise µs), and [`Schedule::due`] reports the streams due at `now`, skipping rather
+//! otherwise µs, up to [`MAX_INTERVAL`]), and [`Schedule::due`] reports the streams due at `now`, skipping rather
 //! than bursting after a stall.
 
 use std::time::{Duration, Instant};
@@ -12,6 +12,10 @@ struct Stream {
     next: Instant,
 }
 
+/// The longest interval a stream may be given (a day): anything longer is refused, so no
+/// interval from the link can overflow a `Duration` or an `Instant`.
+pub const MAX_INTERVAL: Duration = Duration::from_secs(86_400);
+
 /// The periodic messages of one link.
 pub struct Schedule {
     streams: Vec<Stream>,
@@ -22,7 +26,7 @@ pub struct Schedule {
 pub enum IntervalError {
     /// We do not send that message.
     Unknown,
-    /// Neither −1, 0 nor a positive number of µs.
+    /// Neither −1, 0 nor a positive number of µs up to [`MAX_INTERVAL`].
     Invalid,
 }
 
@@ -53,7 +57,9 @@ impl Schedule {
         s.interval = match interval_us {
             -1.0 => None,
             0.0 => s.default,
-            v if v.is_finite() && v > 0.0 => Some(Duration::from_secs_f64(f64::from(v) * 1e-6)),
+            v if v > 0.0 && f64::from(v) / 1e6 <= MAX_INTERVAL.as_secs_f64() => {
+                Some(Duration::from_secs_f64(f64::from(v) / 1e6))
+            }
             _ => return Err(IntervalError::Invalid),
         };
         s.next = now;
@@ -123,6 +129,14 @@ mod tests {
         assert_eq!(s.set_interval(34, 0.0, t2), Err(IntervalError::Unknown));
         assert_eq!(s.set_interval(33, f32::NAN, t2), Err(IntervalError::Invalid));
         assert_eq!(s.set_interval(33, -7.0, t2), Err(IntervalError::Invalid));
+        // Beyond a day, up to f32's largest (issue 22's datagram: 3.4e38 µs): refused, and
+        // the stream keeps its interval.
+        for huge in [86_400.5e6, 1.8e25, 3.4e38, f32::MAX, f32::INFINITY] {
+            assert_eq!(s.set_interval(33, huge, t2), Err(IntervalError::Invalid), "{huge}");
+        }
+        assert_eq!(s.interval(33), HZ10);
+        s.set_interval(33, 86_400e6, t2).unwrap();
+        assert_eq!(s.interval(33), Some(MAX_INTERVAL));
     }
 
     #[test]

@@ -22,8 +22,8 @@ pub mod params;
 pub mod telemetry;
 pub mod vehicle_mode;
 
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU16, Ordering};
-use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::{
@@ -37,6 +37,8 @@ use ugv_mavlink::mission::{Event, Home, MissionPlan, MissionServer, MissionSetti
 use ugv_mavlink::streams::{IntervalError, Schedule};
 use ugv_planner::TrajectoryRequest;
 use ugv_planner::request::{Waypoint, WaypointPath};
+
+use ugv_backend::Lock;
 
 use crate::config::GroundStationConfig;
 use crate::core::handoff::Telemetry;
@@ -75,22 +77,22 @@ struct ModeState {
 struct GroundStation {
     link: Link,
     app: Arc<Service>,
-    server: Mutex<MissionServer>,
-    progress: Mutex<Progress>,
+    server: Lock<MissionServer>,
+    progress: Lock<Progress>,
     runtime: tokio::runtime::Handle,
     /// The id of the next STATUSTEXT (its chunks share it).
     next_text_id: AtomicU16,
     /// Periodic messages (SET_MESSAGE_INTERVAL changes them).
-    schedule: Mutex<Schedule>,
+    schedule: Lock<Schedule>,
     /// The selected vehicle mode, and which trajectories are the link's own.
-    mode: Mutex<ModeState>,
+    mode: Lock<ModeState>,
     home: Option<Home>,
     started: Instant,
     /// An arm answered IN_PROGRESS: who asked, for the final COMMAND_ACK, and the tick that
     /// showed it pending (only later ticks decide it).
-    arm_asked_by: Mutex<Option<((u8, u8), u64)>>,
+    arm_asked_by: Lock<Option<((u8, u8), u64)>>,
     /// The parameter values the link last announced.
-    announced: Mutex<Tunables>,
+    announced: Lock<Tunables>,
 }
 
 /// The final answer to an arm answered IN_PROGRESS, once the tick `t` shows one.
@@ -143,10 +145,6 @@ fn schedule(period: Duration, home: bool, now: Instant) -> Schedule {
     Schedule::new(&streams, now)
 }
 
-fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
-    m.lock().unwrap_or_else(|e| e.into_inner())
-}
-
 /// Opens the link and starts its two threads (they run for the life of the process).
 pub fn start(
     config: &GroundStationConfig,
@@ -168,20 +166,20 @@ pub fn start(
     let shared = Arc::new(GroundStation {
         link,
         app,
-        server: Mutex::new(server),
-        progress: Mutex::new(Progress::default()),
+        server: Lock::new(server),
+        progress: Lock::new(Progress::default()),
         runtime,
         next_text_id: AtomicU16::new(1),
-        schedule: Mutex::new(schedule(
+        schedule: Lock::new(schedule(
             Duration::from_secs_f64(1.0 / config.telemetry_hz),
             home.is_some(),
             Instant::now(),
         )),
         home,
         started: Instant::now(),
-        arm_asked_by: Mutex::new(None),
-        announced: Mutex::new(announced),
-        mode: Mutex::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
+        arm_asked_by: Lock::new(None),
+        announced: Lock::new(announced),
+        mode: Lock::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
     });
     let rx = shared.clone();
     std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
@@ -255,7 +253,7 @@ impl GroundStation {
                 }
                 continue;
             }
-            let outcome = lock(&self.server).handle(peer, &msg, Instant::now());
+            let outcome = self.server.lock().handle(peer, &msg, Instant::now());
             for reply in &outcome.replies {
                 self.send(reply);
             }
@@ -270,7 +268,7 @@ impl GroundStation {
                     let result = match self.check(&plan) {
                         Ok(()) => {
                             let first = plan.points[0].seq;
-                            *lock(&self.progress) =
+                            *self.progress.lock() =
                                 Progress { seqs: vec![first], ..Progress::default() };
                             MavMissionResult::MAV_MISSION_ACCEPTED
                         }
@@ -282,13 +280,15 @@ impl GroundStation {
                             MavMissionResult::MAV_MISSION_INVALID
                         }
                     };
-                    let ack = lock(&self.server).ack(result);
+                    let ack = self.server.lock().ack(result);
                     if let Some(ack) = ack {
                         self.send(&ack);
                     }
                     if result == MavMissionResult::MAV_MISSION_ACCEPTED {
                         let first = plan.points[0].seq;
-                        let current = lock(&self.server)
+                        let current = self
+                            .server
+                            .lock()
                             .current(first, MissionState::MISSION_STATE_NOT_STARTED);
                         self.send(&current);
                     }
@@ -304,8 +304,8 @@ impl GroundStation {
                     let _ = self.restart(seq, self.armed());
                 }
                 Some(Event::Cleared) => {
-                    *lock(&self.progress) = Progress::default();
-                    lock(&self.mode).selected = VehicleMode::Hold;
+                    *self.progress.lock() = Progress::default();
+                    self.mode.lock().selected = VehicleMode::Hold;
                     let _ = self.app.stop();
                     tracing::info!("ground station cleared the mission: controlled stop");
                 }
@@ -331,7 +331,7 @@ impl GroundStation {
                     self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("param refused: {e}"));
                 }
                 let t = params.tunables();
-                *lock(&self.announced) = t;
+                *self.announced.lock() = t;
                 self.send(&params::value(&t, i));
             }
             ParamRequest::Unknown(name) => {
@@ -343,7 +343,7 @@ impl GroundStation {
     /// PARAM_VALUE for each parameter changed elsewhere (HTTP) since it was last announced.
     fn announce_params(&self) {
         let now = self.app.params.tunables();
-        let mut announced = lock(&self.announced);
+        let mut announced = self.announced.lock();
         for i in (0..PARAMS.len()).filter(|&i| announced.get(i) != now.get(i)) {
             self.send(&params::value(&now, i));
         }
@@ -383,16 +383,16 @@ impl GroundStation {
     /// Follows the accepted mission from item `seq`, answering MISSION_CURRENT either way:
     /// the new item, or (a restart that cannot be made, said in a STATUSTEXT) the old one.
     fn restart(&self, seq: u16, armed: bool) -> Result<(), String> {
-        let plan = lock(&self.server).points_from(seq).map_err(|r| r.detail);
-        let drive = lock(&self.mode).selected == VehicleMode::Auto && armed;
+        let plan = self.server.lock().points_from(seq).map_err(|r| r.detail);
+        let drive = self.mode.lock().selected == VehicleMode::Auto && armed;
         let result = plan.and_then(|p| {
             if drive {
                 return self.follow(&p);
             }
             // Not driving: the item becomes current, for AUTO or an arm to start from.
-            let current = lock(&self.server).current(seq, MissionState::MISSION_STATE_NOT_STARTED);
+            let current = self.server.lock().current(seq, MissionState::MISSION_STATE_NOT_STARTED);
             self.send(&current);
-            *lock(&self.progress) = Progress { seqs: vec![seq], ..Progress::default() };
+            *self.progress.lock() = Progress { seqs: vec![seq], ..Progress::default() };
             Ok(())
         });
         if let Err(why) = &result {
@@ -401,7 +401,7 @@ impl GroundStation {
                 MavSeverity::MAV_SEVERITY_WARNING,
                 &format!("restart at {seq} refused: {why}"),
             );
-            let p = lock(&self.progress);
+            let p = self.progress.lock();
             let current = p.current();
             let state = if p.trajectory_id.is_some() {
                 MissionState::MISSION_STATE_ACTIVE
@@ -409,7 +409,7 @@ impl GroundStation {
                 MissionState::MISSION_STATE_NOT_STARTED
             };
             drop(p);
-            let msg = lock(&self.server).current(current.unwrap_or(0), state);
+            let msg = self.server.lock().current(current.unwrap_or(0), state);
             self.send(&msg);
         }
         result
@@ -477,16 +477,16 @@ impl GroundStation {
                     items = points.len(),
                     "ground station mission started"
                 );
-                *lock(&self.progress) = Progress {
+                *self.progress.lock() = Progress {
                     trajectory_id: Some(info.id),
                     seqs: points.iter().map(|p| p.seq).collect(),
                     at: points.iter().map(|p| (p.x_m, p.y_m)).collect(),
                     next: 0,
                     finished: false,
                 };
-                lock(&self.mode).ours.mission = Some(info.id);
+                self.mode.lock().ours.mission = Some(info.id);
                 let current =
-                    lock(&self.server).current(points[0].seq, MissionState::MISSION_STATE_ACTIVE);
+                    self.server.lock().current(points[0].seq, MissionState::MISSION_STATE_ACTIVE);
                 self.send(&current);
                 Ok(())
             }
@@ -522,7 +522,7 @@ impl GroundStation {
             .runtime
             .block_on(self.app.submit(&request, SubmitMode::Replace))
             .map_err(|e| words(&e))?;
-        lock(&self.mode).ours.rtl = Some(info.id);
+        self.mode.lock().ours.rtl = Some(info.id);
         Ok(())
     }
 
@@ -541,10 +541,10 @@ impl GroundStation {
     /// drives home — at once when armed, at the arm otherwise; GUIDED leaves the rover to
     /// HTTP, Zenoh and teleop.
     fn enter(&self, mode: VehicleMode, armed: bool) -> Result<(), String> {
-        if mode == VehicleMode::Auto && lock(&self.server).items().is_empty() {
+        if mode == VehicleMode::Auto && self.server.lock().items().is_empty() {
             return Err("AUTO needs a mission: upload one first".into());
         }
-        lock(&self.mode).selected = mode;
+        self.mode.lock().selected = mode;
         if !armed {
             return Ok(());
         }
@@ -554,7 +554,7 @@ impl GroundStation {
                 Ok(())
             }
             VehicleMode::Auto => {
-                let seq = lock(&self.progress).current().unwrap_or(0);
+                let seq = self.progress.lock().current().unwrap_or(0);
                 self.restart(seq, armed)
             }
             VehicleMode::Rtl => self.go_home(),
@@ -586,7 +586,7 @@ impl GroundStation {
             MavCmd::MAV_CMD_DO_SET_MISSION_CURRENT | MavCmd::MAV_CMD_MISSION_START => {
                 let seq = if param1.is_finite() && param1 >= 0.0 { param1 as u16 } else { 0 };
                 if command == MavCmd::MAV_CMD_MISSION_START {
-                    lock(&self.mode).selected = VehicleMode::Auto;
+                    self.mode.lock().selected = VehicleMode::Auto;
                 }
                 match self.restart(seq, self.armed()) {
                     Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
@@ -596,7 +596,7 @@ impl GroundStation {
             MavCmd::MAV_CMD_DO_SET_MODE => self.set_mode(c.param2 as u32),
             MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => {
                 let now = Instant::now();
-                match lock(&self.schedule).set_interval(param1 as u32, c.param2, now) {
+                match self.schedule.lock().set_interval(param1 as u32, c.param2, now) {
                     Ok(()) => MavResult::MAV_RESULT_ACCEPTED,
                     Err(IntervalError::Unknown) => MavResult::MAV_RESULT_UNSUPPORTED,
                     Err(IntervalError::Invalid) => MavResult::MAV_RESULT_DENIED,
@@ -614,11 +614,19 @@ impl GroundStation {
                         self.send(&msg);
                         MavResult::MAV_RESULT_ACCEPTED
                     }
-                    None if lock(&self.schedule).knows(id) => {
+                    None if self.schedule.lock().knows(id) => {
                         MavResult::MAV_RESULT_TEMPORARILY_REJECTED
                     }
                     None => MavResult::MAV_RESULT_UNSUPPORTED,
                 }
+            }
+            // MAVLink defines 0 (disarm) and 1 (arm) only.
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if param1 != 0.0 && param1 != 1.0 => {
+                self.say(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("arm/disarm refused: param1 {param1} is neither 0 nor 1"),
+                );
+                MavResult::MAV_RESULT_UNSUPPORTED
             }
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let arm = param1 == 1.0;
@@ -627,7 +635,7 @@ impl GroundStation {
                     Ok(_) => {
                         // Armed in AUTO or RTL: that mode starts now (once the vehicle has
                         // confirmed the arm); in HOLD it holds.
-                        let selected = lock(&self.mode).selected;
+                        let selected = self.mode.lock().selected;
                         if arm
                             && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl)
                             && let Err(why) = self.enter(selected, true)
@@ -637,7 +645,7 @@ impl GroundStation {
                         let tick = if arm { self.latest() } else { None };
                         match tick.map(|t| (t.seq, arm_outcome(&t))) {
                             Some((seq, None)) => {
-                                *lock(&self.arm_asked_by) = Some((peer, seq));
+                                *self.arm_asked_by.lock() = Some((peer, seq));
                                 MavResult::MAV_RESULT_IN_PROGRESS
                             }
                             Some((_, Some(result))) => result,
@@ -667,7 +675,7 @@ impl GroundStation {
         let home = self.home;
         let msg = match (id, latest) {
             (HEARTBEAT, _) => {
-                let m = lock(&self.mode);
+                let m = self.mode.lock();
                 let shown = displayed(m.selected, latest.map_or(0, |t| t.trajectory_id), m.ours);
                 let armed = latest.is_some_and(|t| t.mode.driving() && !t.arm_pending);
                 heartbeat(latest.map_or(Mode::Disarmed, |t| t.mode), armed, shown)
@@ -698,7 +706,7 @@ impl GroundStation {
             }
             (NAV_CONTROLLER_OUTPUT, Some(t)) => {
                 let next = {
-                    let p = lock(&self.progress);
+                    let p = self.progress.lock();
                     p.at.get(p.next).copied().filter(|_| p.trajectory_id.is_some())
                 };
                 MavMessage::NAV_CONTROLLER_OUTPUT(telemetry::nav_controller(t, next))
@@ -713,7 +721,7 @@ impl GroundStation {
         loop {
             let now = Instant::now();
             let latest = self.latest();
-            let due = lock(&self.schedule).due(now);
+            let due = self.schedule.lock().due(now);
             for id in due {
                 if id == HEARTBEAT {
                     last_current = None; // MISSION_CURRENT again with every heartbeat
@@ -737,12 +745,12 @@ impl GroundStation {
                 if current.is_some() && current != last_current {
                     last_current = current;
                     if let Some((seq, state)) = current {
-                        let msg = lock(&self.server).current(seq, state);
+                        let msg = self.server.lock().current(seq, state);
                         self.send(&msg);
                     }
                 }
             }
-            if let Some(msg) = lock(&self.server).poll(now) {
+            if let Some(msg) = self.server.lock().poll(now) {
                 self.send(&msg);
             }
             self.finish_arm(latest.as_ref());
@@ -753,7 +761,7 @@ impl GroundStation {
 
     /// The final COMMAND_ACK of an arm answered IN_PROGRESS, once the vehicle has answered.
     fn finish_arm(&self, latest: Option<&Telemetry>) {
-        let mut asked = lock(&self.arm_asked_by);
+        let mut asked = self.arm_asked_by.lock();
         let Some((peer, seq)) = *asked else { return };
         let Some(result) = latest.filter(|t| t.seq > seq).and_then(arm_outcome) else { return };
         *asked = None;
@@ -781,7 +789,7 @@ impl GroundStation {
         index: usize,
         mode: Mode,
     ) -> Option<(u16, MissionState)> {
-        let mut p = lock(&self.progress);
+        let mut p = self.progress.lock();
         let id = p.trajectory_id?;
         let reached = if trajectory_id == id {
             index.min(p.seqs.len())

@@ -10,10 +10,11 @@
 //! written to disk unless the gateway runs with `--params-file`.
 
 use std::path::PathBuf;
-use std::sync::Mutex;
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use serde::Serialize;
+
+use ugv_backend::Lock;
 
 use crate::config::{Config, ConfigError};
 use crate::core::supervisor::Mode;
@@ -72,7 +73,7 @@ impl From<RetuneError> for ParamError {
 
 /// The current parameters, owned by the async side; the control thread holds its own copy.
 pub struct Params {
-    config: Mutex<Config>,
+    config: Lock<Config>,
     /// Changes applied so far.
     revision: AtomicU64,
     file: Option<PathBuf>,
@@ -100,11 +101,11 @@ pub struct ParamView {
 impl Params {
     /// The parameters of `config`; with `file`, changes are saved there.
     pub fn new(config: Config, file: Option<PathBuf>) -> Self {
-        Params { config: Mutex::new(config), revision: AtomicU64::new(0), file }
+        Params { config: Lock::new(config), revision: AtomicU64::new(0), file }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, Config> {
-        self.config.lock().unwrap_or_else(|e| e.into_inner())
+        self.config.lock()
     }
 
     /// The values now.

@@ -13,7 +13,7 @@ pub struct Gateway {
     pub base: String,
     child: Child,
     _dir: PathBuf,
-    log: std::sync::Arc<std::sync::Mutex<Vec<String>>>,
+    log: std::sync::Arc<ugv_backend::Lock<Vec<String>>>,
 }
 
 pub fn workspace() -> PathBuf {
@@ -131,11 +131,11 @@ impl Gateway {
             .expect("gateway starts");
         let stdout = child.stdout.take().expect("stdout");
         let (tx, rx) = std::sync::mpsc::channel();
-        let log = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let log = std::sync::Arc::new(ugv_backend::Lock::new(Vec::new()));
         let lines = log.clone();
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                lines.lock().unwrap_or_else(|e| e.into_inner()).push(line.clone());
+                lines.lock().push(line.clone());
                 if let Some(rest) = line.split("HTTP on http://").nth(1) {
                     let addr: String =
                         rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect();
@@ -153,13 +153,13 @@ impl Gateway {
     }
 
     /// The log lines, collected as they come (they outlive the gateway).
-    pub fn log_handle(&self) -> std::sync::Arc<std::sync::Mutex<Vec<String>>> {
+    pub fn log_handle(&self) -> std::sync::Arc<ugv_backend::Lock<Vec<String>>> {
         self.log.clone()
     }
 
     /// Whether any log line so far contains `text`.
     pub fn logged(&self, text: &str) -> bool {
-        self.log.lock().unwrap_or_else(|e| e.into_inner()).iter().any(|l| l.contains(text))
+        self.log.lock().iter().any(|l| l.contains(text))
     }
 
     pub fn url(&self, path: &str) -> String {
@@ -203,7 +203,7 @@ impl Drop for Gateway {
         let _ = self.child.kill();
         let _ = self.child.wait();
         if std::thread::panicking() {
-            let log = self.log.lock().unwrap_or_else(|e| e.into_inner());
+            let log = self.log.lock();
             eprintln!("--- the gateway's log ---\n{}\n---", log.join("\n"));
         }
     }

@@ -1,14 +1,17 @@
-//! An in-process control loop, ticked by the test: over the embedded simulator, or over a
-//! scripted back end whose state the test writes.
+//! An in-process control loop, ticked by the test on synthetic time — no thread, no sleep:
+//! over the embedded simulator's plant stepped to each tick's instant, or over a scripted
+//! back end whose state the test writes.
 #![allow(dead_code)] // each test file uses a subset
 
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use tokio::sync::oneshot;
-use ugv_backend::{Backend, Command, Fault, StateSample};
+use ugv_backend::{Backend, Command, Fault, Lock, StateSample};
+use ugv_control::WheelTorques;
 use ugv_control::{ControlLaw, Disturbance, Gains, Law, State, Vehicle};
-use ugv_embedded_sim::{EmbeddedSim, SimHandle, SimSettings};
+use ugv_embedded_sim::{Plant, SimSettings};
 use ugv_gateway::core::envelope::WatchLimits;
 use ugv_gateway::core::handoff::{Request, Shared, Telemetry};
 use ugv_gateway::core::runtime::{ControlLoop, Settings};
@@ -44,34 +47,112 @@ pub fn settings() -> Settings {
 pub struct Rig {
     pub control: ControlLoop,
     pub shared: Arc<Shared>,
-    pub sim: SimHandle,
+    pub sim: SimSwitches,
     pub last: Option<Telemetry>,
+    /// The instant of simulated time 0.
+    origin: Instant,
+    /// Ticks so far.
+    ticks: u32,
+}
+
+/// What a test switches on the stepped simulator, and reads of it.
+#[derive(Clone, Default)]
+pub struct SimSwitches {
+    /// Synthetic now, ns after the rig's origin.
+    now_ns: Arc<AtomicU64>,
+    silent: Arc<AtomicBool>,
+    armed: Arc<AtomicBool>,
+}
+
+impl SimSwitches {
+    /// Stops (false) or resumes (true) publishing state samples; the vehicle keeps moving.
+    pub fn set_publishing(&self, on: bool) {
+        self.silent.store(!on, Ordering::Relaxed);
+    }
+
+    /// Whether the simulated drives are enabled.
+    pub fn armed(&self) -> bool {
+        self.armed.load(Ordering::Relaxed)
+    }
+}
+
+/// The embedded simulator's plant as a back end, stepped up to the rig's synthetic now
+/// whenever the loop reads its state.
+struct Stepped {
+    plant: Plant,
+    origin: Instant,
+    switches: SimSwitches,
+    torques: WheelTorques,
+    /// The last sample published (what a latest-value slot keeps while the plant is silent).
+    published: Option<StateSample>,
+}
+
+impl Backend for Stepped {
+    fn name(&self) -> &'static str {
+        "stepped-sim"
+    }
+    fn latest_state(&mut self) -> Option<StateSample> {
+        let now_s = self.switches.now_ns.load(Ordering::Relaxed) as f64 * 1e-9;
+        self.plant.run_until(now_s, self.switches.armed(), self.torques);
+        if !self.switches.silent.load(Ordering::Relaxed) {
+            let stamp = self.origin + Duration::from_secs_f64(self.plant.time_s());
+            self.published = Some(StateSample { stamp, state: self.plant.state() });
+        }
+        self.published
+    }
+    fn command(&mut self, command: Command) {
+        self.torques = command.torques;
+    }
+    fn arm(&mut self) -> Result<(), Fault> {
+        self.switches.armed.store(true, Ordering::Relaxed);
+        Ok(())
+    }
+    fn disarm(&mut self) {
+        self.torques = WheelTorques { right: 0.0, left: 0.0 };
+        self.switches.armed.store(false, Ordering::Relaxed);
+    }
+    fn fault(&self) -> Option<Fault> {
+        None
+    }
+    fn reset(&mut self) {}
 }
 
 impl Rig {
     pub fn new() -> Rig {
-        let (backend, sim) = EmbeddedSim::start(SimSettings {
+        let plant = Plant::new(SimSettings {
             vehicle: Vehicle::PAPER,
             disturbance: Disturbance::constant([5.0, 5.0]),
             initial: State::default(),
             rate_hz: 1000.0,
             brake_time_constant_s: 0.2,
         });
+        let origin = Instant::now();
+        let sim = SimSwitches::default();
+        let switches = sim.clone();
+        let backend =
+            Stepped { plant, origin, switches, torques: WheelTorques::default(), published: None };
         let shared = Shared::new();
-        let control =
-            ControlLoop::new(Box::new(backend), settings(), shared.clone(), Instant::now());
-        // Let the simulator publish its first state.
-        std::thread::sleep(Duration::from_millis(20));
-        Rig { control, shared, sim, last: None }
+        let control = ControlLoop::new(Box::new(backend), settings(), shared.clone(), origin);
+        let mut rig = Rig { control, shared, sim, last: None, origin, ticks: 0 };
+        // The plant's first state, as a simulator publishes it before the loop starts.
+        rig.tick();
+        rig
     }
 
-    /// One tick now, then a pause of one period; returns the tick's telemetry.
+    /// Synthetic now: the instant of the latest tick.
+    pub fn now(&self) -> Instant {
+        self.origin + Duration::from_secs_f64(f64::from(self.ticks) / settings().rate_hz)
+    }
+
+    /// One tick at the next period's instant; returns the tick's telemetry.
     pub fn tick(&mut self) -> Telemetry {
-        self.control.tick(Instant::now());
+        self.ticks += 1;
+        let now = self.now();
+        self.sim.now_ns.store(now.duration_since(self.origin).as_nanos() as u64, Ordering::Relaxed);
+        self.control.tick(now);
         while let Some(t) = self.shared.telemetry.pop() {
             self.last = Some(t);
         }
-        std::thread::sleep(Duration::from_millis(2));
         self.last.expect("a tick publishes telemetry")
     }
 
@@ -104,8 +185,8 @@ impl Rig {
 /// A back end that reports whatever the test last wrote, and keeps the last command.
 #[derive(Default)]
 pub struct Scripted {
-    pub state: Arc<Mutex<Option<StateSample>>>,
-    pub command: Arc<Mutex<Command>>,
+    pub state: Arc<Lock<Option<StateSample>>>,
+    pub command: Arc<Lock<Command>>,
 }
 
 impl Backend for Scripted {
@@ -113,10 +194,10 @@ impl Backend for Scripted {
         "scripted"
     }
     fn latest_state(&mut self) -> Option<StateSample> {
-        *self.state.lock().unwrap()
+        *self.state.lock()
     }
     fn command(&mut self, command: Command) {
-        *self.command.lock().unwrap() = command;
+        *self.command.lock() = command;
     }
     fn arm(&mut self) -> Result<(), Fault> {
         Ok(())

@@ -4,7 +4,9 @@
 
 use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+
+use ugv_backend::Lock;
 
 use std::time::Duration;
 
@@ -74,8 +76,8 @@ pub fn sends_fail(iface: &str, fail: bool) {
 const CANDUMP_BUFFER: &str = "8388608";
 
 /// candump -L on `iface`, its lines collected as they come.
-pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
-    let capture = Arc::new(Mutex::new(Vec::<String>::new()));
+pub fn candump(iface: &str) -> (std::process::Child, Arc<Lock<Vec<String>>>) {
+    let capture = Arc::new(Lock::new(Vec::<String>::new()));
     let mut dump = Command::new("candump")
         .args(["-L", "-r", CANDUMP_BUFFER, iface])
         .stdout(Stdio::piped())
@@ -84,7 +86,7 @@ pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
     let (out, lines) = (dump.stdout.take().unwrap(), capture.clone());
     std::thread::spawn(move || {
         for l in BufReader::new(out).lines().map_while(Result::ok) {
-            lines.lock().unwrap().push(l);
+            lines.lock().push(l);
         }
     });
     (dump, capture)
@@ -94,13 +96,13 @@ pub fn candump(iface: &str) -> (std::process::Child, Arc<Mutex<Vec<String>>>) {
 /// later is in it): candump may lag a TCG stall behind, and a capture read before it caught
 /// up misses the newest frames. Something is always on the bus: our torque frames go out
 /// every tick, armed or not.
-pub async fn caught_up(capture: &Mutex<Vec<String>>, settle: Duration) -> Vec<String> {
+pub async fn caught_up(capture: &Lock<Vec<String>>, settle: Duration) -> Vec<String> {
     let now = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap();
     let until = (now + settle).as_secs_f64();
     let deadline = std::time::Instant::now() + settle + Duration::from_secs(10);
     tokio::time::sleep(settle).await;
     loop {
-        let lines = capture.lock().unwrap().clone();
+        let lines = capture.lock().clone();
         let newest = lines.iter().rev().find_map(|l| parse(l)).map(|f| f.0);
         if newest.is_some_and(|t| t >= until) || std::time::Instant::now() > deadline {
             return lines;
@@ -130,15 +132,14 @@ pub async fn rearm(gw: &Gateway) {
 /// The frames captured from line `from` on, once they include every id of `ids` (candump's
 /// piped output lags the bus under TCG load) or `timeout` has passed.
 pub async fn frames_with(
-    capture: &Mutex<Vec<String>>,
+    capture: &Lock<Vec<String>>,
     from: usize,
     ids: &[u16],
     timeout: Duration,
 ) -> Vec<(f64, u16, Vec<u8>)> {
     let deadline = std::time::Instant::now() + timeout;
     loop {
-        let frames: Vec<_> =
-            capture.lock().unwrap()[from..].iter().filter_map(|l| parse(l)).collect();
+        let frames: Vec<_> = capture.lock()[from..].iter().filter_map(|l| parse(l)).collect();
         let all = ids.iter().all(|id| frames.iter().any(|f| f.1 == *id));
         if all || std::time::Instant::now() > deadline {
             return frames;
