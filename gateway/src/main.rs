@@ -139,6 +139,7 @@ async fn serve(
         l.max_start_offset_m,
         Params::new(config.clone(), params_file),
     );
+    let schemas = ugv_gateway::sinks::schemas::Schemas::of_api_document(&http::api_document());
     let recorder = match recording {
         Some(r) => {
             let ros2 = config.ros2.as_ref().filter(|_| config.zenoh.enabled);
@@ -148,7 +149,7 @@ async fn serve(
                 ros2,
                 &service.hub,
                 wire,
-                schemas(),
+                schemas.clone(),
             )?;
             tracing::info!(dir = %r.dir.display(), "recording every arming to MCAP");
             Some(recorder)
@@ -157,7 +158,7 @@ async fn serve(
     };
     let foxglove = match &config.foxglove {
         Some(f) if f.enabled => {
-            let live = ugv_gateway::sinks::foxglove::start(f, &service.hub, schemas()).await?;
+            let live = ugv_gateway::sinks::foxglove::start(f, &service.hub, schemas).await?;
             tracing::info!("Foxglove live on ws://{}:{}", f.bind.ip(), live.port());
             Some(live)
         }
@@ -405,9 +406,4 @@ async fn shutdown_signal() {
         () = ctrl_c => {},
         () = term => {},
     }
-}
-
-/// The recording's and Foxglove's channel schemas, from the HTTP API's OpenAPI document.
-fn schemas() -> ugv_gateway::sinks::schemas::Schemas {
-    ugv_gateway::sinks::schemas::Schemas::of_api_document(&http::api_document())
 }

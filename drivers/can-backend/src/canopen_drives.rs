@@ -12,16 +12,15 @@
 //!   0x1016:1; NMT start. An SDO abort is a fatal drive error naming the object and the
 //!   abort code ([`ConfigError`]); a drive that boots again (its boot-up message) is
 //!   brought up again.
-//! - **Every control tick** ([`DriveView::setpoints`], on the control thread): RPDO1 to
-//!   each drive (controlword 0x6040, target torque 0x6071, zero unless both drives are in
-//!   Operation enabled and we are armed), then SYNC; our own heartbeat (as NMT node
-//!   `master_node`) every `heartbeat_ms`, from the tick too — if the control thread or the
-//!   process dies, the drives' heartbeat consumers (0x1016) stop them.
+//! - **Every control tick** ([`Drives::setpoints`]): RPDO1 to each drive (controlword
+//!   0x6040, target torque 0x6071, zero unless both drives are in Operation enabled and we
+//!   are armed), then SYNC; our own heartbeat (as NMT node `master_node`) every
+//!   `heartbeat_ms`, from the tick too — if the control thread or the process dies, the
+//!   drives' heartbeat consumers (0x1016) stop them.
 //! - **Power state machine** (CiA 402): the controlword walks each drive one step per tick
 //!   towards Operation enabled while armed, towards Ready to switch on when not; the e-stop
 //!   is a quick stop (controlword 0x0002, zero torque), held until the gateway's reset; a
-//!   reset sends a faulted drive a fault reset (bit 7's rising edge, held until its
-//!   statusword leaves Fault or for [`FAULT_RESET_HOLD`]) and brings a drive that is no longer
+//!   reset sends a fault reset (bit 7's rising edge) and brings a drive that is no longer
 //!   operational (or refused its configuration) up again from NMT pre-operational.
 //! - **Feedback**: TPDO1's statusword and velocity go through the same [`Monitor`] rules as
 //!   ODrive's heartbeats and encoder estimates (pairing, staleness, confirmation after an
@@ -44,16 +43,13 @@ use ugv_cia402::{FrameError, cob};
 use ugv_odrive_can::AxisFeedback;
 
 use crate::CanSettings;
-use crate::drives::{DriveView, Drives, Frames, Outcome};
+use crate::drives::{Drives, Frames, Outcome};
 use crate::monitor::{Monitor, bus_fault};
 
 /// An SDO not answered within this is sent again.
 pub const SDO_TIMEOUT: Duration = Duration::from_millis(50);
 /// Tries of one SDO before the bring-up starts over.
 pub const SDO_ATTEMPTS: u32 = 4;
-/// The longest a fault reset's bit 7 stays set (low again after it, so a later reset is
-/// another rising edge).
-pub const FAULT_RESET_HOLD: Duration = Duration::from_millis(100);
 
 /// The CANopen side of the settings.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -167,8 +163,7 @@ struct Drive {
     increments_per_rev: u32,
     power: PowerState,
     heartbeat: Option<(Instant, NmtState)>,
-    /// A fault reset is asked for until then.
-    fault_reset_until: Option<Instant>,
+    fault_reset: bool,
 }
 
 impl Drive {
@@ -180,31 +175,6 @@ impl Drive {
         (self.next, self.waiting, self.power) = (0, None, PowerState::SwitchOnDisabled);
     }
 
-    fn faulted(&self) -> bool {
-        matches!(self.power, PowerState::Fault | PowerState::FaultReactionActive)
-    }
-}
-
-/// Two CiA 402 drives as the control thread sees them.
-#[derive(Debug, Clone, Copy)]
-pub struct CanopenView {
-    drives: [DriveCommand; 2],
-    driving: bool,
-    master_node: u8,
-    heartbeat_ms: u16,
-    readiness: Result<(), FaultKind>,
-}
-
-/// What one drive is sent each tick.
-#[derive(Debug, Clone, Copy)]
-struct DriveCommand {
-    node: u8,
-    rated_torque_mnm: u32,
-    command: ControlCommand,
-    fault_reset_until: Option<Instant>,
-}
-
-impl DriveCommand {
     /// Target torque 0x6071 for `nm`, per mille of the rated torque.
     fn per_mille(&self, nm: f32) -> i16 {
         if self.rated_torque_mnm == 0 {
@@ -214,47 +184,6 @@ impl DriveCommand {
             .round()
             .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
     }
-}
-
-impl DriveView for CanopenView {
-    fn setpoints(&self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
-        let mut frames = Frames::none();
-        for (d, torque) in self.drives.iter().zip(motor_torques_nm) {
-            let resetting = d.fault_reset_until.is_some_and(|until| now < until);
-            let command = if resetting { ControlCommand::FaultReset } else { d.command };
-            let target_torque = if self.driving { d.per_mille(torque) } else { 0 };
-            frames.push(Rpdo1 { controlword: command.controlword(), target_torque }.frame(d.node));
-        }
-        frames.push(pdo::sync());
-        frames
-    }
-
-    fn stop(&self) -> Frames {
-        quick_stop(self.drives.map(|d| d.node))
-    }
-
-    fn is_estop(&self, _frame: &CanFrame) -> bool {
-        // CANopen has no e-stop frame of its own: a drive quick-stopped or faulted by anyone
-        // shows in its statusword, which the monitor treats as an axis leaving control.
-        false
-    }
-
-    fn heartbeat(&self) -> Option<(CanFrame, Duration)> {
-        let period = Duration::from_millis(self.heartbeat_ms.into());
-        Some((NmtState::Operational.heartbeat(self.master_node), period))
-    }
-
-    fn readiness(&self) -> Result<(), FaultKind> {
-        self.readiness
-    }
-}
-
-/// Quick stop and zero torque to both drives, then SYNC.
-fn quick_stop(nodes: [u8; 2]) -> Frames {
-    let command = Rpdo1 { controlword: ControlCommand::QuickStop.controlword(), target_torque: 0 };
-    let mut f: Frames = nodes.into_iter().map(|n| command.frame(n)).collect();
-    f.push(pdo::sync());
-    f
 }
 
 /// Two CiA 402 drives.
@@ -267,6 +196,7 @@ pub struct CanopenDrives {
     start: Instant,
     armed: bool,
     quick_stop: bool,
+    next_heartbeat: Instant,
     clearing_until: Option<Instant>,
     config_error: Option<ConfigError>,
     foreign: u64,
@@ -285,7 +215,7 @@ impl CanopenDrives {
             increments_per_rev: 0,
             power: PowerState::SwitchOnDisabled,
             heartbeat: None,
-            fault_reset_until: None,
+            fault_reset: false,
         };
         CanopenDrives {
             monitor: Monitor::new((), settings.nodes, settings.geometry, timeout, now),
@@ -295,6 +225,7 @@ impl CanopenDrives {
             start: now,
             armed: false,
             quick_stop: false,
+            next_heartbeat: now,
             clearing_until: None,
             config_error: None,
             foreign: 0,
@@ -354,10 +285,7 @@ impl CanopenDrives {
     fn tpdo1(&mut self, now: Instant, stamp: Instant, i: usize, t: Tpdo1) -> Outcome {
         let d = &mut self.drives[i];
         d.power = PowerState::from_statusword(t.statusword);
-        let faulted = d.faulted();
-        if !faulted {
-            d.fault_reset_until = None;
-        }
+        let faulted = matches!(d.power, PowerState::Fault | PowerState::FaultReactionActive);
         let status = AxisFeedback::Status {
             node: d.node,
             error: u32::from(faulted),
@@ -412,32 +340,20 @@ impl CanopenDrives {
         }
     }
 
-    /// Armed and both drives confirmed enabled: torque may go out.
-    fn driving(&self) -> bool {
-        let enabled = self.drives.iter().all(|d| d.power.torque_enabled());
-        self.armed && !self.quick_stop && enabled && self.monitor.driving()
-    }
-
-    /// Whether arming would be accepted now.
-    fn readiness(&self, now: Instant) -> Result<(), FaultKind> {
-        if self.config_error.is_some() {
-            return Err(FaultKind::DriveError);
-        }
-        let heard = self.drives.iter().all(|d| {
-            d.heartbeat.is_some_and(|(t, s)| {
-                s == NmtState::Operational && now.saturating_duration_since(t) <= self.timeout
-            })
-        });
-        if !self.drives.iter().all(Drive::up) || !heard {
-            return Err(FaultKind::LinkLost);
-        }
-        self.monitor.readiness(now)
+    fn controlword(&mut self, i: usize) -> u16 {
+        let d = &mut self.drives[i];
+        let command = if std::mem::take(&mut d.fault_reset) {
+            ControlCommand::FaultReset
+        } else if self.quick_stop {
+            ControlCommand::QuickStop
+        } else {
+            d.power.towards(self.armed)
+        };
+        command.controlword()
     }
 }
 
 impl Drives for CanopenDrives {
-    type View = CanopenView;
-
     fn name(&self) -> &'static str {
         "cia402"
     }
@@ -520,24 +436,21 @@ impl Drives for CanopenDrives {
         Outcome { state: None, fault, send }
     }
 
-    fn view(&self, now: Instant) -> CanopenView {
-        let command = |d: &Drive| DriveCommand {
-            node: d.node,
-            rated_torque_mnm: d.rated_torque_mnm,
-            command: if self.quick_stop {
-                ControlCommand::QuickStop
-            } else {
-                d.power.towards(self.armed)
-            },
-            fault_reset_until: d.fault_reset_until,
-        };
-        CanopenView {
-            drives: self.drives.each_ref().map(command),
-            driving: self.driving(),
-            master_node: self.settings.master_node,
-            heartbeat_ms: self.settings.heartbeat_ms,
-            readiness: self.readiness(now),
+    fn setpoints(&mut self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
+        let driving = self.driving();
+        let mut frames = Frames::none();
+        for (i, torque) in motor_torques_nm.into_iter().enumerate() {
+            let controlword = self.controlword(i);
+            let d = &self.drives[i];
+            let target_torque = if driving { d.per_mille(torque) } else { 0 };
+            frames.push(Rpdo1 { controlword, target_torque }.frame(d.node));
         }
+        frames.push(pdo::sync());
+        if now >= self.next_heartbeat {
+            frames.push(NmtState::Operational.heartbeat(self.settings.master_node));
+            self.next_heartbeat = now + Duration::from_millis(self.settings.heartbeat_ms.into());
+        }
+        frames
     }
 
     fn arm(&mut self, now: Instant) -> Frames {
@@ -557,7 +470,7 @@ impl Drives for CanopenDrives {
         self.clearing_until = Some(now + self.timeout);
         self.quick_stop = false;
         for d in &mut self.drives {
-            d.fault_reset_until = d.faulted().then_some(now + FAULT_RESET_HOLD);
+            d.fault_reset = true;
         }
         // A drive that refused its configuration, or is no longer operational (stopped or
         // pre-operational by someone's NMT command), is brought up again from NMT
@@ -576,11 +489,46 @@ impl Drives for CanopenDrives {
         self.armed = false;
         self.quick_stop = true;
         self.monitor.disarm();
-        quick_stop(self.drives.each_ref().map(|d| d.node))
+        let mut f: Frames = self
+            .drives
+            .iter()
+            .map(|d| {
+                Rpdo1 { controlword: ControlCommand::QuickStop.controlword(), target_torque: 0 }
+                    .frame(d.node)
+            })
+            .collect();
+        f.push(pdo::sync());
+        f
+    }
+
+    fn is_estop(&self, _frame: &CanFrame) -> bool {
+        // CANopen has no e-stop frame of its own: a drive quick-stopped or faulted by anyone
+        // shows in its statusword, which the monitor treats as an axis leaving control.
+        false
     }
 
     fn estop_filters(&self) -> Vec<(u32, u32)> {
         Vec::new()
+    }
+
+    fn driving(&self) -> bool {
+        let enabled = self.drives.iter().all(|d| d.power.torque_enabled());
+        self.armed && !self.quick_stop && enabled && self.monitor.driving()
+    }
+
+    fn readiness(&self, now: Instant) -> Result<(), FaultKind> {
+        if self.config_error.is_some() {
+            return Err(FaultKind::DriveError);
+        }
+        let heard = self.drives.iter().all(|d| {
+            d.heartbeat.is_some_and(|(t, s)| {
+                s == NmtState::Operational && now.saturating_duration_since(t) <= self.timeout
+            })
+        });
+        if !self.drives.iter().all(Drive::up) || !heard {
+            return Err(FaultKind::LinkLost);
+        }
+        self.monitor.readiness(now)
     }
 
     fn counters(&self) -> LinkCounters {
@@ -595,7 +543,6 @@ mod tests {
 
     use super::*;
     use crate::Geometry;
-    use crate::drives::Ticker;
     use ugv_cia402::emcy::code;
     use ugv_cia402::emulated::EmulatedDrive;
 
@@ -615,7 +562,6 @@ mod tests {
         log: Vec<(u64, CanFrame)>,
         /// The master stops ticking (a dead gateway).
         dead: bool,
-        ticker: Ticker,
     }
 
     impl Bus {
@@ -648,7 +594,6 @@ mod tests {
                 states: 0,
                 log: Vec::new(),
                 dead: false,
-                ticker: Ticker::default(),
             }
         }
 
@@ -695,8 +640,7 @@ mod tests {
                         .extend(o.fault.filter(|f| f.fatal || f.kind != FaultKind::LinkLost));
                     out.extend(o.send.iter().copied());
                     if self.ms.is_multiple_of(2) {
-                        let view = self.master.view(now);
-                        out.extend(self.ticker.frames(&view, now, torques).iter().copied());
+                        out.extend(self.master.setpoints(now, torques).iter().copied());
                     }
                 }
                 self.deliver(out);
@@ -807,21 +751,8 @@ mod tests {
         b.master.disarm(b.now());
         b.faults.clear();
         b.master.reset(b.now());
-        let reset_at = b.log.len();
         b.run(20, [0.0; 2]);
         assert_eq!(b.drives.map(|d| d.power()), [PowerState::ReadyToSwitchOn; 2], "fault reset");
-        // Bit 7 to the faulted drive only, and low again once its statusword left Fault.
-        let controlwords = |node: u8| -> Vec<u16> {
-            let rpdo = |f: &CanFrame| Rpdo1::decode(f).ok().filter(|(n, _)| *n == node);
-            b.log[reset_at..]
-                .iter()
-                .filter_map(|(_, f)| rpdo(f).map(|(_, r)| r.controlword))
-                .collect()
-        };
-        let faulted = controlwords(LEFT);
-        assert_eq!(faulted.first(), Some(&0x0080), "{faulted:x?}");
-        assert!(faulted.last().is_some_and(|c| c & 0x80 == 0), "{faulted:x?}");
-        assert!(controlwords(RIGHT).iter().all(|c| c & 0x80 == 0), "the healthy drive");
         assert_eq!(b.fatal(), [], "the Fault statuswords in flight are in the post-reset window");
     }
 

@@ -3,12 +3,8 @@
 //! ([`Drives::on_frame`], [`Drives::poll`], the gateway's requests), states, faults and the
 //! frames to send come out; no socket, no clock, no thread. [`crate::CanBackend`] is the same
 //! socket edge for every implementation.
-//!
-//! The protocol state lives on the receive side only. The control thread gets a plain value,
-//! the drives' [`DriveView`], published after every change, and builds each tick's frames
-//! from it with its own [`Ticker`]: it never touches, locks or waits for the drives.
 
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use socketcan::CanFrame;
 use ugv_backend::{Fault, FaultKind, LinkCounters, StateSample};
@@ -78,9 +74,6 @@ pub struct Outcome {
 
 /// Two drives (right, left wheel) behind one protocol, sans-IO.
 pub trait Drives: Send + 'static {
-    /// The control thread's view of these drives.
-    type View: DriveView;
-
     /// A short name for logs (`odrive-can`, `cia402`).
     fn name(&self) -> &'static str;
 
@@ -93,8 +86,10 @@ pub trait Drives: Send + 'static {
     /// Time passed: the link's health (None when healthy) and anything periodic to send.
     fn poll(&mut self, now: Instant) -> Outcome;
 
-    /// What the control thread needs of the drives' state now.
-    fn view(&self, now: Instant) -> Self::View;
+    /// The frames of one control tick carrying `motor_torques_nm` (right, left): they are
+    /// what keeps the drives' own watchdogs fed, so they go out every tick, armed or not,
+    /// with zero torque unless [`Drives::driving`].
+    fn setpoints(&mut self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames;
 
     /// The gateway arms: frames that enable both drives.
     fn arm(&mut self, now: Instant) -> Frames;
@@ -105,58 +100,21 @@ pub trait Drives: Send + 'static {
     /// The gateway resets from a fault: frames that clear the drives' faults.
     fn reset(&mut self, now: Instant) -> Frames;
 
-    /// The drives stop: zero torque and the protocol's emergency stop to both (the frames
-    /// of [`DriveView::stop`]), held until [`Drives::reset`].
-    fn stop(&mut self) -> Frames;
-
-    /// The (id, mask) pairs a socket needs to pass exactly the frames of
-    /// [`DriveView::is_estop`].
-    fn estop_filters(&self) -> Vec<(u32, u32)>;
-
-    /// What was counted so far.
-    fn counters(&self) -> LinkCounters;
-}
-
-/// The drives' state as the control thread needs it: a plain value taken by
-/// [`Drives::view`] on the receive side.
-pub trait DriveView: Copy + Send + Sync + 'static {
-    /// The frames of one control tick carrying `motor_torques_nm` (right, left) at `now`: they
-    /// are what keeps the drives' own watchdogs fed, so they go out every tick, armed or not,
-    /// with zero torque unless the view says the drives are driving (armed, and both
-    /// confirmed enabled).
-    fn setpoints(&self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames;
-
     /// Zero torque and the protocol's emergency stop to both drives.
-    fn stop(&self) -> Frames;
+    fn stop(&mut self) -> Frames;
 
     /// Whether `frame` is an emergency stop for one of our drives (from anyone on the bus).
     fn is_estop(&self, frame: &CanFrame) -> bool;
 
-    /// The master's own heartbeat and its period, where the protocol has one. It goes out
-    /// from the control thread, so the drives' heartbeat consumers stop them when it dies.
-    fn heartbeat(&self) -> Option<(CanFrame, Duration)>;
+    /// The (id, mask) pairs a socket needs to pass exactly the frames of [`Drives::is_estop`].
+    fn estop_filters(&self) -> Vec<(u32, u32)>;
 
-    /// Whether arming would have been accepted when the view was taken.
-    fn readiness(&self) -> Result<(), FaultKind>;
-}
+    /// Armed and both drives confirmed enabled: torque may go out.
+    fn driving(&self) -> bool;
 
-/// The control thread's half: each tick's frames from the newest view, with the master's
-/// heartbeat when it is due.
-#[derive(Debug, Default)]
-pub struct Ticker {
-    next_heartbeat: Option<Instant>,
-}
+    /// Whether arming would be accepted now.
+    fn readiness(&self, now: Instant) -> Result<(), FaultKind>;
 
-impl Ticker {
-    /// The frames of one tick at `now` carrying `motor_torques_nm` (right, left).
-    pub fn frames<V: DriveView>(&mut self, view: &V, now: Instant, torques: [f32; 2]) -> Frames {
-        let mut frames = view.setpoints(now, torques);
-        if let Some((beat, period)) = view.heartbeat()
-            && self.next_heartbeat.is_none_or(|due| now >= due)
-        {
-            frames.push(beat);
-            self.next_heartbeat = Some(now + period);
-        }
-        frames
-    }
+    /// What was counted so far.
+    fn counters(&self) -> LinkCounters;
 }

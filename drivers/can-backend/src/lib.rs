@@ -4,19 +4,16 @@
 //! the socket edge.
 //!
 //! A receive task on the Tokio runtime it is given (the gateway gives it one of its own; the
-//! `socketcan` crate's async socket) owns the drives' protocol state. It feeds them every
-//! frame, stamped with the kernel's receive time (SO_TIMESTAMPNS), the passing time and the
-//! gateway's requests (arm, disarm, reset, stop, in order through a channel); states go to a
-//! lock-free latest-value slot, faults to the fault slot (a fatal one sends the drives' stop
-//! at once, tried again while the kernel queue is full), counters to atomics, and after
-//! every step the drives' [`DriveView`] to another latest-value slot.
-//!
-//! The control thread holds no lock and never waits. Its `command` first reads a socket
-//! that passes only emergency stops for our two drives — one from anyone on the bus is
-//! fatal before the next setpoint, however late the receive task runs — then builds the
-//! tick's setpoint frames from the newest view and writes them straight to a non-blocking
-//! socket: when the kernel queue is full (`ENOBUFS`) the command is dropped and the next
-//! tick's newest one goes instead — never a backlog, never a retry on the control thread.
+//! `socketcan` crate's async socket) feeds every frame, stamped with the kernel's receive
+//! time (SO_TIMESTAMPNS), and the passing time to the drives: states go to a lock-free
+//! latest-value slot, faults to the fault slot (a fatal one sends the drives' stop at once),
+//! frames they ask for go out. The control thread's `command` first reads a socket that
+//! passes only emergency stops for our two drives — one from anyone on the bus is fatal
+//! before the next setpoint, however late the receive task runs — then writes the tick's
+//! setpoint frames straight to a non-blocking socket: when the kernel queue is full
+//! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
+//! backlog. Both threads share the drives behind one mutex, held only to compute frames,
+//! never across a write or a wait.
 
 pub mod canopen_drives;
 pub mod drives;
@@ -25,19 +22,19 @@ pub mod odometry;
 pub mod odrive_drives;
 
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime};
 
 use socketcan::tokio::CanSocket as AsyncCanSocket;
 use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{
-    Backend, Command as BackendCommand, Fault, FaultSlot, LinkCounters, StateSample, WireFrame,
-    WireTap,
+    Backend, Command as BackendCommand, Fault, FaultSlot, LinkCounters, Lock, StateSample,
+    WireFrame, WireTap,
 };
 
 pub use canopen_drives::{CanopenDrives, CanopenSettings};
-pub use drives::{DriveView, Drives, Frames, Outcome, Ticker};
+pub use drives::{Drives, Frames, Outcome};
 pub use odometry::Geometry;
 pub use odrive_drives::OdriveDrives;
 
@@ -59,32 +56,13 @@ pub struct CanSettings {
     pub feedback_timeout_s: f64,
 }
 
-/// What the receive task shares with the control thread besides the slots.
+/// What the receive task shares with the control thread besides the drives.
 #[derive(Debug, Default)]
 struct Shared {
     fault: FaultSlot,
-    malformed: AtomicU64,
-    bad_values: AtomicU64,
+    stop: AtomicBool,
     /// Commands dropped because the kernel queue was full.
     dropped_commands: AtomicU64,
-}
-
-impl Shared {
-    fn counted(&self, c: LinkCounters) {
-        self.malformed.store(c.malformed, Ordering::Relaxed);
-        self.bad_values.store(c.bad_values, Ordering::Relaxed);
-    }
-}
-
-/// What the control thread asks of the drives, in order.
-#[derive(Debug)]
-enum Request {
-    Arm,
-    Disarm,
-    Reset,
-    Stop,
-    /// Handle what came before, then end the task (and say so).
-    Close(std::sync::mpsc::Sender<()>),
 }
 
 /// The back end over drives `D`.
@@ -94,11 +72,7 @@ pub struct CanBackend<D: Drives> {
     estops: CanSocket,
     settings: CanSettings,
     name: &'static str,
-    view: Output<D::View>,
-    ticker: Ticker,
-    /// Armed by the gateway: torque may go out once the view says the drives drive.
-    armed: bool,
-    requests: tokio::sync::mpsc::UnboundedSender<Request>,
+    drives: Arc<Lock<D>>,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
     task: tokio::task::JoinHandle<()>,
@@ -131,59 +105,33 @@ impl<D: Drives> CanBackend<D> {
         let filters: Vec<CanFilter> =
             drives.estop_filters().into_iter().map(|(id, mask)| CanFilter::new(id, mask)).collect();
         estops.set_filters(&filters)?;
-        let tx = CanSocket::open(&settings.iface)?;
-        tx.set_nonblocking(true)?;
+        let stop = CanSocket::open(&settings.iface)?;
         let name = drives.name();
-        let now = Instant::now();
-        let opening = drives.open(now);
+        let opening = drives.open(Instant::now());
+        let drives = Arc::new(Lock::new(drives));
         let (state_in, state_out) = triple_buffer(&None);
-        let (view_in, view_out) = triple_buffer(&drives.view(now));
-        let (requests, inbox) = tokio::sync::mpsc::unbounded_channel();
         let shared = Arc::new(Shared::default());
-        let side = ReceiveSide { drives, socket: tx, state: state_in, view: view_in, shared };
-        let shared = side.shared.clone();
-        let task = runtime.spawn(receive(rx, inbox, side, tap));
-        let backend = CanBackend {
-            socket,
-            estops,
-            settings,
-            name,
-            view: view_out,
-            ticker: Ticker::default(),
-            armed: false,
-            requests,
-            state: state_out,
-            shared,
-            task,
-        };
+        let task = runtime.spawn(receive(rx, stop, drives.clone(), state_in, shared.clone(), tap));
+        let backend =
+            CanBackend { socket, estops, settings, name, drives, state: state_out, shared, task };
         backend.send(&opening);
         Ok(backend)
     }
 
     /// Latches an emergency stop that anyone put on the bus for one of our drives since the
-    /// last call, and stops both.
-    fn take_estops(&mut self) {
+    /// last call.
+    fn take_estops(&self) {
         while let Ok(frame) = self.estops.read_frame() {
-            if self.view.read().is_estop(&frame)
+            let stop = {
+                let mut d = self.drives.lock();
+                d.is_estop(&frame).then(|| d.stop())
+            };
+            if let Some(stop) = stop
                 && self.shared.fault.latch(ugv_backend::FaultKind::DriveError)
             {
-                self.stop_now();
+                send_all(&self.socket, &stop);
             }
         }
-    }
-
-    /// The drives' stop, written once from here and handed to the receive task, which
-    /// updates the drives' state and repeats it while the kernel queue is full.
-    fn stop_now(&mut self) {
-        self.armed = false;
-        let frames = self.view.read().stop();
-        self.send(&frames);
-        self.ask(Request::Stop);
-    }
-
-    fn ask(&self, request: Request) {
-        // The task ends only with the back end: a send fails only while it is dropped.
-        let _ = self.requests.send(request);
     }
 
     fn send(&self, frames: &Frames) {
@@ -195,90 +143,21 @@ impl<D: Drives> CanBackend<D> {
     }
 }
 
-/// The receive task's half: the drives and the ends of the slots it fills.
-struct ReceiveSide<D: Drives> {
-    drives: D,
-    /// Non-blocking.
-    socket: CanSocket,
-    state: Input<Option<StateSample>>,
-    view: Input<D::View>,
-    shared: Arc<Shared>,
-}
-
-impl<D: Drives> ReceiveSide<D> {
-    /// One frame (or none, when the read timed out) and the passing time.
-    async fn frame(&mut self, frame: Option<(CanFrame, SystemTime)>) {
-        let now = Instant::now();
-        let d = &mut self.drives;
-        let heard = frame
-            .map(|(f, received)| d.on_frame(now, kernel_instant(Ok(received), now), &f))
-            .unwrap_or_default();
-        let polled = d.poll(now);
-        if let Some(state) = heard.state {
-            self.state.write(Some(state));
-        }
-        let faults = || [heard.fault, polled.fault].into_iter().flatten();
-        for f in faults().filter(|f| !f.fatal) {
-            self.shared.fault.raise(f);
-        }
-        // The drives stop once, when a fatal fault first latches: after that our own stop
-        // frames come back to this socket and must not trigger another round.
-        let latched =
-            faults().filter(|f| f.fatal).fold(false, |l, f| self.shared.fault.latch(f.kind) | l);
-        if latched {
-            let stop = self.drives.stop();
-            send_all(&self.socket, &stop).await;
-        }
-        if faults().next().is_none() {
-            self.shared.fault.clear_transient();
-        }
-        for f in heard.send.iter().chain(polled.send.iter()) {
-            let _ = self.socket.write_frame(f);
-        }
-    }
-
-    async fn request(&mut self, request: Request) {
-        let now = Instant::now();
-        let frames = match request {
-            Request::Arm => self.drives.arm(now),
-            Request::Disarm => self.drives.disarm(now),
-            Request::Reset => {
-                let frames = self.drives.reset(now);
-                // Whatever latched before the drives were reset is the fault being cleared.
-                self.shared.fault.clear();
-                frames
-            }
-            Request::Stop => self.drives.stop(),
-            Request::Close(_) => Frames::none(),
-        };
-        send_all(&self.socket, &frames).await;
-    }
-
-    /// The drives' view and counters, after every step.
-    fn publish(&mut self) {
-        self.view.write(self.drives.view(Instant::now()));
-        self.shared.counted(self.drives.counters());
-    }
-}
-
 /// Frames that must not be lost to a full kernel queue (`ENOBUFS`): each is tried again
-/// every millisecond, for up to [`SEND_ATTEMPTS`] ms, while the queue drains.
-async fn send_all(socket: &CanSocket, frames: &Frames) {
+/// every millisecond, for up to [`STOP_ATTEMPTS`] ms, while the queue drains.
+fn send_all(socket: &CanSocket, frames: &Frames) {
     for frame in frames.iter() {
-        for _ in 0..SEND_ATTEMPTS {
+        for _ in 0..STOP_ATTEMPTS {
             if socket.write_frame(frame).is_ok() {
                 break;
             }
-            tokio::time::sleep(Duration::from_millis(1)).await;
+            std::thread::sleep(Duration::from_millis(1));
         }
     }
 }
 
 /// How often [`send_all`] tries each frame.
-const SEND_ATTEMPTS: usize = 20;
-
-/// The receive task polls the drives at least this often.
-const POLL_PERIOD: Duration = Duration::from_millis(5);
+const STOP_ATTEMPTS: usize = 20;
 
 /// The kernel's receive time of a frame as an `Instant`: its age on the wall clock taken
 /// from `now` (a stepped wall clock or a missing timestamp falls back to `now`).
@@ -293,32 +172,49 @@ fn kernel_instant(received: std::io::Result<SystemTime>, now: Instant) -> Instan
 
 async fn receive<D: Drives>(
     rx: AsyncCanSocket,
-    mut inbox: tokio::sync::mpsc::UnboundedReceiver<Request>,
-    mut side: ReceiveSide<D>,
+    socket: CanSocket,
+    drives: Arc<Lock<D>>,
+    mut out: Input<Option<StateSample>>,
+    shared: Arc<Shared>,
     tap: WireTap,
 ) {
-    loop {
-        tokio::select! {
-            biased;
-            request = inbox.recv() => match request {
-                Some(Request::Close(done)) => {
-                    let _ = done.send(());
-                    return;
-                }
-                Some(request) => side.request(request).await,
-                None => return,
-            },
-            read = tokio::time::timeout(POLL_PERIOD, rx.read_frame_with_timestamp()) => {
-                let frame = read.ok().and_then(Result::ok);
-                if let (true, Some((frame, received))) = (tap.is_on(), &frame)
-                    && let Some(wire) = wire_frame(frame)
-                {
-                    tap.record(*received, wire);
-                }
-                side.frame(frame).await;
-            }
+    while !shared.stop.load(Ordering::Acquire) {
+        let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
+        let frame = read.await.ok().and_then(Result::ok);
+        let now = Instant::now();
+        if let (true, Some((frame, received))) = (tap.is_on(), &frame)
+            && let Some(wire) = wire_frame(frame)
+        {
+            tap.record(*received, wire);
         }
-        side.publish();
+        let (heard, polled, stop) = {
+            let mut d = drives.lock();
+            let heard = frame
+                .map(|(f, received)| d.on_frame(now, kernel_instant(Ok(received), now), &f))
+                .unwrap_or_default();
+            let polled = d.poll(now);
+            // The drives stop once, when a fatal fault first latches: after that our own stop
+            // frames come back to this socket and must not trigger another round.
+            let faults = [heard.fault, polled.fault].into_iter().flatten();
+            let latched =
+                faults.filter(|f| f.fatal).fold(false, |l, f| shared.fault.latch(f.kind) | l);
+            (heard, polled, latched.then(|| d.stop()))
+        };
+        if let Some(state) = heard.state {
+            out.write(Some(state));
+        }
+        for f in [heard.fault, polled.fault].into_iter().flatten().filter(|f| !f.fatal) {
+            shared.fault.raise(f);
+        }
+        if let Some(stop) = &stop {
+            send_all(&socket, stop);
+        }
+        if polled.fault.is_none() && heard.fault.is_none() {
+            shared.fault.clear_transient();
+        }
+        for f in heard.send.iter().chain(polled.send.iter()) {
+            let _ = socket.write_frame(f);
+        }
     }
 }
 
@@ -352,15 +248,16 @@ impl<D: Drives> Backend for CanBackend<D> {
         // A fatal fault (an emergency stop just read, or one the receive task saw) zeroes
         // torque here at once, before the control loop has even read it.
         let torques = match self.fault() {
-            _ if !self.armed => [0.0; 2],
             Some(f) if f.fatal => [0.0; 2],
             _ => {
                 self.settings.geometry.motor_torques([command.torques.right, command.torques.left])
             }
         };
         let max = self.settings.max_motor_torque_nm;
-        let torques = torques.map(|t| t.clamp(-max, max) as f32);
-        let frames = self.ticker.frames(self.view.read(), Instant::now(), torques);
+        let frames = self
+            .drives
+            .lock()
+            .setpoints(Instant::now(), torques.map(|t| t.clamp(-max, max) as f32));
         self.send(&frames);
     }
 
@@ -368,15 +265,19 @@ impl<D: Drives> Backend for CanBackend<D> {
         if let Some(f) = self.fault().filter(|f| f.fatal) {
             return Err(f);
         }
-        self.view.read().readiness().map_err(|kind| Fault { kind, fatal: false })?;
-        self.armed = true;
-        self.ask(Request::Arm);
+        let frames = {
+            let mut d = self.drives.lock();
+            let now = Instant::now();
+            d.readiness(now).map_err(|kind| Fault { kind, fatal: false })?;
+            d.arm(now)
+        };
+        self.send(&frames);
         Ok(())
     }
 
     fn disarm(&mut self) {
-        self.armed = false;
-        self.ask(Request::Disarm);
+        let frames = self.drives.lock().disarm(Instant::now());
+        self.send(&frames);
     }
 
     fn fault(&self) -> Option<Fault> {
@@ -384,21 +285,22 @@ impl<D: Drives> Backend for CanBackend<D> {
     }
 
     fn reset(&mut self) {
-        self.ask(Request::Reset);
+        let frames = self.drives.lock().reset(Instant::now());
+        self.send(&frames);
         // Our own stop frames from the fault being cleared are still queued: not news.
         while self.estops.read_frame().is_ok() {}
         self.shared.fault.clear();
     }
 
     fn estop(&mut self) {
-        self.stop_now();
+        let frames = self.drives.lock().stop();
+        send_all(&self.socket, &frames);
     }
 
     fn counters(&self) -> LinkCounters {
         LinkCounters {
-            malformed: self.shared.malformed.load(Ordering::Relaxed),
-            bad_values: self.shared.bad_values.load(Ordering::Relaxed),
             dropped_commands: self.shared.dropped_commands.load(Ordering::Relaxed),
+            ..self.drives.lock().counters()
         }
     }
 }
@@ -406,10 +308,7 @@ impl<D: Drives> Backend for CanBackend<D> {
 impl<D: Drives> Drop for CanBackend<D> {
     fn drop(&mut self) {
         self.disarm();
-        // The disarm's frames go out before the task ends.
-        let (done, closed) = std::sync::mpsc::channel();
-        self.ask(Request::Close(done));
-        let _ = closed.recv_timeout(Duration::from_millis(500));
+        self.shared.stop.store(true, Ordering::Release);
         self.task.abort();
         let c = self.counters();
         eprintln!(

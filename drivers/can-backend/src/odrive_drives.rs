@@ -1,7 +1,7 @@
 //! ODrive CAN Simple as [`Drives`]: the feedback rules of [`Monitor`] and the frames we send.
 //!
 //! The drives' watchdogs (`axis.config.enable_watchdog`, `watchdog_timeout`) are fed only by
-//! [`DriveView::setpoints`], from the control thread: one Set_Input_Torque per axis per control tick, armed or not (zero
+//! [`Drives::setpoints`]: one Set_Input_Torque per axis per control tick, armed or not (zero
 //! until both axes report closed loop), and nothing else we send is periodic. If the gateway
 //! dies, the frames stop and the drives go idle on their own within their timeout. Arming
 //! clears errors and asks for torque control in closed loop; the e-stop is ODrive's Estop.
@@ -13,7 +13,7 @@ use ugv_backend::{FaultKind, LinkCounters};
 use ugv_odrive_can::DriveProtocol;
 use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
 
-use crate::drives::{DriveView, Drives, Frames, Outcome};
+use crate::drives::{Drives, Frames, Outcome};
 use crate::monitor::Monitor;
 use crate::{CanSettings, Geometry};
 
@@ -36,53 +36,11 @@ impl OdriveDrives {
     }
 
     fn each<const N: usize>(&self, frames: impl Fn(u8) -> [CanFrame; N]) -> Frames {
-        each(self.nodes, frames)
-    }
-}
-
-fn each<const N: usize>(nodes: [u8; 2], frames: impl Fn(u8) -> [CanFrame; N]) -> Frames {
-    nodes.into_iter().flat_map(frames).collect()
-}
-
-/// Zero torque and Estop to both axes.
-fn stop(nodes: [u8; 2]) -> Frames {
-    each(nodes, |n| [ODrive.torque(n, 0.0), ODrive.estop(n)])
-}
-
-/// Two ODrive axes as the control thread sees them.
-#[derive(Debug, Clone, Copy)]
-pub struct OdriveView {
-    nodes: [u8; 2],
-    driving: bool,
-    readiness: Result<(), FaultKind>,
-}
-
-impl DriveView for OdriveView {
-    fn setpoints(&self, _now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
-        let t = if self.driving { motor_torques_nm } else { [0.0; 2] };
-        self.nodes.into_iter().zip(t).map(|(n, t)| ODrive.torque(n, t)).collect()
-    }
-
-    fn stop(&self) -> Frames {
-        stop(self.nodes)
-    }
-
-    fn is_estop(&self, frame: &CanFrame) -> bool {
-        matches!(decode_command(frame), Ok((n, Command::Estop)) if self.nodes.contains(&n))
-    }
-
-    fn heartbeat(&self) -> Option<(CanFrame, Duration)> {
-        None
-    }
-
-    fn readiness(&self) -> Result<(), FaultKind> {
-        self.readiness
+        self.nodes.into_iter().flat_map(frames).collect()
     }
 }
 
 impl Drives for OdriveDrives {
-    type View = OdriveView;
-
     fn name(&self) -> &'static str {
         "odrive-can"
     }
@@ -105,12 +63,9 @@ impl Drives for OdriveDrives {
         Outcome { fault: self.monitor.poll(now), ..Outcome::default() }
     }
 
-    fn view(&self, now: Instant) -> OdriveView {
-        OdriveView {
-            nodes: self.nodes,
-            driving: self.monitor.driving(),
-            readiness: self.monitor.readiness(now),
-        }
+    fn setpoints(&mut self, _now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
+        let t = if self.monitor.driving() { motor_torques_nm } else { [0.0; 2] };
+        self.nodes.into_iter().zip(t).map(|(n, t)| ODrive.torque(n, t)).collect()
     }
 
     fn arm(&mut self, now: Instant) -> Frames {
@@ -135,12 +90,24 @@ impl Drives for OdriveDrives {
 
     fn stop(&mut self) -> Frames {
         self.monitor.disarm();
-        stop(self.nodes)
+        self.each(|n| [ODrive.torque(n, 0.0), ODrive.estop(n)])
+    }
+
+    fn is_estop(&self, frame: &CanFrame) -> bool {
+        matches!(decode_command(frame), Ok((n, Command::Estop)) if self.nodes.contains(&n))
     }
 
     fn estop_filters(&self) -> Vec<(u32, u32)> {
         let id = |n: u8| ODrive.estop::<CanFrame>(n).raw_id();
         self.nodes.iter().map(|&n| (id(n), libc::CAN_SFF_MASK)).collect()
+    }
+
+    fn driving(&self) -> bool {
+        self.monitor.driving()
+    }
+
+    fn readiness(&self, now: Instant) -> Result<(), FaultKind> {
+        self.monitor.readiness(now)
     }
 
     fn counters(&self) -> LinkCounters {
@@ -199,7 +166,7 @@ mod tests {
             (RIGHT, cmd::SET_INPUT_TORQUE, Some(0.0)),
             (LEFT, cmd::SET_INPUT_TORQUE, Some(0.0)),
         ];
-        assert_eq!(decoded(&d.view(t0).setpoints(t0, [1.5, -2.0])), zero);
+        assert_eq!(decoded(&d.setpoints(t0, [1.5, -2.0])), zero);
         let arm = decoded(&d.arm(ms(t0, 1)));
         let c: Vec<u8> = arm.iter().map(|f| f.1).collect();
         assert_eq!(
@@ -209,16 +176,16 @@ mod tests {
         );
         // Armed, the heartbeats still say idle: still zero.
         feedback(&mut d, ms(t0, 2), axis_state::IDLE);
-        assert_eq!(decoded(&d.view(ms(t0, 2)).setpoints(ms(t0, 2), [1.5, -2.0])), zero);
+        assert_eq!(decoded(&d.setpoints(ms(t0, 2), [1.5, -2.0])), zero);
         feedback(&mut d, ms(t0, 3), axis_state::CLOSED_LOOP_CONTROL);
         assert_eq!(
-            decoded(&d.view(ms(t0, 3)).setpoints(ms(t0, 3), [1.5, -2.0])),
+            decoded(&d.setpoints(ms(t0, 3), [1.5, -2.0])),
             [(RIGHT, cmd::SET_INPUT_TORQUE, Some(1.5)), (LEFT, cmd::SET_INPUT_TORQUE, Some(-2.0))]
         );
         // Disarm: zero torque and idle to both; the next tick's frames are zero again.
         let off: Vec<u8> = decoded(&d.disarm(ms(t0, 4))).iter().map(|f| f.1).collect();
         assert_eq!(off, [cmd::SET_INPUT_TORQUE, cmd::SET_AXIS_STATE].repeat(2));
-        assert_eq!(decoded(&d.view(ms(t0, 4)).setpoints(ms(t0, 4), [1.5, -2.0])), zero);
+        assert_eq!(decoded(&d.setpoints(ms(t0, 4), [1.5, -2.0])), zero);
     }
 
     #[test]
@@ -234,11 +201,9 @@ mod tests {
                 (LEFT, cmd::ESTOP, None)
             ]
         );
-        assert!(
-            d.view(t0).is_estop(&ODrive.estop(RIGHT)) && d.view(t0).is_estop(&ODrive.estop(LEFT))
-        );
-        assert!(!d.view(t0).is_estop(&ODrive.estop(5)), "another node's Estop");
-        assert!(!d.view(t0).is_estop(&ODrive.torque(RIGHT, 0.0)));
+        assert!(d.is_estop(&ODrive.estop(RIGHT)) && d.is_estop(&ODrive.estop(LEFT)));
+        assert!(!d.is_estop(&ODrive.estop(5)), "another node's Estop");
+        assert!(!d.is_estop(&ODrive.torque(RIGHT, 0.0)));
         let filters = d.estop_filters();
         assert_eq!(filters, [(0x022, 0x7FF), (0x002, 0x7FF)]);
     }

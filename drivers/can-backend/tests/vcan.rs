@@ -1,6 +1,5 @@
 //! The CAN back end on real kernel SocketCAN (vcan0): its tick path — `latest_state`,
-//! `command` (two torque frames written to the socket) and `fault` — allocates nothing and
-//! takes no lock (`ugv_backend::Lock` counts them; clippy forbids any other mutex), and
+//! `command` (two torque frames written to the socket) and `fault` — allocates nothing, and
 //! neither does its receive task while our own frames stream past it (counting global
 //! allocator over every thread), with its wire tap on and full. Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
 //! `cargo test` skips it as ignored.
@@ -20,7 +19,7 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 
 #[test]
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
-fn the_tick_path_takes_no_lock_and_with_the_receive_task_does_not_allocate() {
+fn the_tick_path_and_the_receive_task_do_not_allocate() {
     let iface = std::env::var("UGV_VCAN").expect("UGV_VCAN");
     let runtime = tokio::runtime::Builder::new_multi_thread().enable_all().build().unwrap();
     let (tap, inbox) = WireTap::bounded(256);
@@ -49,14 +48,12 @@ fn the_tick_path_takes_no_lock_and_with_the_receive_task_does_not_allocate() {
         std::thread::sleep(Duration::from_millis(1));
     }
     let region = Region::new(GLOBAL);
-    let locks = ugv_backend::locks_taken();
     for i in 0..2000 {
         tick(&mut backend, i);
         std::thread::sleep(Duration::from_millis(1));
     }
     let stats = region.change();
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
-    assert_eq!(ugv_backend::locks_taken(), locks, "locks taken by the ticks");
     assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
     // The tap saw our torque frames (node 1's Set_Input_Torque, 0x2E) and turned the rest
     // away without allocating.

@@ -4,6 +4,7 @@
 use crate::core::supervisor::Transition;
 
 /// The JSON Schemas of the three channels.
+#[derive(Clone)]
 pub struct Schemas {
     pub(crate) telemetry: String,
     pub(crate) transition: String,
