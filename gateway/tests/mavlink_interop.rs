@@ -237,11 +237,15 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
         ],
     ));
     println!("MAVProxy session, frame {frame}: {r}");
-    assert_eq!(
-        r["param_show"],
-        // configs/sim.toml's [control.tuning] (ωk = 3, v = 0.8, ωv = 20): k1 = ωk, k2 = 2ωk, k3 = ωk²/v², k4 = k5 = ωv.
-        serde_json::json!({"K1": 3.0, "K2": 6.0, "K3": 14.0625, "K4": 20.0, "K5": 20.0})
-    );
+    // configs/sim.toml's [control.tuning] (ωk = 3, v = 0.9, ωv = 20): k1 = ωk, k2 = 2ωk,
+    // k3 = ωk²/v², k4 = k5 = ωv; MAVLink carries them as REAL32, MAVProxy prints 6 decimals.
+    let shown: std::collections::BTreeMap<String, f64> =
+        serde_json::from_value(r["param_show"].clone()).unwrap();
+    let expected = [("K1", 3.0), ("K2", 6.0), ("K3", 9.0 / 0.81), ("K4", 20.0), ("K5", 20.0)];
+    assert_eq!(shown.len(), expected.len(), "{shown:?}");
+    for (name, value) in expected {
+        assert!((shown[name] - value).abs() < 1e-5, "{name}: {shown:?}");
+    }
     assert_eq!(r["k1_http"], 12.0, "param set K1 12 shows in /v1/params");
     let listed: Vec<String> = serde_json::from_value(r["listed"].clone()).unwrap();
     assert_eq!(listed.len(), 5, "home, DO_CHANGE_SPEED and three waypoints: {listed:?}");

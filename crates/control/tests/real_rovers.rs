@@ -18,7 +18,7 @@ const RATES_HZ: [f64; 4] = [50.0, 100.0, 500.0, 1000.0];
 /// configs/sim.toml's `[control.tuning]`.
 const TUNING: Tuning = Tuning {
     kinematic_bandwidth_radps: 3.0,
-    design_speed_mps: 0.8,
+    design_speed_mps: 0.9,
     velocity_bandwidth_radps: 20.0,
     estimator_time_constant_s: 0.25,
 };
