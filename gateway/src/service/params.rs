@@ -104,13 +104,9 @@ impl Params {
         Params { config: Lock::new(config), revision: AtomicU64::new(0), file }
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Config> {
-        self.config.lock()
-    }
-
     /// The values now.
     pub fn tunables(&self) -> Tunables {
-        self.lock().tunables()
+        self.config.lock().tunables()
     }
 
     /// Changes applied so far (for "has anything changed since").
@@ -138,7 +134,7 @@ impl Params {
 
     /// The values with `changes` made, checked by the config file's validation.
     pub fn candidate(&self, changes: &[(usize, f64)]) -> Result<Tunables, ParamError> {
-        let mut config = self.lock().clone();
+        let mut config = self.config.lock().clone();
         let mut t = config.tunables();
         for &(i, v) in changes {
             t.set(i, v);
@@ -153,7 +149,7 @@ impl Params {
 
     /// Records `t` as applied by the control thread (and saves it with `--params-file`).
     pub fn commit(&self, t: Tunables) -> std::io::Result<()> {
-        let mut config = self.lock();
+        let mut config = self.config.lock();
         let old = config.tunables();
         config.set_tunables(&t);
         for (i, p) in PARAMS.iter().enumerate() {
