@@ -132,7 +132,7 @@ async fn a_queued_trajectory_follows_the_current_one() {
         r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0}]}"#;
     let second =
         r#"{"kind": "waypoints", "points": [{"x_m": 1.5, "y_m": 0}, {"x_m": 2.5, "y_m": 1}]}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", first).await.0, 201);
+    submit(&gw, first).await;
     let (status, body) = post_json(&gw, "/v1/trajectories?mode=queue", second).await;
     assert_eq!((status, body["queued"].as_bool()), (201, Some(true)), "{body}");
     post(&gw, "/v1/arm").await;
@@ -152,7 +152,7 @@ async fn a_new_path_takes_over_a_moving_rover_at_its_speed() {
     let gw = Gateway::start("takeover", &[]);
     let straight = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 20, "y_m": 0}],
                        "limits": {"max_speed_mps": 1.0, "max_accel_mps2": 1.0}}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", straight).await.0, 201);
+    submit(&gw, straight).await;
     post(&gw, "/v1/arm").await;
     let s = wait_for(&gw, Duration::from_secs(10), "cruising", |s| f(s, "v_mps") > 0.85).await;
     // A bend to the left from wherever the rover is now, replacing the straight path.
@@ -223,7 +223,7 @@ async fn a_realtime_priority_puts_the_control_thread_on_sched_fifo() {
     assert!(gw.logged("control thread on SCHED_FIFO"));
     // And it still controls: a short path is tracked to its end.
     let path = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1, "y_m": 0}]}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", path).await.0, 201);
+    submit(&gw, path).await;
     post(&gw, "/v1/arm").await;
     wait_for(&gw, Duration::from_secs(20), "the path to finish", |s| s["mode"] == "finished").await;
 }

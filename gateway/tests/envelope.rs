@@ -48,7 +48,7 @@ async fn a_queued_path_that_starts_far_away_is_dropped_not_sprinted_to() {
     let first =
         r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0}]}"#;
     let far = r#"{"kind": "waypoints", "points": [{"x_m": 6.5, "y_m": 0}, {"x_m": 8, "y_m": 0}]}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", first).await.0, 201);
+    submit(&gw, first).await;
     assert_eq!(post_json(&gw, "/v1/trajectories?mode=queue", far).await.0, 201);
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let mut fastest = 0.0f64;
@@ -86,7 +86,7 @@ async fn line_with_a_friction_step(
         ],
     );
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.8, "duration_s": 30}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let mut stopping_seen = false;
     let s = wait_for(&gw, Duration::from_secs(20), "the fault", |s| {

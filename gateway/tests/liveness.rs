@@ -84,7 +84,7 @@ async fn a_stalled_control_thread_turns_healthz_503_and_stops_the_systemd_watchd
 async fn a_panicking_control_thread_stops_the_rover_and_exits_non_zero() {
     let gw = Gateway::start_with("panic", &config_text(&[NO_ZENOH]), &["--inject", "panic:3"], &[]);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let log = gw.log_handle();
     let status = gw.exit_status(Duration::from_secs(15));

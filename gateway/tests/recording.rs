@@ -73,7 +73,7 @@ async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
     let (gw, dir) = recording_gateway("rec-run", 1 << 30, 10);
     let path = r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1, "y_m": 0},
                    {"x_m": 1.5, "y_m": 0.5}], "limits": {"max_speed_mps": 0.8}}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", path).await.0, 201);
+    submit(&gw, path).await;
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let done =
         wait_for(&gw, Duration::from_secs(30), "finished", |s| s["mode"] == "finished").await;
@@ -137,7 +137,7 @@ async fn a_waypoint_run_is_recorded_whole_and_reads_back_in_python() {
 async fn a_killed_gateway_leaves_its_recording_readable_up_to_the_last_second() {
     let (mut gw, dir) = recording_gateway("rec-kill", 1 << 30, 10);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     tokio::time::sleep(Duration::from_secs(4)).await;
     let before = f(&state(&gw).await, "seq");
@@ -164,7 +164,7 @@ async fn the_recording_directory_never_exceeds_its_bound() {
         std::fs::write(dir.join(old), vec![0u8; 1_000_000]).unwrap();
     }
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.3, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let (mut largest, mut most, mut names) = (0u64, 0usize, Vec::new());
     let until = Instant::now() + Duration::from_secs(14);
@@ -213,7 +213,7 @@ async fn a_mavlink_run_records_the_rover_links_packets_as_pymavlink_reads_them()
     let text = mavlink_config(port, free_udp_port());
     let (gw, dir) = recording_gateway_on("rec-mavlink", &text, 1 << 30, 10);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     wait_for(&gw, Duration::from_secs(10), "tracking", |s| s["mode"] == "tracking").await;
     tokio::time::sleep(Duration::from_secs(2)).await;

@@ -155,13 +155,8 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
     let mut plant = plant(&iface);
     std::thread::sleep(Duration::from_millis(300));
     let gw = Gateway::start_with_text("vcan-cia402", &config_cia402(&iface));
-    let (status, body) = post_json(
-        &gw,
-        "/v1/trajectories",
-        r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 120}"#,
-    )
-    .await;
-    assert_eq!(status, 201, "{body}");
+    submit(&gw, r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 120}"#)
+        .await;
     let body = arm_when_ready(&gw, Duration::from_secs(15)).await;
     assert_eq!(body["mode"], "tracking", "{body}");
     // The bring-up on the bus: NMT pre-operational, SDOs each answered, NMT start.
@@ -267,7 +262,7 @@ async fn a_sigkilled_gateway_leaves_cia402_drives_to_their_heartbeat_consumer() 
     std::thread::sleep(Duration::from_millis(300));
     let mut gw = Gateway::start_with_text("vcan-cia402-kill", &config_cia402(&iface));
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(15)).await;
     wait_for(&gw, Duration::from_secs(20), "motion", |s| f(s, "v_mps") > 0.3).await;
     let before = capture.lock().len();
@@ -320,7 +315,7 @@ async fn cia402_at_one_kilohertz() {
     assert!(text.contains("rate_hz = 1000") && text.contains("feedback_timeout_s = 1.0"));
     let gw = Gateway::start_with_text("vcan-cia402-1k", &text);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(15)).await;
     let s = wait_for(&gw, Duration::from_secs(60), "8 s of tracking, or a fault", |s| {
         f(s, "trajectory_elapsed_s") > 8.0 || s["mode"] == "fault"

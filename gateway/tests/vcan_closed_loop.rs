@@ -85,13 +85,8 @@ async fn the_gateway_tracks_the_spiral_over_vcan_and_stops_on_estop_and_plant_lo
     std::thread::sleep(Duration::from_millis(500));
     let gw = Gateway::start_with_text("vcan", &config(&iface));
 
-    let (status, body) = post_json(
-        &gw,
-        "/v1/trajectories",
-        r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 120}"#,
-    )
-    .await;
-    assert_eq!(status, 201, "{body}");
+    submit(&gw, r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 120}"#)
+        .await;
     let body = arm_when_ready(&gw, Duration::from_secs(10)).await;
     assert_eq!(body["mode"], "tracking", "{body}");
     wait_for(&gw, Duration::from_secs(90), "20 s of tracking", |s| {
@@ -261,7 +256,7 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     assert!(text.contains("rate_hz = 1000") && text.contains("feedback_timeout_s = 1.0"));
     let gw = Gateway::start_with_text("vcan-1k", &text);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     // A debug build under TCG overruns a third of its 1 kHz ticks or more; where it cannot
     // hold the rate at all, the stalls may push the rover past its envelope: then the
@@ -356,7 +351,7 @@ async fn a_recording_over_vcan_holds_the_frames_candump_saw() {
     assert!(text.contains(dir.to_str().unwrap()));
     let gw = Gateway::start_with_text("vcan-rec", &text);
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
-    assert_eq!(post_json(&gw, "/v1/trajectories", line).await.0, 201);
+    submit(&gw, line).await;
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     tokio::time::sleep(Duration::from_secs(2)).await;
     assert_eq!(post(&gw, "/v1/disarm").await.0, 200);

@@ -39,7 +39,7 @@ fn f32_at(d: &[u8], i: usize) -> f64 {
 /// A line at 0.8 m/s, armed; returns once the rover drives.
 async fn drive(gw: &Gateway) {
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.8, "duration_s": 120}"#;
-    assert_eq!(post_json(gw, "/v1/trajectories", line).await.0, 201);
+    submit(gw, line).await;
     arm_when_ready(gw, Duration::from_secs(10)).await;
     wait_for(gw, Duration::from_secs(20), "driving", |s| f(s, "v_mps") > 0.6).await;
 }

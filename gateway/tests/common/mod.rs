@@ -271,11 +271,26 @@ pub async fn arm_when_ready(gw: &Gateway, timeout: Duration) -> Value {
     }
 }
 
+/// POSTs `trajectory` and returns its answer once accepted (201). A 503 (the planners or the
+/// control loop busy, as on a slow VM at 1 kHz) is retried for up to 10 s; any other status
+/// fails with the gateway's answer.
+pub async fn submit(gw: &Gateway, trajectory: &str) -> Value {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    loop {
+        let (status, body) = post_json(gw, "/v1/trajectories", trajectory).await;
+        if status == 201 {
+            return body;
+        }
+        assert!(status == 503 && Instant::now() < deadline, "{status} for {trajectory}: {body}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
 /// POSTs the S3 spiral (50 s), arms once the vehicle is ready (within `arm_within`) and
 /// returns the state once `seconds` of it have been tracked.
 pub async fn track_spiral(gw: &Gateway, arm_within: Duration, seconds: f64) -> Value {
     let spiral = r#"{"kind": "primitive", "shape": "spiral", "reading": "S3", "duration_s": 50}"#;
-    assert_eq!(post_json(gw, "/v1/trajectories", spiral).await.0, 201);
+    submit(gw, spiral).await;
     arm_when_ready(gw, arm_within).await;
     let what = format!("{seconds} s of tracking");
     wait_for(gw, Duration::from_secs_f64(seconds + 10.0), &what, |s| {
