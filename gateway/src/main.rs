@@ -181,7 +181,7 @@ async fn serve(
             config.ros2.as_ref(),
         )
         .await?;
-        tracing::info!(listen = ?config.zenoh.listen, connect = ?config.zenoh.connect, "Zenoh {} session open", config.zenoh.mode);
+        tracing::info!("Zenoh session open");
         Some(link)
     } else {
         if config.ros2.is_some() {
@@ -194,34 +194,45 @@ async fn serve(
             .with_context(|| format!("opening the ground-station link {}", gcs.link.address))?;
         tracing::info!("ground-station link on {}", gcs.link.address);
     }
-    let listener = tokio::net::TcpListener::bind(config.http.bind)
+    let h = &config.http;
+    let tls = match &h.tls {
+        Some(t) => Some(http::tls::reloading(t.clone()).context("loading http.tls")?),
+        None => None,
+    };
+    let listener = tokio::net::TcpListener::bind(h.bind)
         .await
-        .with_context(|| format!("binding {}", config.http.bind))?;
+        .with_context(|| format!("binding {}", h.bind))?;
     let addr = listener.local_addr()?;
     tracing::info!(
         robot_id = %config.robot_id,
         backend = backend_name,
         law = config.control.law.name(),
         rate_hz = config.control.rate_hz,
-        "gateway up: HTTP on http://{addr}, Zenoh key prefix ugv/{}/{}",
+        "gateway up: HTTP on {}://{addr}, Zenoh key prefix ugv/{}/{}",
+        if tls.is_some() { "https" } else { "http" },
         config.robot_id,
         if zenoh.is_some() { "" } else { " (Zenoh disabled)" }
     );
-    let h = &config.http;
     if !h.bind.ip().is_loopback() && h.token.is_none() {
         tracing::warn!(bind = %h.bind, "serving the network without a token (http.allow_unauthenticated_network)");
     }
-    let guard = ugv_gateway::http::guard::Guard {
-        hosts: h.allowed_hosts.clone(),
-        origins: h.allowed_origins.clone(),
-        any_origin: h.cors_any_origin,
+    if !h.bind.ip().is_loopback() && tls.is_none() {
+        tracing::warn!(bind = %h.bind, "serving the network in plain text (http.allow_plaintext_network)");
+    }
+    let doors = http::Doors {
+        guard: ugv_gateway::http::guard::Guard {
+            hosts: h.allowed_hosts.clone(),
+            origins: h.allowed_origins.clone(),
+            any_origin: h.cors_any_origin,
+        },
+        rate: std::sync::Arc::new(http::rate_limit::RateLimit::new(&h.rate_limit)),
+        body: http::BodyLimits {
+            bytes: h.body_limit_bytes,
+            timeout: Duration::from_secs_f64(h.body_timeout_s),
+        },
     };
-    let body = http::BodyLimits {
-        bytes: h.body_limit_bytes,
-        timeout: Duration::from_secs_f64(h.body_timeout_s),
-    };
-    let api = http::router(app.clone(), body, guard.clone());
-    let reserve = http::estop_only_router(app, body, guard);
+    let api = http::router(app.clone(), &doors);
+    let reserve = http::reserve_router(app, &doors);
     let limits = ugv_gateway::http::server::ConnectionLimits {
         max_connections: h.max_connections,
         reserved_connections: h.reserved_connections,
@@ -243,7 +254,7 @@ async fn serve(
             _ = ended_early.wait_for(Option::is_some) => {},
         }
     };
-    ugv_gateway::http::server::serve(listener, api, reserve, limits, shutdown).await;
+    ugv_gateway::http::server::serve(listener, api, reserve, limits, tls, shutdown).await;
     ugv_gateway::sinks::systemd::stopping();
     let died = ended.borrow().is_some();
     tracing::info!("shutting down: zero torque, disarm");

@@ -181,8 +181,20 @@ async fn metrics_health_and_openapi() {
     assert_eq!(body["error"], "not_found", "{body}");
     let r = client().put(gw404.url("/v1/arm")).send().await.unwrap();
     assert_eq!(r.status().as_u16(), 405);
+    assert_eq!(r.headers()["allow"], "POST");
     let body: serde_json::Value = r.json().await.unwrap();
     assert_eq!(body["error"], "method_not_allowed", "{body}");
+    // Methods no route serves reach routing without a body or a content type: 405 too.
+    for method in ["TRACE", "PROPFIND"] {
+        let method = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+        let r = reqwest::Client::new()
+            .request(method.clone(), gw404.url("/v1/trajectories/current"))
+            .send()
+            .await
+            .unwrap();
+        assert_eq!(r.status().as_u16(), 405, "{method}");
+        assert_eq!(r.headers()["allow"], "GET,HEAD,DELETE", "{method}");
+    }
     drop(gw404);
     let gw = Gateway::start("metrics", &[]);
     tokio::time::sleep(std::time::Duration::from_millis(300)).await;

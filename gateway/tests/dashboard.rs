@@ -21,6 +21,10 @@ const NO_ZENOH: (&str, &str) = ("[zenoh]\nenabled = true", "[zenoh]\nenabled = f
 const TOKEN: &str = "correct-horse-battery-staple";
 
 fn browser(gw: &Gateway, scenario: &str, extra: &[String]) -> Value {
+    browser_with(gw, scenario, extra, &[])
+}
+
+fn browser_with(gw: &Gateway, scenario: &str, extra: &[String], envs: &[(&str, &str)]) -> Value {
     let dir = workspace().join("tests/browser");
     assert!(
         dir.join("node_modules/playwright-core").exists(),
@@ -31,6 +35,7 @@ fn browser(gw: &Gateway, scenario: &str, extra: &[String]) -> Value {
         .arg("dashboard.mjs")
         .args(["--url", gw.url("").trim_end_matches('/'), "--scenario", scenario])
         .args(extra)
+        .envs(envs.iter().copied())
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
@@ -99,4 +104,36 @@ async fn with_a_token_the_page_asks_refuses_a_wrong_one_and_works_with_the_right
     );
     assert_eq!(r["stored_for_the_tab"], true);
     assert_eq!(r["foreign_requests"], serde_json::json!([]), "{r}");
+}
+
+/// The dashboard over HTTPS (`http.tls`, a CA made by the test): Chromium trusts the
+/// server's key by its SPKI hash, the page's SSE stream and teleop WebSocket (`wss:`) run
+/// over TLS, and the whole drive scenario behaves as over HTTP.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_dashboard_drives_the_rover_over_https_in_chromium() {
+    let dir = temp_dir("dashboard-tls");
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/test_certs.py"))
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "test_certs.py: {}", String::from_utf8_lossy(&out.stderr));
+    let file = |name: &str| dir.join(name).display().to_string();
+    let tls =
+        format!("[http]\ntls = {{ cert = {:?}, key = {:?} }}\n", file("cert.pem"), file("key.pem"));
+    let gw = Gateway::start("dashboard-https", &[NO_ZENOH, ("[http]\n", &tls)]);
+    assert!(gw.base.starts_with("https://"), "{}", gw.base);
+    let r = browser_with(
+        &gw,
+        "drive",
+        &["--cert".into(), file("cert.pem")],
+        &[("NODE_EXTRA_CA_CERTS", &file("ca.pem"))],
+    );
+    println!("dashboard over HTTPS in Chromium: {r}");
+    assert_eq!(r["console_errors"], serde_json::json!([]), "{r}");
+    assert_eq!(r["foreign_requests"], serde_json::json!([]), "{r}");
+    assert!(f(&r, "end_error_m") < 0.01, "{r}");
+    assert!(f(&r, "teleop_speed_mps") > 0.1, "teleop over wss: {r}");
+    assert!(f(&r, "stop_after_release_s") < 2.0, "{r}");
+    assert_eq!(r["after_space"], "e_stopped", "{r}");
 }

@@ -88,7 +88,9 @@ async fn binding_the_network_without_a_token_is_refused_unless_the_config_says_s
     assert!(!out.status.success());
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(said.contains("http.bind") && said.contains("allow_unauthenticated_network"), "{said}");
+    let plaintext = "[http]\nallow_plaintext_network = true\n";
     let allowed = open.replace("[http]\n", "[http]\nallow_unauthenticated_network = true\n");
+    let allowed = allowed.replace("[http]\n", plaintext);
     assert!(
         check(&allowed).status.success(),
         "{}",
@@ -98,7 +100,14 @@ async fn binding_the_network_without_a_token_is_refused_unless_the_config_says_s
         "# token = \"at-least-16-characters\"",
         "token = \"correct-horse-battery-staple\"",
     );
-    assert!(check(&with_token).status.success());
+    // A token alone is not enough: it would cross the network in plain text.
+    let out = check(&with_token);
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && said.contains("http.tls"), "{said}");
+    assert!(said.contains("allow_plaintext_network"), "{said}");
+    assert!(check(&with_token.replace("[http]\n", plaintext)).status.success());
+    let tls = "[http]\ntls = { cert = \"/etc/ugv/cert.pem\", key = \"/etc/ugv/key.pem\" }\n";
+    assert!(check(&with_token.replace("[http]\n", tls)).status.success());
 }
 
 /// A loop through `n` points on a circle of 20 m: seconds of planning.
@@ -272,7 +281,7 @@ async fn at_the_connection_limit_the_estop_still_answers_and_slow_clients_are_cu
     let t = Instant::now();
     let (answer, closed) = idle_a.read(Duration::from_secs(20)).await;
     println!(
-        "doors: a silent connection closed after {:.2} s (header_timeout_s 3)",
+        "doors: a silent reserved connection closed after {:.2} s (at most 1 s on the reserve)",
         t.elapsed().as_secs_f64()
     );
     assert!(closed && answer.is_empty(), "{answer:?}");
@@ -284,7 +293,7 @@ async fn at_the_connection_limit_the_estop_still_answers_and_slow_clients_are_cu
     let deadline = Instant::now() + Duration::from_secs(20);
     let (answer, closed) = loop {
         let mut c = Raw::connect(&gw).await;
-        c.send(&request("GET", "/healthz")).await;
+        c.send(&request("GET", "/v1/state")).await;
         let (answer, closed) = c.read(Duration::from_secs(20)).await;
         if !answer.contains("at_capacity") || Instant::now() > deadline {
             break (answer, closed);
@@ -303,4 +312,145 @@ async fn at_the_connection_limit_the_estop_still_answers_and_slow_clients_are_cu
     let (answer, _) = c.read(Duration::from_secs(10)).await;
     assert!(answer.starts_with("HTTP/1.1 4") && answer.contains("\"error\""), "{answer}");
     println!("doors: an unfinished body: {}", answer.lines().next().unwrap_or(""));
+}
+
+/// What the reserve serves while 1 000 connections sit idle: every API connection and every
+/// reserved one taken, the rest closed at once; the reserve's silent holders go within a
+/// second, and a monitor's `/healthz`, `/metrics` and the e-stop get through.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_thousand_idle_connections_leave_health_metrics_and_the_estop_answering() {
+    let gw = Gateway::start("doors-idle", &[NO_ZENOH]);
+    wait_for(&gw, Duration::from_secs(5), "the first ticks", |s| s["ticks"].as_f64() > Some(10.0))
+        .await;
+    let mut idle = Vec::new();
+    for _ in 0..1000 {
+        idle.push(Raw::connect(&gw).await);
+    }
+    let t = Instant::now();
+    let ask = |method: &'static str, path: &'static str| {
+        let gw = &gw;
+        async move {
+            let deadline = Instant::now() + Duration::from_secs(15);
+            loop {
+                let mut c = Raw::connect(gw).await;
+                c.send(&request(method, path)).await;
+                let (answer, _) = c.read(Duration::from_secs(5)).await;
+                if !answer.is_empty() || Instant::now() > deadline {
+                    return answer;
+                }
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        }
+    };
+    let health = ask("GET", "/healthz").await;
+    println!(
+        "doors: /healthz answered {:.2} s after 1 000 idle connections",
+        t.elapsed().as_secs_f64()
+    );
+    assert!(health.starts_with("HTTP/1.1 200") && health.contains("\"mode\""), "{health:?}");
+    let metrics = ask("GET", "/metrics").await;
+    assert!(metrics.starts_with("HTTP/1.1 200") && metrics.contains("ugv_mode"), "{metrics:?}");
+    // The API itself is still held by the idle connections: the reserve says so in words.
+    let api = ask("GET", "/v1/state").await;
+    assert!(api.starts_with("HTTP/1.1 503") && api.contains("at_capacity"), "{api:?}");
+    let stop = ask("POST", "/v1/estop").await;
+    assert!(stop.starts_with("HTTP/1.1 200") && stop.contains("e_stopped"), "{stop:?}");
+    drop(idle);
+}
+
+/// 100 clients each send a body one byte every 300 ms: every one is answered 408 at the
+/// whole-body deadline (`body_timeout_s` = 2), however steadily its bytes come.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_hundred_trickled_bodies_are_cut_off_at_the_body_deadline() {
+    use tokio::io::{AsyncReadExt, AsyncWriteExt};
+    let timeout =
+        ("body_limit_bytes = 1048576", "body_limit_bytes = 1048576\nbody_timeout_s = 2.0");
+    let gw = Gateway::start("doors-trickle", &[NO_ZENOH, timeout]);
+    let addr = gw.base.trim_start_matches("http://").to_string();
+    let start = Instant::now();
+    let clients: Vec<_> = (0..100)
+        .map(|_| {
+            let addr = addr.clone();
+            tokio::spawn(async move {
+                let mut s = tokio::net::TcpStream::connect(addr).await.unwrap();
+                let head = "POST /v1/trajectories HTTP/1.1\r\nhost: 127.0.0.1\r\n\
+                            content-type: application/json\r\ncontent-length: 1000\r\n\r\n";
+                s.write_all(head.as_bytes()).await.unwrap();
+                let mut got = Vec::new();
+                let mut buf = [0u8; 1024];
+                let until = tokio::time::Instant::now() + Duration::from_secs(30);
+                while tokio::time::Instant::now() < until {
+                    if s.write_all(b" ").await.is_err() {
+                        break;
+                    }
+                    match tokio::time::timeout(Duration::from_millis(300), s.read(&mut buf)).await {
+                        Ok(Ok(0)) | Ok(Err(_)) => break,
+                        Ok(Ok(n)) => got.extend_from_slice(&buf[..n]),
+                        Err(_) => {}
+                    }
+                }
+                (String::from_utf8_lossy(&got).into_owned(), start.elapsed())
+            })
+        })
+        .collect();
+    let mut slowest = Duration::ZERO;
+    for client in clients {
+        let (answer, took) = client.await.unwrap();
+        assert!(
+            answer.starts_with("HTTP/1.1 408") && answer.contains("body_timeout"),
+            "{answer:?}"
+        );
+        slowest = slowest.max(took);
+    }
+    println!("doors: 100 trickled bodies all answered 408 within {:.2} s", slowest.as_secs_f64());
+    assert!(slowest < Duration::from_secs(25), "a trickled body outlived its deadline");
+}
+
+/// One client floods dry-run plans from 127.0.0.1 beside a normal client on 127.0.0.2: the
+/// flooder gets its burst, then 429 with `Retry-After`; the other plans as if alone.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_flooding_client_is_held_to_its_rate_while_another_plans() {
+    let rate = (SHIPPED_RATE_LIMIT, "rate_limit = { requests_per_s = 1.0, burst = 5 }");
+    let gw = Gateway::start("doors-flood", &[NO_ZENOH, rate]);
+    let from = |ip: &str| {
+        let mut h = reqwest::header::HeaderMap::new();
+        h.insert("x-ugv-client", "flood-test".parse().unwrap());
+        reqwest::Client::builder()
+            .local_address(ip.parse::<std::net::IpAddr>().unwrap())
+            .default_headers(h)
+            .timeout(Duration::from_secs(20))
+            .build()
+            .unwrap()
+    };
+    let (flooder, other) = (from("127.0.0.1"), from("127.0.0.2"));
+    let plan = |c: &reqwest::Client| {
+        c.post(gw.url("/v1/trajectories?dry_run=true"))
+            .header("content-type", "application/json")
+            .body(r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 5}"#)
+            .send()
+    };
+    let (mut ok, mut limited, mut retry_after) = (0, 0, Vec::new());
+    for _ in 0..30 {
+        let r = plan(&flooder).await.unwrap();
+        match r.status().as_u16() {
+            200 => ok += 1,
+            429 => {
+                limited += 1;
+                let after = r.headers()["retry-after"].to_str().unwrap().parse::<u64>().unwrap();
+                retry_after.push(after);
+                let body: serde_json::Value = r.json().await.unwrap();
+                assert_eq!(body["error"], "rate_limited", "{body}");
+            }
+            s => panic!("flooding: {s} {}", r.text().await.unwrap()),
+        }
+    }
+    println!("doors: a flood of 30 plans: {ok} planned, {limited} answered 429");
+    assert!((5..=8).contains(&ok) && limited == 30 - ok, "{ok} planned, {limited} refused");
+    assert!(retry_after.iter().all(|s| (1..=2).contains(s)), "Retry-After {retry_after:?}");
+    let r = plan(&other).await.unwrap();
+    assert_eq!(r.status().as_u16(), 200, "the other client was held back too");
+    // Waiting as told, the flooder plans again; reads were never limited.
+    assert_eq!(flooder.get(gw.url("/v1/state")).send().await.unwrap().status().as_u16(), 200);
+    tokio::time::sleep(Duration::from_secs(retry_after[retry_after.len() - 1])).await;
+    assert_eq!(plan(&flooder).await.unwrap().status().as_u16(), 200);
 }

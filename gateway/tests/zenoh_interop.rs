@@ -288,3 +288,92 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
     assert!(r["stopped"]["v_mps"].as_f64().unwrap().abs() < 0.01, "cmd stop: at rest: {r}");
     drop((a, b, c));
 }
+
+/// With `zenoh.config_file` and a TOML silent on `mode`, `listen`, `connect` and
+/// `multicast_scouting`, the file's endpoints are the session's: a client reaches the
+/// gateway on the file's `listen` only, and the file's `connect` finds another gateway (a
+/// second `rover1` is refused through it). On that link every put on `reference`,
+/// `reference/queue` and `cmd` is answered on `ack`, and telemetry names its robot.
+#[test]
+fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
+    let listen = "listen = [\"tcp/127.0.0.1:7447\"]";
+    let pa = free_port();
+    let _a =
+        Gateway::start("zenoh-file-a", &[(listen, &format!("listen = [\"tcp/127.0.0.1:{pa}\"]"))]);
+    let dir = temp_dir("zenoh-file");
+    let with_file = |name: &str, robot: &str, json5: String| {
+        let file = dir.join(format!("{name}.json5"));
+        std::fs::write(&file, json5).unwrap();
+        let file_line = format!(
+            "telemetry_rate_hz = 50.0\nconfig_file = {:?}\nallow_unauthenticated_commands = true",
+            file.display().to_string()
+        );
+        config_text(&[
+            ("robot_id = \"rover1\"", &format!("robot_id = \"{robot}\"")),
+            ("mode = \"peer\"", ""),
+            (listen, ""),
+            ("connect = []", ""),
+            ("multicast_scouting = false", ""),
+            ("telemetry_rate_hz = 50.0", &file_line),
+        ])
+    };
+    // The file's connect: a second rover1 finds the first and is refused.
+    let text = with_file(
+        "connect",
+        "rover1",
+        format!("{{ connect: {{ endpoints: [\"tcp/127.0.0.1:{pa}\"] }} }}"),
+    );
+    assert!(!text.contains("\nlisten = [") && !text.contains("\nmode = "), "{text}");
+    let config = dir.join("second-rover1.toml");
+    std::fs::write(&config, &text).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_ugv-gateway"))
+        .arg("--config")
+        .arg(&config)
+        .env_remove("UGV_API_TOKEN")
+        .output()
+        .unwrap();
+    let said = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "the second rover1 started: the file's connect was lost");
+    assert!(said.contains("another gateway already holds robot_id = \"rover1\""), "{said}");
+
+    // The file's listen: a client of that endpoint alone commands rover3.
+    let pb = free_port();
+    let text = with_file(
+        "listen",
+        "rover3",
+        format!("{{ listen: {{ endpoints: [\"tcp/127.0.0.1:{pb}\"] }} }}"),
+    );
+    let _b = Gateway::start_with_text("zenoh-file-b", &text);
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/ack_peer.py"))
+        .arg(format!("tcp/127.0.0.1:{pb}"))
+        .arg("rover3")
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "ack_peer.py failed:\n{}", String::from_utf8_lossy(&out.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    println!("zenoh acks: {r}");
+    let acks = r["acks"].as_array().unwrap();
+    assert_eq!(acks.len(), 7, "one answer per put: {r}");
+    assert!(acks.iter().all(|a| a["robot_id"] == "rover3"), "{r}");
+    let keys: Vec<_> = acks.iter().map(|a| a["key"].as_str().unwrap()).collect();
+    assert_eq!(keys, ["reference", "reference/queue", "reference", "cmd", "cmd", "cmd", "cmd"]);
+    let accepted: Vec<_> = acks.iter().map(|a| a["accepted"].as_bool().unwrap()).collect();
+    assert_eq!(accepted, [true, true, false, true, false, true, false], "{r}");
+    let tags: Vec<_> = acks.iter().map(|a| a["request"].as_str()).collect();
+    let sent = ["ref-1", "queue-1", "bad-ref", "cmd-arm", "cmd-fly", "cmd-estop"];
+    assert_eq!(tags[..6], sent.map(Some), "attachments echoed: {r}");
+    assert_eq!(tags[6], None, "no attachment, no request field: {r}");
+    assert_eq!(acks[0]["trajectory"]["id"], 1, "{r}");
+    assert_eq!(
+        (&acks[1]["trajectory"]["id"], &acks[1]["trajectory"]["queued"]),
+        (&2.into(), &true.into())
+    );
+    assert_eq!(acks[2]["error"]["error"], "malformed_json", "{r}");
+    assert_eq!(acks[3]["mode"], "tracking", "armed with a trajectory: {r}");
+    assert_eq!(acks[4]["error"]["error"], "unknown_command", "{r}");
+    assert_eq!(acks[5]["mode"], "e_stopped", "{r}");
+    assert!(acks[6]["error"]["detail"].as_str().unwrap().contains("EStopped"), "{r}");
+    assert_eq!(r["telemetry"][0]["robot_id"], "rover3", "{r}");
+    assert!(r["telemetry"][0]["seq"].as_u64().is_some(), "{r}");
+}

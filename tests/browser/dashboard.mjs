@@ -3,10 +3,15 @@
 // the last line is a JSON summary that gateway/tests/dashboard.rs checks.
 //
 // usage: node dashboard.mjs --url http://127.0.0.1:PORT --scenario drive|token|bench
-//        [--token T] [--screenshot FILE]
+//        [--token T] [--screenshot FILE] [--cert FILE]
+// With --cert (the server's PEM certificate, for an https:// URL) Chromium trusts that one
+// key by its SPKI hash, as an operator's browser would after pinning a field certificate;
+// node's own fetch trusts the CA in NODE_EXTRA_CA_CERTS.
 // The bench scenario prints the page's frame rate and main-thread time per telemetry message
 // at 50 and 200 state events a second, once the plots hold a full 30 s window.
 
+import { createHash, X509Certificate } from 'node:crypto';
+import { readFileSync } from 'node:fs';
 import { chromium } from 'playwright-core';
 
 const args = Object.fromEntries(process.argv.slice(2).reduce((acc, a, i, all) => {
@@ -30,10 +35,16 @@ async function until(what, timeoutMs, check) {
   }
 }
 
+/// Chromium's flag that trusts the certificate in `file` by its public key's SHA-256.
+function trustCertificate(file) {
+  const spki = new X509Certificate(readFileSync(file)).publicKey.export({ type: 'spki', format: 'der' });
+  return `--ignore-certificate-errors-spki-list=${createHash('sha256').update(spki).digest('base64')}`;
+}
+
 async function open(path = '/') {
   const browser = await chromium.launch({
     executablePath: process.env.UGV_CHROMIUM || '/usr/bin/chromium',
-    args: ['--no-sandbox', '--disable-gpu'],
+    args: ['--no-sandbox', '--disable-gpu', ...(args.cert ? [trustCertificate(args.cert)] : [])],
   });
   const page = await browser.newPage({ viewport: { width: 1280, height: 900 } });
   const errors = [], foreign = [];

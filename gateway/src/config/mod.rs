@@ -253,21 +253,25 @@ pub struct GroundStationConfig {
 pub struct ZenohConfig {
     /// Join a Zenoh network at all.
     pub enabled: bool,
-    /// `peer` (default), `client` or `router`.
-    pub mode: String,
-    /// Endpoints to connect to (routers or peers), e.g. `tcp/10.0.0.2:7447`.
+    /// `peer`, `client` or `router` (without it: the config file's, else `peer`).
     #[serde(default)]
-    pub connect: Vec<String>,
-    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`.
+    pub mode: Option<String>,
+    /// Endpoints to connect to (routers or peers), e.g. `tcp/10.0.0.2:7447` (without it: the
+    /// config file's, else none).
     #[serde(default)]
-    pub listen: Vec<String>,
-    /// Find peers by multicast (off by default: explicit endpoints only).
+    pub connect: Option<Vec<String>>,
+    /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447` (without it: the config file's,
+    /// else none).
     #[serde(default)]
-    pub multicast_scouting: bool,
+    pub listen: Option<Vec<String>>,
+    /// Find peers by multicast (without it: the config file's, else off).
+    #[serde(default)]
+    pub multicast_scouting: Option<bool>,
     /// Rate of `ugv/<id>/telemetry`, Hz.
     pub telemetry_rate_hz: f64,
     /// A Zenoh configuration file (Zenoh's JSON5 format) the session starts from: TLS, mTLS,
-    /// user/password authentication, access-control rules. The fields above apply on top.
+    /// user/password authentication, access-control rules. The fields above apply on top
+    /// where they are set.
     #[serde(default)]
     pub config_file: Option<std::path::PathBuf>,
     /// Accept Zenoh commands (`reference`, `teleop`, `cmd`) from anyone although
@@ -309,9 +313,48 @@ pub struct HttpConfig {
     /// Time a client gets to send a request's head; also the longest idle keep-alive, s.
     #[serde(default = "default_header_timeout_s")]
     pub header_timeout_s: f64,
-    /// Time a client gets to send a request's body, s.
+    /// Time a client gets to send a request's whole body, counted from its head, s.
     #[serde(default = "default_body_timeout_s")]
     pub body_timeout_s: f64,
+    /// HTTPS: the server's certificate and key, and a CA for client certificates.
+    #[serde(default)]
+    pub tls: Option<TlsConfig>,
+    /// Serve a non-loopback address over plain HTTP (refused unless this is set or
+    /// `tls` is; logged as a warning).
+    #[serde(default)]
+    pub allow_plaintext_network: bool,
+    /// Per-client rate of planning requests and teleop sessions.
+    #[serde(default)]
+    pub rate_limit: RateLimitConfig,
+}
+
+/// `http.tls`: PEM files, reloaded on SIGHUP.
+#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TlsConfig {
+    /// The server's certificate chain, leaf first.
+    pub cert: std::path::PathBuf,
+    /// Its private key (PKCS#8, PKCS#1 or SEC1).
+    pub key: std::path::PathBuf,
+    /// When set, every client must present a certificate this CA signed (mTLS).
+    #[serde(default)]
+    pub client_ca: Option<std::path::PathBuf>,
+}
+
+/// `http.rate_limit`: a token bucket per client address.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RateLimitConfig {
+    /// Tokens added per second.
+    pub requests_per_s: f64,
+    /// Tokens a bucket holds: requests a client may send at once.
+    pub burst: u32,
+}
+
+impl Default for RateLimitConfig {
+    fn default() -> Self {
+        RateLimitConfig { requests_per_s: 10.0, burst: 20 }
+    }
 }
 
 fn default_max_connections() -> usize {
@@ -801,6 +844,16 @@ impl Config {
                  http.allow_unauthenticated_network = true",
             ));
         }
+        if !h.bind.ip().is_loopback() && h.tls.is_none() && !h.allow_plaintext_network {
+            return Err(bad(
+                "http.bind",
+                h.bind.to_string(),
+                "a loopback address, unless http.tls is set (HTTPS) or \
+                 http.allow_plaintext_network = true",
+            ));
+        }
+        check("http.rate_limit.requests_per_s", h.rate_limit.requests_per_s, 0.01, 1e6)?;
+        check("http.rate_limit.burst", f64::from(h.rate_limit.burst), 1.0, 1e6)?;
         for (i, o) in h.allowed_origins.iter().enumerate() {
             if !(o.starts_with("http://") || o.starts_with("https://")) || o.ends_with('/') {
                 return Err(bad(
@@ -871,8 +924,10 @@ impl Config {
         check("limits.tracking.max_heading_error_rad", t.max_heading_error_rad, 1e-3, 4.0)?;
         check("limits.tracking.grace_s", t.grace_s, 0.0, 60.0)?;
         let z = &self.zenoh;
-        if !["peer", "client", "router"].contains(&z.mode.as_str()) {
-            return Err(bad("zenoh.mode", format!("{:?}", z.mode), "one of peer, client, router"));
+        if let Some(mode) = &z.mode
+            && !["peer", "client", "router"].contains(&mode.as_str())
+        {
+            return Err(bad("zenoh.mode", format!("{mode:?}"), "one of peer, client, router"));
         }
         check("zenoh.telemetry_rate_hz", z.telemetry_rate_hz, 0.1, 1000.0)?;
         if z.enabled
@@ -908,7 +963,7 @@ impl Config {
             let least = 1e6 * r.max_files as f64;
             check("recording.max_bytes", r.max_bytes as f64, least, 1e15)?;
         }
-        for (i, e) in z.connect.iter().chain(&z.listen).enumerate() {
+        for (i, e) in z.connect.iter().chain(&z.listen).flatten().enumerate() {
             if !e.contains('/') {
                 return Err(bad(
                     &format!("zenoh endpoint {i}"),

@@ -47,8 +47,10 @@ fn ip_literal(name: &str) -> bool {
     name.trim_start_matches('[').trim_end_matches(']').parse::<std::net::IpAddr>().is_ok()
 }
 
+/// The methods a route of ours mutates with. Any other method (TRACE, CONNECT, an
+/// extension) goes on to routing, which answers 405 with `Allow`.
 fn mutating(method: &Method) -> bool {
-    !matches!(*method, Method::GET | Method::HEAD | Method::OPTIONS)
+    matches!(*method, Method::POST | Method::PUT | Method::PATCH | Method::DELETE)
 }
 
 fn forbidden(status: StatusCode, error: &'static str, detail: String) -> ApiError {

@@ -2,11 +2,14 @@
 //! (WebSocket), Prometheus metrics, health and the OpenAPI document. Every mutating
 //! endpoint needs the bearer token when one is configured; bodies are size-limited JSON.
 
+pub mod body_deadline;
 pub mod dashboard;
 pub mod error;
 pub mod guard;
 pub mod openapi;
+pub mod rate_limit;
 pub mod server;
+pub mod tls;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -29,6 +32,7 @@ use ugv_planner::{TeleopSetpoint, TrajectoryRequest};
 use crate::core::supervisor::Mode;
 use crate::http::error::ApiError;
 use crate::http::guard::Guard;
+use crate::http::rate_limit::RateLimit;
 use crate::service::error_body::ErrorBody;
 use crate::service::params::{self, ParamError, ParamView};
 use crate::service::plan_path::PlanPath;
@@ -94,9 +98,20 @@ pub struct TeleopQuery {
     pub token: Option<String>,
 }
 
-/// The API's routes, behind the browser door (`guard`); request bodies are limited in size
-/// and in the time to send them.
-pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
+/// What every request passes before a handler: the browser door, the per-client rate and
+/// the body's size and deadline.
+#[derive(Clone)]
+pub struct Doors {
+    /// Allowed hosts and origins.
+    pub guard: Guard,
+    /// Per-client token buckets (planning and teleop).
+    pub rate: Arc<RateLimit>,
+    /// Body size and deadline.
+    pub body: BodyLimits,
+}
+
+/// The API's routes, behind the [`Doors`].
+pub fn router(app: Arc<App>, doors: &Doors) -> Router {
     let routes = Router::new()
         .route("/v1/trajectories", post(submit))
         .route("/v1/trajectories/current", get(current).delete(stop))
@@ -115,14 +130,18 @@ pub fn router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
         .route("/healthz", get(healthz))
         .route("/openapi.json", get(openapi))
         .fallback(not_found);
-    behind_the_door(routes, app, limits, guard)
+    behind_the_door(routes, app, doors)
 }
 
-/// What a connection past `http.max_connections` is served: the e-stop, and a 503 for
-/// anything else.
-pub fn estop_only_router(app: Arc<App>, limits: BodyLimits, guard: Guard) -> Router {
-    let routes = Router::new().route("/v1/estop", post(estop)).fallback(at_capacity);
-    behind_the_door(routes, app, limits, guard)
+/// What a connection past `http.max_connections` is served: the e-stop, health and metrics
+/// (a watchdog or fleet monitor still sees a busy gateway alive), and a 503 for anything else.
+pub fn reserve_router(app: Arc<App>, doors: &Doors) -> Router {
+    let routes = Router::new()
+        .route("/v1/estop", post(estop))
+        .route("/healthz", get(healthz))
+        .route("/metrics", get(metrics))
+        .fallback(at_capacity);
+    behind_the_door(routes, app, doors)
 }
 
 /// The size of a request body, and the time to send it.
@@ -134,18 +153,17 @@ pub struct BodyLimits {
     pub timeout: Duration,
 }
 
-fn behind_the_door(
-    routes: Router<Arc<App>>,
-    app: Arc<App>,
-    limits: BodyLimits,
-    guard: Guard,
-) -> Router {
-    let cors_any_origin = guard.any_origin;
+/// Layers, innermost first: the body read whole within its deadline, the rate limit, and
+/// outermost the browser door, so the cheapest refusal comes first.
+fn behind_the_door(routes: Router<Arc<App>>, app: Arc<App>, doors: &Doors) -> Router {
+    use axum::middleware::from_fn_with_state;
+    let cors_any_origin = doors.guard.any_origin;
     let router = routes
         .method_not_allowed_fallback(method_not_allowed)
-        .layer(DefaultBodyLimit::max(limits.bytes))
-        .layer(tower_http::timeout::RequestBodyTimeoutLayer::new(limits.timeout))
-        .layer(axum::middleware::from_fn_with_state(Arc::new(guard), crate::http::guard::guard))
+        .layer(DefaultBodyLimit::max(doors.body.bytes))
+        .layer(from_fn_with_state(doors.body, crate::http::body_deadline::body_deadline))
+        .layer(from_fn_with_state(doors.rate.clone(), crate::http::rate_limit::rate_limit))
+        .layer(from_fn_with_state(Arc::new(doors.guard.clone()), crate::http::guard::guard))
         .with_state(app);
     if cors_any_origin { router.layer(tower_http::cors::CorsLayer::permissive()) } else { router }
 }
@@ -453,7 +471,8 @@ async fn at_capacity() -> ApiError {
     ApiError::new(
         StatusCode::SERVICE_UNAVAILABLE,
         "at_capacity",
-        "all connections are in use (http.max_connections): only POST /v1/estop is served",
+        "all connections are in use (http.max_connections): only POST /v1/estop, /healthz and \
+         /metrics are served",
     )
 }
 

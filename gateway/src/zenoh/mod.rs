@@ -3,21 +3,27 @@
 //! - subscribes `reference` (the HTTP trajectory schema, replacing the active one),
 //!   `reference/queue` (queued behind it), `teleop` (`{"v_mps", "omega_radps"}`, refused while
 //!   not armed) and `cmd` (`arm`, `disarm`, `estop`, `reset`, `stop` — the controlled stop —,
-//!   as text or `{"cmd": "arm"}`); a rejected message is answered on `errors` with the HTTP
-//!   API's `{error, detail, field}`;
+//!   as text or `{"cmd": "arm"}`); every put on `reference`, `reference/queue` and `cmd` is
+//!   answered on `ack`: `{robot_id, key, accepted: true, trajectory}` (the accepted
+//!   trajectory, with its id) or `{…, mode}` (the mode after a command), or
+//!   `{…, accepted: false, error}` with the HTTP API's `{error, detail, field}`, and the put's
+//!   attachment echoed as `request` when it had one; a rejected message (teleop too) is also
+//!   answered on `errors` with the bare error;
 //! - answers the queryable `submit` (a trajectory request; the reply is the accepted
 //!   trajectory, or the JSON error) and `state` and `config`, each under its own key
 //!   `ugv/<robot_id>/<name>` with `robot_id` in the payload, so a wildcard query over a
 //!   fleet gets one reply per robot (the token never leaves);
-//! - publishes `telemetry` (the `GET /v1/state` JSON): each control tick at most once,
+//! - publishes `telemetry` (the `GET /v1/state` JSON with `robot_id`): each tick at most once,
 //!   decimated by tick number to `telemetry_rate_hz` (as the SSE stream), congestion control
 //!   *drop*; and `status` (the mode transition) on every supervisor change;
 //! - sets the Encoding `application/json` on every publication and reply;
 //! - holds the liveliness token `alive`;
 //! - with `[ros2]`, is also a ROS 2 node on rmw_zenoh ([`ros2`]).
 //!
-//! Peer mode with multicast scouting off by default; routers and listen endpoints come from
-//! the configuration. Several gateways share one network under their own ids.
+//! The session starts from `zenoh.config_file` when set; `mode`, `listen`, `connect` and
+//! `multicast_scouting` from the TOML apply on top only where the TOML sets them. Without a
+//! file, what the TOML leaves out is peer mode, no endpoints and no multicast scouting.
+//! Several gateways share one network under their own ids.
 
 pub mod ros2;
 
@@ -31,9 +37,12 @@ use zenoh::qos::CongestionControl;
 
 use crate::config::ZenohConfig;
 use crate::core::refusal::Remedy;
+use crate::core::supervisor::Mode;
 use crate::service::error_body::ErrorBody;
 use crate::service::telemetry::StateReport;
-use crate::service::{ModeCommand, Service, ServiceError, SubmitMode, parse_trajectory};
+use crate::service::{
+    ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo, parse_trajectory,
+};
 
 /// A command on `ugv/<id>/cmd` in its JSON form.
 #[derive(Debug, Deserialize)]
@@ -87,10 +96,25 @@ pub async fn start(
     let set = |zc: &mut zenoh::Config, key: &str, value: String| {
         zc.insert_json5(key, &value).map_err(|e| anyhow!("zenoh config {key} = {value}: {e}"))
     };
-    set(&mut zc, "mode", serde_json::to_string(&cfg.mode)?)?;
-    set(&mut zc, "listen/endpoints", serde_json::to_string(&cfg.listen)?)?;
-    set(&mut zc, "connect/endpoints", serde_json::to_string(&cfg.connect)?)?;
-    set(&mut zc, "scouting/multicast/enabled", cfg.multicast_scouting.to_string())?;
+    // The TOML's keys on top of the file; without a file, our defaults where it is silent.
+    let ours = cfg.config_file.is_none();
+    let or_default = |set: Option<String>, default: &str| set.or(ours.then(|| default.into()));
+    for (key, value, default) in [
+        ("mode", cfg.mode.as_ref().map(|m| serde_json::json!(m).to_string()), "\"peer\""),
+        ("listen/endpoints", cfg.listen.as_ref().map(|l| serde_json::json!(l).to_string()), "[]"),
+        ("connect/endpoints", cfg.connect.as_ref().map(|c| serde_json::json!(c).to_string()), "[]"),
+        ("scouting/multicast/enabled", cfg.multicast_scouting.map(|m| m.to_string()), "false"),
+    ] {
+        if let Some(value) = or_default(value, default) {
+            set(&mut zc, key, value)?;
+        }
+    }
+    tracing::info!(
+        mode = zc.get_json("mode").unwrap_or_default(),
+        listen = zc.get_json("listen/endpoints").unwrap_or_default(),
+        connect = zc.get_json("connect/endpoints").unwrap_or_default(),
+        "opening the Zenoh session"
+    );
     let session = zenoh::open(zc).await.map_err(|e| anyhow!("opening the Zenoh session: {e}"))?;
     let prefix = format!("ugv/{robot_id}");
     // One gateway per robot id: another one's liveliness token refuses this start.
@@ -124,6 +148,13 @@ pub async fn start(
             async move { report(&errors, body).await }
         }
     };
+    let acks = session
+        .declare_publisher(format!("{prefix}/ack"))
+        .encoding(Encoding::APPLICATION_JSON)
+        .await
+        .map_err(|e| anyhow!("declaring {prefix}/ack: {e}"))?;
+    let acks =
+        Arc::new(Acks { publisher: acks, errors: errors.clone(), robot_id: robot_id.into() });
     if let Some(ros2) = ros2 {
         tasks.extend(crate::zenoh::ros2::start(&session, ros2, app.clone(), errors.clone()).await?);
     }
@@ -135,14 +166,15 @@ pub async fn start(
             .declare_subscriber(format!("{prefix}/{key}"))
             .await
             .map_err(|e| anyhow!("{e}"))?;
-        let (app, report) = (app.clone(), report.clone());
+        let (app, acks) = (app.clone(), acks.clone());
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                if let Err(body) =
-                    submit(&app, &sample.payload().to_bytes(), mode, body_limit).await
-                {
-                    report(body).await;
-                }
+                let outcome =
+                    match submit(&app, &sample.payload().to_bytes(), mode, body_limit).await {
+                        Ok(info) => Outcome::Trajectory(info),
+                        Err(body) => Outcome::Error(body),
+                    };
+                acks.answer(key, &sample, outcome).await;
             }
         }));
     }
@@ -195,31 +227,29 @@ pub async fn start(
     let sub =
         session.declare_subscriber(format!("{prefix}/cmd")).await.map_err(|e| anyhow!("{e}"))?;
     {
-        let (app, report) = (app.clone(), report.clone());
+        let (app, acks) = (app.clone(), acks.clone());
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
                 let text = String::from_utf8_lossy(&sample.payload().to_bytes()).trim().to_string();
                 let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
                 let result = match word.as_str() {
-                    "arm" => app.command(ModeCommand::Arm).await.map(|_| ()),
-                    "disarm" => app.command(ModeCommand::Disarm).await.map(|_| ()),
-                    "reset" => app.command(ModeCommand::Reset).await.map(|_| ()),
-                    "estop" => app.estop().await.map(|_| ()),
-                    "stop" => app.stop().map(|_| ()),
+                    "arm" => app.command(ModeCommand::Arm).await,
+                    "disarm" => app.command(ModeCommand::Disarm).await,
+                    "reset" => app.command(ModeCommand::Reset).await,
+                    "estop" => app.estop().await,
+                    "stop" => app.stop(),
                     _ => {
                         let body = ErrorBody {
                             error: "unknown_command",
                             detail: format!("{word:?}: expected arm, disarm, estop, reset or stop"),
                             field: Some("cmd".into()),
                         };
-                        report(body).await;
+                        acks.answer("cmd", &sample, Outcome::Error(body)).await;
                         continue;
                     }
                 };
-                let result = result.map_err(|e| error_body(&e));
-                if let Err(body) = result {
-                    report(body).await;
-                }
+                let outcome = result.map_or_else(|e| Outcome::Error(error_body(&e)), Outcome::Mode);
+                acks.answer("cmd", &sample, outcome).await;
             }
         }));
     }
@@ -233,9 +263,11 @@ pub async fn start(
         .map_err(|e| anyhow!("{e}"))?;
     {
         let mut ticks = app.hub.ticks_at(cfg.telemetry_rate_hz);
+        let robot_id = robot_id.to_string();
         tasks.push(tokio::spawn(async move {
             while let Some(t) = ticks.next().await {
-                let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
+                let report = StateReply { robot_id: &robot_id, state: Some(StateReport::from(&t)) };
+                let json = serde_json::to_vec(&report).unwrap_or_default();
                 let _ = publisher.put(json).await;
             }
         }));
@@ -302,7 +334,54 @@ pub(crate) async fn report(errors: &zenoh::pubsub::Publisher<'_>, body: ErrorBod
     let _ = errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
 }
 
-/// What `ugv/<id>/state` answers: whose state, and the state (null before the first tick).
+/// Where the puts on `reference`, `reference/queue` and `cmd` are answered.
+struct Acks {
+    publisher: zenoh::pubsub::Publisher<'static>,
+    errors: Arc<zenoh::pubsub::Publisher<'static>>,
+    robot_id: String,
+}
+
+/// What a put on a command key came to.
+#[derive(Debug, Serialize)]
+#[serde(rename_all = "snake_case")]
+enum Outcome {
+    /// A reference accepted: the trajectory and its id.
+    Trajectory(TrajectoryInfo),
+    /// A command carried out: the mode after it.
+    Mode(Mode),
+    /// Refused, with why.
+    Error(ErrorBody),
+}
+
+/// The answer on `ugv/<id>/ack`.
+#[derive(Debug, Serialize)]
+struct Ack<'a> {
+    robot_id: &'a str,
+    key: &'a str,
+    accepted: bool,
+    /// The put's attachment, so a client can match answers to its puts.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    request: Option<String>,
+    #[serde(flatten)]
+    outcome: &'a Outcome,
+}
+
+impl Acks {
+    /// Answers `sample` (a put on `key`) with `outcome`; a refusal also goes to `errors`.
+    async fn answer(&self, key: &str, sample: &zenoh::sample::Sample, outcome: Outcome) {
+        let request =
+            sample.attachment().map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
+        let accepted = !matches!(outcome, Outcome::Error(_));
+        let ack = Ack { robot_id: &self.robot_id, key, accepted, request, outcome: &outcome };
+        let _ = self.publisher.put(serde_json::to_vec(&ack).unwrap_or_default()).await;
+        if let Outcome::Error(body) = outcome {
+            report(&self.errors, body).await;
+        }
+    }
+}
+
+/// What `ugv/<id>/state` and `telemetry` carry: whose state, and the state (null before the
+/// first tick).
 #[derive(Debug, Serialize)]
 struct StateReply<'a> {
     robot_id: &'a str,

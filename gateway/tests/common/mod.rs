@@ -31,12 +31,18 @@ pub fn config_text(edits: &[(&str, &str)]) -> String {
         assert!(text.contains(from), "config has no {from:?}");
         text = text.replace(from, to);
     }
+    // Every test client shares one loopback address: no rate limit unless a test sets one.
+    text =
+        text.replace(SHIPPED_RATE_LIMIT, "rate_limit = { requests_per_s = 1e6, burst = 100000 }");
     // Port 0 for HTTP, and a free port for Zenoh unless an edit chose one.
     text = text.replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"");
     let zenoh = format!("listen = [\"tcp/127.0.0.1:{}\"]", free_port());
     text = text.replace("listen = [\"tcp/127.0.0.1:7447\"]", &zenoh);
     text
 }
+
+/// The shipped per-client rate limit (`config_text` lifts it unless an edit replaces it).
+pub const SHIPPED_RATE_LIMIT: &str = "rate_limit = { requests_per_s = 10.0, burst = 20 }";
 
 /// What `config_text` leaves of the shipped `[recording]`: off.
 pub const RECORDING_OFF: &str = "[recording]\nenabled = false";
@@ -84,12 +90,12 @@ pub fn mavlink_config(rover_port: u16, gcs_port: u16) -> String {
     out
 }
 
+/// A fresh directory `ugv-gw-<pid>-<name>-<n>` under the system's temp dir (a plain name:
+/// curl reads a colon in `--cert` as a pass phrase).
 pub fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!(
-        "ugv-gw-{}-{name}-{:?}",
-        std::process::id(),
-        Instant::now()
-    ));
+    static MADE: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = MADE.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let dir = std::env::temp_dir().join(format!("ugv-gw-{}-{name}-{n}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("temp dir");
     dir
 }
@@ -136,15 +142,15 @@ impl Gateway {
         std::thread::spawn(move || {
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
                 lines.lock().push(line.clone());
-                if let Some(rest) = line.split("HTTP on http://").nth(1) {
-                    let addr: String =
+                if let Some(rest) = line.split("HTTP on ").nth(1) {
+                    let url: String =
                         rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect();
-                    let _ = tx.send(addr);
+                    let _ = tx.send(url);
                 }
             }
         });
-        let addr = rx.recv_timeout(Duration::from_secs(20)).expect("the gateway logs its address");
-        Gateway { base: format!("http://{addr}"), child, _dir: dir, log }
+        let base = rx.recv_timeout(Duration::from_secs(20)).expect("the gateway logs its address");
+        Gateway { base, child, _dir: dir, log }
     }
 
     /// The gateway's process id.
