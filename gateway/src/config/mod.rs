@@ -307,7 +307,8 @@ pub struct HttpConfig {
     /// Open connections served the whole API.
     #[serde(default = "default_max_connections")]
     pub max_connections: usize,
-    /// Connections past `max_connections` on which only `POST /v1/estop` is served.
+    /// Connections past `max_connections` on which only `POST /v1/estop`, `/healthz` and
+    /// `/metrics` are served.
     #[serde(default = "default_reserved_connections")]
     pub reserved_connections: usize,
     /// Time a client gets to send a request's head; also the longest idle keep-alive, s.

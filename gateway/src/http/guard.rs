@@ -215,5 +215,10 @@ mod tests {
         assert_eq!(check(&[("content-type", "application/json; charset=utf-8")], "/v1/arm"), None);
         assert_eq!(check(&[("x-ugv-client", "script")], "/v1/arm"), None);
         assert_eq!(check(&[], "/v1/estop"), None, "stopping is always welcome");
+        // Methods no route mutates with pass on to routing (405 with Allow there).
+        let bare = headers(&[("host", "127.0.0.1:8080")]);
+        for method in [Method::TRACE, Method::CONNECT, Method::from_bytes(b"PROPFIND").unwrap()] {
+            assert_eq!(code(g.check(&method, "/v1/arm", &bare)), None, "{method}");
+        }
     }
 }

@@ -221,7 +221,7 @@ fn json_body(
 /// answer its planned path).
 #[utoipa::path(post, path = "/v1/trajectories", request_body = TrajectoryRequest, params(SubmitQuery),
     security(("bearer" = [])),
-    responses((status = 201, body = TrajectoryInfo), (status = 200, body = PlanPath, description = "dry run: the planned path, nothing driven"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+    responses((status = 201, body = TrajectoryInfo), (status = 200, body = PlanPath, description = "dry run: the planned path, nothing driven"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 408, body = ErrorBody, description = "the body did not arrive whole within http.body_timeout_s"), (status = 409, body = ErrorBody), (status = 413, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 429, body = ErrorBody, description = "past this client's http.rate_limit; Retry-After says when to try again", headers(("Retry-After" = u64, description = "seconds"))), (status = 503, body = ErrorBody)))]
 async fn submit(
     State(app): State<Arc<App>>,
     query: Result<Query<SubmitQuery>, axum::extract::rejection::QueryRejection>,
@@ -416,7 +416,7 @@ async fn telemetry(
 
 /// WebSocket taking the live (v, ω) setpoint stream as JSON text frames.
 #[utoipa::path(get, path = "/v1/teleop", params(TeleopQuery), security(("bearer" = [])),
-    responses((status = 101, description = "WebSocket of TeleopSetpoint text frames"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody)))]
+    responses((status = 101, description = "WebSocket of TeleopSetpoint text frames"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 429, body = ErrorBody, description = "past this client's http.rate_limit; Retry-After says when to try again", headers(("Retry-After" = u64, description = "seconds")))))]
 async fn teleop(
     State(app): State<Arc<App>>,
     headers: HeaderMap,

@@ -29,7 +29,7 @@ use tower::ServiceExt;
 pub struct ConnectionLimits {
     /// Connections served the whole API.
     pub max_connections: usize,
-    /// Connections past that on which only the e-stop is served.
+    /// Connections past that on which only the e-stop, health and metrics are served.
     pub reserved_connections: usize,
     /// Time to send a request's head, and the longest idle keep-alive.
     pub header_timeout: Duration,
