@@ -293,7 +293,8 @@ fn a_fleet_gets_one_reply_per_robot_every_tick_once_and_answers_in_json() {
 /// `multicast_scouting`, the file's endpoints are the session's: a client reaches the
 /// gateway on the file's `listen` only, and the file's `connect` finds another gateway (a
 /// second `rover1` is refused through it). On that link every put on `reference`,
-/// `reference/queue` and `cmd` is answered on `ack`, and telemetry names its robot.
+/// `reference/queue` and `cmd` is answered on `ack` (a megabyte `cmd` refused by its size,
+/// its answer short), and telemetry names its robot.
 #[test]
 fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     let listen = "listen = [\"tcp/127.0.0.1:7447\"]";
@@ -354,12 +355,15 @@ fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     println!("zenoh acks: {r}");
     let acks = r["acks"].as_array().unwrap();
-    assert_eq!(acks.len(), 7, "one answer per put: {r}");
+    assert_eq!(acks.len(), 8, "one answer per put: {r}");
     assert!(acks.iter().all(|a| a["robot_id"] == "rover3"), "{r}");
     let keys: Vec<_> = acks.iter().map(|a| a["key"].as_str().unwrap()).collect();
-    assert_eq!(keys, ["reference", "reference/queue", "reference", "cmd", "cmd", "cmd", "cmd"]);
+    assert_eq!(
+        keys,
+        ["reference", "reference/queue", "reference", "cmd", "cmd", "cmd", "cmd", "cmd"]
+    );
     let accepted: Vec<_> = acks.iter().map(|a| a["accepted"].as_bool().unwrap()).collect();
-    assert_eq!(accepted, [true, true, false, true, false, true, false], "{r}");
+    assert_eq!(accepted, [true, true, false, true, false, true, false, false], "{r}");
     let tags: Vec<_> = acks.iter().map(|a| a["request"].as_str()).collect();
     let sent = ["ref-1", "queue-1", "bad-ref", "cmd-arm", "cmd-fly", "cmd-estop"];
     assert_eq!(tags[..6], sent.map(Some), "attachments echoed: {r}");
@@ -374,6 +378,11 @@ fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     assert_eq!(acks[4]["error"]["error"], "unknown_command", "{r}");
     assert_eq!(acks[5]["mode"], "e_stopped", "{r}");
     assert!(acks[6]["error"]["detail"].as_str().unwrap().contains("EStopped"), "{r}");
+    // A megabyte on cmd: refused by its size, and neither logged nor echoed whole.
+    assert_eq!(tags[7], Some("cmd-huge"), "{r}");
+    assert_eq!(acks[7]["error"]["error"], "body_too_large", "{r}");
+    assert!(acks[7]["error"]["detail"].as_str().unwrap().len() < 100, "{r}");
+    assert!(out.stdout.len() < 20_000, "the answers echo the input: {} bytes", out.stdout.len());
     assert_eq!(r["telemetry"][0]["robot_id"], "rover3", "{r}");
     assert!(r["telemetry"][0]["seq"].as_u64().is_some(), "{r}");
 }

@@ -4,8 +4,9 @@ would (eclipse-zenoh, the Python client). Used by gateway/tests/zenoh_interop.rs
     python ack_peer.py ENDPOINT ROBOT_ID
 
 It joins as a client of ENDPOINT only (multicast scouting off), subscribes to
-`ugv/<id>/ack` and `telemetry`, puts a reference, a queued one, a malformed one and four
-commands (each tagged with an attachment but the last), waits for each answer in turn,
+`ugv/<id>/ack` and `telemetry`, puts a reference, a queued one, a malformed one and five
+commands, the last of a megabyte (each tagged with an attachment but one), waits for each
+answer in turn,
 and prints one JSON object: the answers in order, and one telemetry payload.
 """
 
@@ -24,6 +25,7 @@ PUTS = [
     ("cmd", "fly", "cmd-fly"),
     ("cmd", json.dumps({"cmd": "estop"}), "cmd-estop"),
     ("cmd", "arm", None),
+    ("cmd", "x" * 1_000_000, "cmd-huge"),
 ]
 
 

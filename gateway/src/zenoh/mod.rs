@@ -230,7 +230,16 @@ pub async fn start(
         let (app, acks) = (app.clone(), acks.clone());
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                let text = String::from_utf8_lossy(&sample.payload().to_bytes()).trim().to_string();
+                let bytes = sample.payload().to_bytes();
+                if bytes.len() > MAX_CMD_BYTES {
+                    let detail =
+                        format!("{} bytes: a command is at most {MAX_CMD_BYTES}", bytes.len());
+                    let body =
+                        ErrorBody { error: "body_too_large", detail, field: Some("cmd".into()) };
+                    acks.answer("cmd", &sample, Outcome::Error(body)).await;
+                    continue;
+                }
+                let text = String::from_utf8_lossy(&bytes).trim().to_string();
                 let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
                 let result = match word.as_str() {
                     "arm" => app.command(ModeCommand::Arm).await,
@@ -328,11 +337,18 @@ pub async fn start(
     Ok(ZenohLink { session, tasks })
 }
 
-/// Logs a rejected message and answers it on `ugv/<id>/errors`.
+/// Logs a rejected message and answers it on `ugv/<id>/errors`, its detail cut short.
 pub(crate) async fn report(errors: &zenoh::pubsub::Publisher<'_>, body: ErrorBody) {
+    let body = body.truncated();
     tracing::warn!(error = body.error, detail = %body.detail, "rejected a Zenoh message");
     let _ = errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
 }
+
+/// The largest `cmd` payload read (`{"cmd": "disarm"}` is 17 bytes).
+const MAX_CMD_BYTES: usize = 256;
+
+/// The longest attachment echoed as an ack's `request`, bytes.
+const MAX_TAG_BYTES: usize = 128;
 
 /// Where the puts on `reference`, `reference/queue` and `cmd` are answered.
 struct Acks {
@@ -369,8 +385,15 @@ struct Ack<'a> {
 impl Acks {
     /// Answers `sample` (a put on `key`) with `outcome`; a refusal also goes to `errors`.
     async fn answer(&self, key: &str, sample: &zenoh::sample::Sample, outcome: Outcome) {
-        let request =
-            sample.attachment().map(|a| String::from_utf8_lossy(&a.to_bytes()).into_owned());
+        let outcome = match outcome {
+            Outcome::Error(body) => Outcome::Error(body.truncated()),
+            accepted => accepted,
+        };
+        let request = sample.attachment().map(|a| {
+            let mut tag = String::from_utf8_lossy(&a.to_bytes()).into_owned();
+            crate::service::error_body::cut_to(&mut tag, MAX_TAG_BYTES);
+            tag
+        });
         let accepted = !matches!(outcome, Outcome::Error(_));
         let ack = Ack { robot_id: &self.robot_id, key, accepted, request, outcome: &outcome };
         let _ = self.publisher.put(serde_json::to_vec(&ack).unwrap_or_default()).await;
