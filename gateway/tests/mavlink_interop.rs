@@ -204,6 +204,8 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert_eq!(r["set_interval_huge"], 2, "MAV_RESULT_DENIED for 3.4e38 µs: {r}");
     assert_eq!(r["arm_odd"], serde_json::json!([3, 3, 3]), "ARM_DISARM 2, -1, NaN: {r}");
     assert_eq!(r["alive_after"], true, "the link still answers: {r}");
+    assert_eq!(r["get_home"], serde_json::json!([410, 0, 470_000_000]), "HOME_POSITION: {r}");
+    assert_eq!(r["protocol_version"], serde_json::json!([519, 0, [200, 200, 200]]), "{r}");
     assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
     // RTL: from metres east of home back to it.
     assert!(r["away"][1].as_f64().unwrap() > 0.5, "AUTO drove the mission east: {r}");
@@ -276,6 +278,11 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
         r["listed_after_fence_rally"], r["listed"],
         "fence and rally clears leave the mission"
     );
+    // MAVProxy's own requests (GET_HOME_POSITION among them) are all served.
+    let acks = r["acks"].as_object().unwrap();
+    assert!(acks.get("410").is_some_and(|a| a.as_array().unwrap().iter().all(|r| r == 0)), "{r}");
+    let unsupported = acks.values().flat_map(|a| a.as_array().unwrap()).any(|r| r == 3);
+    assert!(!unsupported, "a command MAVProxy sent was answered UNSUPPORTED: {acks:?}");
     let texts = r["fence_rally_texts"].to_string();
     assert!(
         texts.contains("TYPE_FENCE: UNSUPPORTED") && texts.contains("TYPE_RALLY: UNSUPPORTED"),

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import sys
+import struct
 import time
 
 os.environ["MAVLINK20"] = "1"
@@ -185,6 +186,22 @@ def main() -> int:
         out["arm_odd"].append(ack.result if ack else None)
     m.mav.command_long_send(1, 1, L.MAV_CMD_REQUEST_MESSAGE, 0, 148, 0, 0, 0, 0, 0, 0)
     out["alive_after"] = recv(["AUTOPILOT_VERSION"]) is not None
+    # The superseded requests MAVProxy (GET_HOME_POSITION, every few seconds) and QGC
+    # (REQUEST_PROTOCOL_VERSION) still send: the message, and ACCEPTED.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_GET_HOME_POSITION, 0, 0, 0, 0, 0, 0, 0, 0)
+    h = recv(["HOME_POSITION"])
+    ack = recv(["COMMAND_ACK"])
+    out["get_home"] = [ack.command, ack.result, h.latitude if h else None] if ack else None
+    # pymavlink 2.4.50's common dialect lacks PROTOCOL_VERSION (id 300): its unknown message
+    # holds the whole packet; the payload (after the 10-byte MAVLink 2 header, trailing zeros
+    # cut) starts with version, min_version and max_version as little-endian u16.
+    m.mav.command_long_send(1, 1, L.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0)
+    v = recv(["UNKNOWN_300"])
+    ack = recv(["COMMAND_ACK"])
+    packet = bytes(v.data) if v else b""
+    payload = packet[10:10 + packet[1]].ljust(6, b"\0") if v else b""
+    versions = list(struct.unpack("<3H", payload[:6])) if v else None
+    out["protocol_version"] = [ack.command, ack.result, versions] if ack else None
     # Armed in HOLD: it holds (and the transition is said). MISSION_START drives the mission
     # east; 4 s later RTL brings it back to home.
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)

@@ -165,16 +165,19 @@ def main() -> int:
         mp.p.wait(5)
 
     log = mavutil.mavlink_connection(os.path.join(a.dir, "mav.tlog"), dialect="common")
-    reached, statustexts = [], []
+    reached, statustexts, acks = [], [], {}
     while True:
-        msg = log.recv_match(type=["MISSION_ITEM_REACHED", "STATUSTEXT"])
+        msg = log.recv_match(type=["MISSION_ITEM_REACHED", "STATUSTEXT", "COMMAND_ACK"])
         if msg is None:
             break
         if msg.get_type() == "MISSION_ITEM_REACHED":
             reached.append(msg.seq)
+        elif msg.get_type() == "COMMAND_ACK":
+            acks.setdefault(str(msg.command), []).append(msg.result)
         else:
             statustexts.append(msg.text)
     summary["reached"] = reached
+    summary["acks"] = acks  # every COMMAND_ACK the vehicle sent, results by command id
     summary["statustexts"] = statustexts
     print(json.dumps(summary))
     return 0

@@ -14,8 +14,9 @@
 //!
 //! Two threads share the link: one receives (and answers), one sends the periodic streams.
 
-// SET_MODE and MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES are superseded in the XML, but MAVProxy
-// and QGroundControl still send them.
+// SET_MODE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_GET_HOME_POSITION and
+// MAV_CMD_REQUEST_PROTOCOL_VERSION are superseded in the XML, but MAVProxy and QGroundControl
+// still send them.
 #![allow(deprecated)]
 
 pub mod params;
@@ -117,6 +118,7 @@ const GPS_GLOBAL_ORIGIN: u32 = 49;
 const NAV_CONTROLLER_OUTPUT: u32 = 62;
 const AUTOPILOT_VERSION: u32 = 148;
 const HOME_POSITION: u32 = 242;
+const PROTOCOL_VERSION: u32 = 300;
 const EXTENDED_SYS_STATE: u32 = 245;
 const ODOMETRY: u32 = 331;
 
@@ -602,11 +604,16 @@ impl GroundStation {
                     Err(IntervalError::Invalid) => MavResult::MAV_RESULT_DENIED,
                 }
             }
-            MavCmd::MAV_CMD_REQUEST_MESSAGE | MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
-                let id = if command == MavCmd::MAV_CMD_REQUEST_MESSAGE {
-                    param1 as u32
-                } else {
-                    AUTOPILOT_VERSION
+            // The old single-message requests are REQUEST_MESSAGE of their message.
+            MavCmd::MAV_CMD_REQUEST_MESSAGE
+            | MavCmd::MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES
+            | MavCmd::MAV_CMD_GET_HOME_POSITION
+            | MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION => {
+                let id = match command {
+                    MavCmd::MAV_CMD_REQUEST_MESSAGE => param1 as u32,
+                    MavCmd::MAV_CMD_GET_HOME_POSITION => HOME_POSITION,
+                    MavCmd::MAV_CMD_REQUEST_PROTOCOL_VERSION => PROTOCOL_VERSION,
+                    _ => AUTOPILOT_VERSION,
                 };
                 let latest = self.latest();
                 match self.message(id, latest.as_ref(), Instant::now()) {
@@ -687,6 +694,7 @@ impl GroundStation {
                 MavMessage::EXTENDED_SYS_STATE(telemetry::extended_sys_state())
             }
             (HOME_POSITION, _) => MavMessage::HOME_POSITION(telemetry::home_position(home?)),
+            (PROTOCOL_VERSION, _) => MavMessage::PROTOCOL_VERSION(telemetry::protocol_version()),
             (GPS_GLOBAL_ORIGIN, _) => MavMessage::GPS_GLOBAL_ORIGIN(telemetry::origin(home?)),
             (SYS_STATUS, Some(t)) => {
                 MavMessage::SYS_STATUS(telemetry::sys_status(t, self.app.hub.control_hz))

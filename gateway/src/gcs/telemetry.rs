@@ -4,12 +4,13 @@
 //! with the load from the tick's compute time and the battery unknown, as the spec says;
 //! EXTENDED_SYS_STATE on the ground), its guidance (NAV_CONTROLLER_OUTPUT: cross-track
 //! error ye of eq. (4), the bearing and distance to the next waypoint) and what it can do
-//! (AUTOPILOT_VERSION with only the capabilities we implement).
+//! (AUTOPILOT_VERSION with only the capabilities we implement; PROTOCOL_VERSION: MAVLink 2).
 
 use mavlink::dialects::common::{
     AUTOPILOT_VERSION_DATA, EXTENDED_SYS_STATE_DATA, GLOBAL_POSITION_INT_DATA,
     GPS_GLOBAL_ORIGIN_DATA, HOME_POSITION_DATA, MavLandedState, MavProtocolCapability,
-    MavSysStatusSensor, MavSysStatusSensorExtended, NAV_CONTROLLER_OUTPUT_DATA, SYS_STATUS_DATA,
+    MavSysStatusSensor, MavSysStatusSensorExtended, NAV_CONTROLLER_OUTPUT_DATA,
+    PROTOCOL_VERSION_DATA, SYS_STATUS_DATA,
 };
 use ugv_mavlink::mission::Home;
 
@@ -134,6 +135,16 @@ pub fn autopilot_version(uid: u64) -> AUTOPILOT_VERSION_DATA {
         uid,
         flight_sw_version: version,
         ..AUTOPILOT_VERSION_DATA::DEFAULT
+    }
+}
+
+/// PROTOCOL_VERSION: we speak MAVLink 2 only (version × 100; no git hashes to give).
+pub fn protocol_version() -> PROTOCOL_VERSION_DATA {
+    PROTOCOL_VERSION_DATA {
+        version: 200,
+        min_version: 200,
+        max_version: 200,
+        ..PROTOCOL_VERSION_DATA::DEFAULT
     }
 }
 
