@@ -379,5 +379,8 @@ async fn mavsdk_flies_a_mission_with_its_own_plugins() {
         (&serde_json::json!("SUCCESS"), &serde_json::json!("SUCCESS")),
         "{r}"
     );
+    // The mission plugin's clear: cleared, nothing left to download. (mission_raw's clear
+    // answers INVALID_ARGUMENT inside MAVSDK 4.1 and sends nothing; printed as raw_clear.)
+    assert_eq!((&r["clear"], &r["after_clear"]), (&"SUCCESS".into(), &0.into()), "{r}");
     assert_eq!(state(&gw).await["mode"], "disarmed");
 }

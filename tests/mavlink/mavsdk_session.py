@@ -2,7 +2,7 @@
 implementation) as a ground tool uses it: discover the autopilot, read the position
 (GLOBAL_POSITION_INT), read and write a parameter with the param plugin, upload a mission
 with the mission plugin, arm, start it, follow its progress to the end, then return to
-launch. Prints a JSON summary on its last line.
+launch, and clear the mission with mission_raw. Prints a JSON summary on its last line.
 
 usage: mavsdk_session.py --link udpout://127.0.0.1:PORT --points '[[lat, lon], ...]' --speed S
 """
@@ -14,6 +14,7 @@ import time
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+from mavsdk.plugins.mission_raw import MissionRaw
 from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import Telemetry
 
@@ -67,6 +68,15 @@ def main() -> int:
     out["mode_after_rtl"] = telemetry.flight_mode().name
     out["hold"] = action.hold().name
     out["disarm"] = action.disarm().name
+    # Clearing: mission_raw's clear (MAVSDK 4.1 refuses it itself for this vehicle, sending
+    # nothing: recorded, not asserted), then the mission plugin's.
+    mission_raw = MissionRaw(system)
+    try:
+        out["raw_clear"] = mission_raw.clear_mission().name
+    except Exception as e:  # noqa: BLE001 (MAVSDK raises its result)
+        out["raw_clear"] = str(e)
+    out["clear"] = mission.clear_mission().name
+    out["after_clear"] = len(mission_raw.download_mission())
     print(json.dumps(out))
     return 0
 

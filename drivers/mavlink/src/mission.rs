@@ -8,8 +8,8 @@
 //! expected one again → once all are in, [`Event::Uploaded`] with the plan; the caller
 //! plans it and sends [`MissionServer::ack`]. Download: MISSION_REQUEST_LIST →
 //! MISSION_COUNT, then MISSION_REQUEST_INT → MISSION_ITEM_INT or MISSION_REQUEST →
-//! MISSION_ITEM, each in the form asked. MISSION_CLEAR_ALL (or a count of 0) clears and
-//! acknowledges; MISSION_SET_CURRENT restarts from that item ([`Event::SetCurrent`]; the
+//! MISSION_ITEM, each in the form asked. MISSION_CLEAR_ALL (or a count of 0, or a mission
+//! of only the home slot: how MAVSDK clears an ArduPilot vehicle) clears and acknowledges; MISSION_SET_CURRENT restarts from that item ([`Event::SetCurrent`]; the
 //! caller answers MISSION_CURRENT).
 //!
 //! Only the mission is ours: a FENCE or RALLY `mission_type` (MAVLink 2 extension field) is
@@ -97,6 +97,8 @@ pub struct MissionPlan {
     pub start_speed_mps: Option<f64>,
     /// Items accepted but not executed (they move nothing), with their command.
     pub skipped: Vec<(u16, MavCmd)>,
+    /// Item 0 was the home slot (never driven to).
+    pub home_slot: bool,
 }
 
 /// Why a mission is refused: the result for MISSION_ACK, and a sentence for the operator.
@@ -295,7 +297,8 @@ fn harmless(command: MavCmd) -> bool {
 /// How close to home item 0 must be to be the home slot, not a waypoint, m.
 pub const HOME_SLOT_M: f64 = 0.5;
 
-/// The plan of `items`, or the refusal naming the item at fault.
+/// The plan of `items` (no points for a mission of only the home slot: an empty mission, as
+/// ArduPilot keeps it), or the refusal naming the item at fault.
 pub fn mission_points(
     items: &[MISSION_ITEM_INT_DATA],
     home: Option<Home>,
@@ -337,6 +340,7 @@ pub fn mission_points(
                 // Item 0 at home is the home slot QGroundControl and MAVProxy write for an
                 // ArduPilot vehicle: ArduPilot never drives to it, and neither do we.
                 if seq == 0 && x_m.hypot(y_m) <= HOME_SLOT_M {
+                    plan.home_slot = true;
                     continue;
                 }
                 plan.points.push(MissionPoint { seq, x_m, y_m, speed_mps: None });
@@ -363,7 +367,8 @@ pub fn mission_points(
             }
         }
     }
-    if plan.points.is_empty() {
+    let only_home = plan.home_slot && items.len() == 1;
+    if plan.points.is_empty() && !only_home {
         return Err(refuse(MavMissionResult::MAV_MISSION_INVALID, "no waypoint".into()));
     }
     Ok(plan)
@@ -544,6 +549,11 @@ impl MissionServer {
         }
         let items = self.upload.take().map(|u| u.items).unwrap_or_default();
         match mission_points(&items, self.settings.home) {
+            Ok(plan) if plan.points.is_empty() => {
+                self.items.clear();
+                out.replies.push(ack(peer, MavMissionResult::MAV_MISSION_ACCEPTED, MISSION));
+                out.event = Some(Event::Cleared);
+            }
             Ok(plan) => {
                 (self.staged, self.ack_to) = (items, Some(peer));
                 out.event = Some(Event::Uploaded(plan));
@@ -940,6 +950,30 @@ mod tests {
             panic!()
         };
         assert_eq!((c.seq, c.total, c.mission_state), (2, 3, MissionState::MISSION_STATE_ACTIVE));
+    }
+
+    #[test]
+    fn a_mission_of_only_the_home_slot_is_a_clear_as_mavsdk_sends_it() {
+        let now = Instant::now();
+        let mut s = MissionServer::new(settings());
+        s.handle(GCS, &count(2), now);
+        s.handle(GCS, &local(0, 1.0, 1.0), now);
+        s.handle(GCS, &local(1, 2.0, 1.0), now);
+        s.ack(MavMissionResult::MAV_MISSION_ACCEPTED);
+        assert_eq!(s.items().len(), 2);
+        s.handle(GCS, &count(1), now);
+        let out = s.handle(GCS, &local(0, 0.0, 0.0), now);
+        assert_eq!(out.event, Some(Event::Cleared), "{out:?}");
+        assert!(
+            matches!(out.replies[0], MavMessage::MISSION_ACK(ref a)
+                if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED),
+            "{out:?}"
+        );
+        assert!(s.items().is_empty());
+        // Alone but away from home, item 0 is a waypoint: a mission, not a clear.
+        s.handle(GCS, &count(1), now);
+        let out = s.handle(GCS, &local(0, 1.0, 0.0), now);
+        assert!(matches!(out.event, Some(Event::Uploaded(_))), "{out:?}");
     }
 
     #[test]
