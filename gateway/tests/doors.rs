@@ -430,6 +430,7 @@ async fn a_flooding_client_is_held_to_its_rate_while_another_plans() {
             .send()
     };
     let (mut ok, mut limited, mut retry_after) = (0, 0, Vec::new());
+    let flood = Instant::now();
     for _ in 0..30 {
         let r = plan(&flooder).await.unwrap();
         match r.status().as_u16() {
@@ -444,8 +445,12 @@ async fn a_flooding_client_is_held_to_its_rate_while_another_plans() {
             s => panic!("flooding: {s} {}", r.text().await.unwrap()),
         }
     }
-    println!("doors: a flood of 30 plans: {ok} planned, {limited} answered 429");
-    assert!((5..=8).contains(&ok) && limited == 30 - ok, "{ok} planned, {limited} refused");
+    let took = flood.elapsed().as_secs_f64();
+    println!("doors: a flood of 30 plans in {took:.2} s: {ok} planned, {limited} answered 429");
+    // The burst, then one a second while the flood lasted (however slowly the host plans).
+    let most = 5 + took.ceil() as usize;
+    assert!((5..=most).contains(&ok) && limited == 30 - ok, "{ok} planned, {limited} refused");
+    assert!(limited > 0, "the flood was never held back");
     assert!(retry_after.iter().all(|s| (1..=2).contains(s)), "Retry-After {retry_after:?}");
     let r = plan(&other).await.unwrap();
     assert_eq!(r.status().as_u16(), 200, "the other client was held back too");

@@ -215,8 +215,12 @@ async fn cia402_drives_track_the_spiral_and_stop_on_quick_stop_emcy_and_plant_lo
     let s =
         wait_for(&gw, Duration::from_secs(5), "the drive fault", |s| s["mode"] == "fault").await;
     assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]));
-    tokio::time::sleep(Duration::from_millis(200)).await;
-    assert!(gw.logged("DriveError"), "the EMCY is classified as a drive error");
+    // The log line reaches our reader thread in its own time (seconds under TCG at worst).
+    let logged = Instant::now();
+    while !gw.logged("DriveError") && logged.elapsed() < Duration::from_secs(10) {
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    assert!(gw.logged("DriveError"), "the EMCY is classified as a drive error: {s}");
 
     // Reset (a fault reset to the drive), re-arm, kill the plant: Fault within the timeout.
     rearm(&gw).await;
