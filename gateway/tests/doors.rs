@@ -459,3 +459,29 @@ async fn a_flooding_client_is_held_to_its_rate_while_another_plans() {
     tokio::time::sleep(Duration::from_secs(retry_after[retry_after.len() - 1])).await;
     assert_eq!(plan(&flooder).await.unwrap().status().as_u16(), 200);
 }
+
+/// With `http.token` set, the token holder behind the flooder's own address keeps its own
+/// bucket; a wrong token buys none (it shares the flooder's).
+#[tokio::test(flavor = "multi_thread")]
+async fn behind_one_address_the_token_holder_is_not_drained_by_a_flood() {
+    let rate = (SHIPPED_RATE_LIMIT, "rate_limit = { requests_per_s = 0.1, burst = 3 }");
+    let token =
+        ("# token = \"at-least-16-characters\"", "token = \"correct-horse-battery-staple\"");
+    let gw = Gateway::start("doors-flood-token", &[NO_ZENOH, rate, token]);
+    let plan = |bearer: Option<&str>| {
+        let mut r = client()
+            .post(gw.url("/v1/trajectories?dry_run=true"))
+            .header("content-type", "application/json")
+            .body(r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 5}"#);
+        if let Some(t) = bearer {
+            r = r.bearer_auth(t);
+        }
+        async move { r.send().await.unwrap().status().as_u16() }
+    };
+    // Without the token: through the limiter to the 401, three times, then 429.
+    let flood: Vec<u16> = futures::future::join_all((0..6).map(|_| plan(None))).await;
+    assert_eq!(flood.iter().filter(|s| **s == 401).count(), 3, "{flood:?}");
+    assert_eq!(flood.iter().filter(|s| **s == 429).count(), 3, "{flood:?}");
+    assert_eq!(plan(Some("a-made-up-token-of-some-length")).await, 429, "a wrong token");
+    assert_eq!(plan(Some("correct-horse-battery-staple")).await, 200, "the operator plans");
+}

@@ -162,7 +162,10 @@ fn behind_the_door(routes: Router<Arc<App>>, app: Arc<App>, doors: &Doors) -> Ro
         .method_not_allowed_fallback(method_not_allowed)
         .layer(DefaultBodyLimit::max(doors.body.bytes))
         .layer(from_fn_with_state(doors.body, crate::http::body_deadline::body_deadline))
-        .layer(from_fn_with_state(doors.rate.clone(), crate::http::rate_limit::rate_limit))
+        .layer(from_fn_with_state(
+            (doors.rate.clone(), app.clone()),
+            crate::http::rate_limit::rate_limit,
+        ))
         .layer(from_fn_with_state(Arc::new(doors.guard.clone()), crate::http::guard::guard))
         .with_state(app);
     if cors_any_origin { router.layer(tower_http::cors::CorsLayer::permissive()) } else { router }

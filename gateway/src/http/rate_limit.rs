@@ -4,15 +4,17 @@
 //! bucket a request gets 429 with `Retry-After`, so one client cannot take the whole
 //! planning pool while the others wait.
 //!
-//! The key is the peer's IP address: the bearer token is one shared secret, so it names no
-//! client. Reads, the e-stop and mode changes are never limited.
+//! The key is the peer's IP address and, where `http.token` is set, whether the request
+//! carries it: behind one address (a NAT, a shared station) the operator's bucket is not the
+//! one an unauthenticated flood drains. A wrong token counts as none, so no made-up token
+//! buys a fresh bucket. Reads, the e-stop and mode changes are never limited.
 
 use std::net::{IpAddr, SocketAddr};
 use std::num::NonZeroU32;
 use std::sync::Arc;
 use std::time::Duration;
 
-use axum::extract::{ConnectInfo, Request, State};
+use axum::extract::{ConnectInfo, Query, Request, State};
 use axum::http::{Method, StatusCode, header};
 use axum::middleware::Next;
 use axum::response::{IntoResponse, Response};
@@ -23,13 +25,17 @@ use governor::{Quota, RateLimiter};
 
 use crate::config::RateLimitConfig;
 use crate::http::error::ApiError;
+use crate::http::{App, TeleopQuery, authorize};
 
 /// Buckets kept before the full ones are forgotten (a full bucket is a fresh one).
 const KEPT_CLIENTS: usize = 4096;
 
-/// One token bucket per client address.
+/// Who a bucket is for: an address, and whether the request carried the configured token.
+type Client = (IpAddr, bool);
+
+/// One token bucket per client.
 pub struct RateLimit<C: Clock = DefaultClock> {
-    buckets: RateLimiter<IpAddr, DefaultKeyedStateStore<IpAddr>, C, NoOpMiddleware<C::Instant>>,
+    buckets: RateLimiter<Client, DefaultKeyedStateStore<Client>, C, NoOpMiddleware<C::Instant>>,
     clock: C,
 }
 
@@ -52,7 +58,7 @@ impl<C: Clock + Clone> RateLimit<C> {
     }
 
     /// Takes a token for `client`, or says how long until one is there.
-    pub fn take(&self, client: IpAddr) -> Result<(), Duration> {
+    pub fn take(&self, client: Client) -> Result<(), Duration> {
         if self.buckets.len() > KEPT_CLIENTS {
             self.buckets.retain_recent();
         }
@@ -68,7 +74,7 @@ fn limited(method: &Method, path: &str) -> bool {
 /// The axum middleware around [`RateLimit::take`]; the server puts the peer address on each
 /// request as `ConnectInfo`.
 pub async fn rate_limit(
-    State(limit): State<Arc<RateLimit>>,
+    State((limit, app)): State<(Arc<RateLimit>, Arc<App>)>,
     request: Request,
     next: Next,
 ) -> Response {
@@ -76,7 +82,11 @@ pub async fn rate_limit(
     let (Some(peer), true) = (peer, limited(request.method(), request.uri().path())) else {
         return next.run(request).await;
     };
-    match limit.take(peer) {
+    let query_token =
+        Query::<TeleopQuery>::try_from_uri(request.uri()).ok().and_then(|q| q.0.token);
+    let authenticated =
+        app.token.is_some() && authorize(&app, request.headers(), query_token.as_deref()).is_ok();
+    match limit.take((peer, authenticated)) {
         Ok(()) => next.run(request).await,
         Err(wait) => {
             let seconds = wait.as_secs_f64().ceil().max(1.0);
@@ -103,12 +113,14 @@ mod tests {
         let limit = RateLimit::with_clock(&config, clock.clone());
         let (flood, calm): (IpAddr, IpAddr) =
             ("10.0.0.1".parse().unwrap(), "10.0.0.2".parse().unwrap());
+        let (flood, calm) = ((flood, false), (calm, false));
         for _ in 0..3 {
             assert_eq!(limit.take(flood), Ok(()));
         }
         let wait = limit.take(flood).unwrap_err();
         assert!((wait.as_secs_f64() - 0.5).abs() < 1e-6, "{wait:?}");
         assert_eq!(limit.take(calm), Ok(()), "another client has its own bucket");
+        assert_eq!(limit.take((flood.0, true)), Ok(()), "the token holder there has its own");
         clock.advance(Duration::from_millis(499));
         assert!(limit.take(flood).is_err());
         clock.advance(Duration::from_millis(1));
