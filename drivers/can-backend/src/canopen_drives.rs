@@ -197,7 +197,6 @@ pub struct CanopenDrives {
     armed: bool,
     quick_stop: bool,
     next_heartbeat: Instant,
-    clearing_until: Option<Instant>,
     config_error: Option<ConfigError>,
     foreign: u64,
 }
@@ -226,7 +225,6 @@ impl CanopenDrives {
             armed: false,
             quick_stop: false,
             next_heartbeat: now,
-            clearing_until: None,
             config_error: None,
             foreign: 0,
         }
@@ -303,8 +301,10 @@ impl CanopenDrives {
         Outcome { state: m.state, fault: s.fault.or(m.fault), send: Frames::none() }
     }
 
-    fn emcy(&mut self, now: Instant, e: Emcy) -> Outcome {
-        let clearing = self.clearing_until.is_some_and(|u| now < u);
+    /// An EMCY of drive `i`: ignored while its statusword may still show the fault we reset
+    /// (the monitor's post-reset window); after that, a new fault.
+    fn emcy(&mut self, now: Instant, i: usize, e: Emcy) -> Outcome {
+        let clearing = self.monitor.clearing(i, now);
         let (kind, fatal) = match e.class() {
             EmcyClass::Reset => return Outcome::default(),
             _ if clearing => return Outcome::default(),
@@ -389,7 +389,7 @@ impl Drives for CanopenDrives {
             cob::TPDO1 => Tpdo1::decode(frame).map(|(_, t)| self.tpdo1(now, stamp, i, t)),
             cob::TPDO2 => Tpdo2::decode(frame).map(|_| Outcome::default()),
             cob::SDO_TX => SdoResponse::decode(frame).map(|(_, r)| self.sdo_answer(i, r)),
-            cob::EMCY => Emcy::decode(frame).map(|(_, e)| self.emcy(now, e)),
+            cob::EMCY => Emcy::decode(frame).map(|(_, e)| self.emcy(now, i, e)),
             cob::HEARTBEAT => NmtState::decode(frame).map(|(_, s)| self.heartbeat(now, i, s)),
             _ if self.ours(id) => Ok(Outcome::default()),
             _ => Err(FrameError::WrongId(id)),
@@ -467,7 +467,6 @@ impl Drives for CanopenDrives {
 
     fn reset(&mut self, now: Instant) -> Frames {
         self.monitor.reset(now);
-        self.clearing_until = Some(now + self.timeout);
         self.quick_stop = false;
         for d in &mut self.drives {
             d.fault_reset = true;
@@ -754,6 +753,17 @@ mod tests {
         b.run(20, [0.0; 2]);
         assert_eq!(b.drives.map(|d| d.power()), [PowerState::ReadyToSwitchOn; 2], "fault reset");
         assert_eq!(b.fatal(), [], "the Fault statuswords in flight are in the post-reset window");
+        // Re-armed, a drive that faults at once (inside the reset's window, but after its
+        // statusword showed the old fault gone) is a drive error again, not an axis going idle.
+        b.master.reset(b.now());
+        b.master.arm(b.now());
+        b.run(20, [1.0, 1.0]);
+        assert_eq!(b.master.power(), [PowerState::OperationEnabled; 2]);
+        let mut emcy = Vec::new();
+        b.drives[1].fault(code::OVER_CURRENT, &mut |f| emcy.push(f));
+        b.deliver(emcy);
+        b.run(4, [1.0, 1.0]);
+        assert_eq!(b.fatal().first(), Some(&FaultKind::DriveError), "{:?}", b.faults);
     }
 
     #[test]

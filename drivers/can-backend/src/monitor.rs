@@ -5,7 +5,9 @@
 //!   per fresh pair so a state never mixes a new wheel with an old one. A NaN, infinite or
 //!   absurd value is rejected by the decoder before odometry: counted and fatal.
 //! - Heartbeats: error bits are fatal (a watchdog expiry classified apart), except in the
-//!   window after a reset in which heartbeats still in flight carry the cleared error.
+//!   window after a reset in which heartbeats still in flight carry the cleared error; an
+//!   axis's window closes early at its first error-free heartbeat (the reset took effect, so
+//!   an error after it is new).
 //!   While armed, each axis must report closed loop within the feedback timeout and then
 //!   keep reporting it: an axis that drops out (a drive reset, a watchdog, someone else's
 //!   Set_Axis_State) is fatal, and no torque goes out before both are confirmed. An axis in
@@ -83,7 +85,8 @@ pub struct Monitor<P> {
     armed_at: Option<Instant>,
     /// Each axis reported closed loop since we armed.
     confirmed: [bool; 2],
-    clearing_until: Option<Instant>,
+    /// Each axis's post-reset window, until its first error-free status or the timeout.
+    clearing_until: [Option<Instant>; 2],
     counters: LinkCounters,
 }
 
@@ -109,7 +112,7 @@ impl<P> Monitor<P> {
             last: None,
             armed_at: None,
             confirmed: [false; 2],
-            clearing_until: None,
+            clearing_until: [None; 2],
             counters: LinkCounters::default(),
         }
     }
@@ -126,9 +129,15 @@ impl<P> Monitor<P> {
     }
 
     /// We cleared the drives' errors at `now`: heartbeats still in flight may carry the old
-    /// ones for one timeout.
+    /// ones for one timeout, or until the axis reports itself error-free.
     pub fn reset(&mut self, now: Instant) {
-        self.clearing_until = Some(now + self.timeout);
+        self.clearing_until = [Some(now + self.timeout); 2];
+    }
+
+    /// Axis `i` (0 right, 1 left) is in its post-reset window at `now`: what it reports may
+    /// still be the error we cleared.
+    pub fn clearing(&self, i: usize, now: Instant) -> bool {
+        self.clearing_until[i].is_some_and(|u| now < u)
     }
 
     /// Armed, and both axes confirmed in closed loop: torque may go out.
@@ -205,9 +214,11 @@ impl<P> Monitor<P> {
         watchdog_expired: bool,
     ) -> Outcome {
         self.heartbeats[i].heard(now);
-        let clearing = self.clearing_until.is_some_and(|u| now < u);
+        if error == 0 {
+            self.clearing_until[i] = None;
+        }
         let mut out = Outcome::default();
-        if error != 0 && !clearing {
+        if error != 0 && !self.clearing(i, now) {
             let kind =
                 if watchdog_expired { FaultKind::WatchdogExpired } else { FaultKind::DriveError };
             out.fault = Self::fatal(kind);
@@ -417,6 +428,13 @@ mod tests {
         b.m.reset(b.at(10));
         assert_eq!(b.heartbeat(300, LEFT, error::ESTOP_REQUESTED, axis_state::IDLE).fault, None);
         assert!(b.heartbeat(400, LEFT, error::ESTOP_REQUESTED, axis_state::IDLE).fault.is_some());
+        // Once an axis reported itself error-free, an error is new even inside the window.
+        b.m.reset(b.at(500));
+        assert_eq!(b.heartbeat(510, RIGHT, error::ESTOP_REQUESTED, axis_state::IDLE).fault, None);
+        assert_eq!(b.heartbeat(520, RIGHT, 0, axis_state::IDLE).fault, None);
+        assert!(b.m.clearing(1, b.at(520)) && !b.m.clearing(0, b.at(520)));
+        let o = b.heartbeat(530, RIGHT, error::ESTOP_REQUESTED, axis_state::IDLE);
+        assert_eq!(o.fault, Some(Fault { kind: FaultKind::DriveError, fatal: true }));
     }
 
     #[test]
