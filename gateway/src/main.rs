@@ -138,7 +138,9 @@ async fn serve(
         Bounds { envelope: l.planner_envelope(), ..Bounds::default() },
         l.max_start_offset_m,
         Params::new(config.clone(), params_file),
+        config.operator_failsafe,
     );
+    service.spawn_operator_watch();
     let schemas = ugv_gateway::sinks::schemas::Schemas::of_api_document(&http::api_document());
     let recorder = match recording {
         Some(r) => {

@@ -127,6 +127,18 @@ fn bad_configs_name_field_value_and_range() {
     assert!(!ok && out.contains("http.token"), "a short UGV_API_TOKEN is rejected: {out}");
     let (ok, _) = check(&open, Some("a-long-enough-secret-token"));
     assert!(ok);
+    // Operator failsafes: a timeout in range, and RTL only where a ground station drives.
+    for (section, needle) in [
+        ("timeout_s = 0.1\naction = \"hold\"", "operator_failsafe.timeout_s = 0.1 is out of range"),
+        ("timeout_s = 3.0\naction = \"rtl\"", "operator_failsafe.action = rtl is out of range"),
+        ("timeout_s = 3.0\naction = \"land\"", "unknown variant `land`"),
+    ] {
+        let (ok, out) = check(&(config_text(&[]) + "\n[operator_failsafe]\n" + section), None);
+        assert!(!ok && out.contains(needle), "{section:?}: expected {needle:?} in\n{out}");
+    }
+    let good = config_text(&[]) + "\n[operator_failsafe]\ntimeout_s = 3.0\naction = \"continue\"";
+    let (ok, out) = check(&good, None);
+    assert!(ok, "{out}");
 }
 
 /// The check samples the loops at the state rate: a combination whose discrete loop is

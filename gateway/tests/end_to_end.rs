@@ -227,3 +227,35 @@ async fn a_realtime_priority_puts_the_control_thread_on_sched_fifo() {
     post(&gw, "/v1/arm").await;
     wait_for(&gw, Duration::from_secs(20), "the path to finish", |s| s["mode"] == "finished").await;
 }
+
+/// The HTTP operator's failsafe (`[operator_failsafe]`, 2 s, hold): heartbeats every 0.25 s
+/// keep the rover tracking past the timeout; once they stop, a controlled stop brings it to
+/// rest, counted in `/metrics`; a heartbeat clears it.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_silent_http_operator_trips_the_failsafe_into_a_controlled_stop() {
+    let text = config_text(&[]) + "\n[operator_failsafe]\ntimeout_s = 2.0\naction = \"hold\"\n";
+    let gw = Gateway::start_with_text("operator-failsafe", &text);
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    submit(&gw, line).await;
+    assert_eq!(post(&gw, "/v1/operator/heartbeat").await.0, 200);
+    assert_eq!(post(&gw, "/v1/arm").await.1["mode"], "tracking");
+    for _ in 0..16 {
+        tokio::time::sleep(Duration::from_millis(250)).await;
+        let (status, body) = post(&gw, "/v1/operator/heartbeat").await;
+        assert_eq!((status, body["mode"].as_str()), (200, Some("tracking")), "heard: {body}");
+    }
+    let s = wait_for(&gw, Duration::from_secs(10), "the stop after the silence", |s| {
+        s["mode"] != "tracking" && f(s, "v_mps").abs() < 0.01
+    })
+    .await;
+    assert_eq!(s["mode"], "armed", "held armed after the controlled stop: {s}");
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("ugv_failsafes_total{source=\"operator\"} 1"), "{metrics}");
+    assert!(gw.logged("failsafe: the operator fell silent"), "logged");
+    assert_eq!(post(&gw, "/v1/operator/heartbeat").await.0, 200);
+    let logged = std::time::Instant::now();
+    while !gw.logged("failsafe: the operator is heard again") {
+        assert!(logged.elapsed() < Duration::from_secs(10), "the clear is logged");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}

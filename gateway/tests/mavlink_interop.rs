@@ -113,6 +113,7 @@ async fn a_pymavlink_ground_station_uploads_a_mission_that_the_gateway_tracks() 
     let r = summary(gcs);
     println!("pymavlink ground station summary: {r}");
     assert_eq!(r["vehicle_type"], 10, "MAV_TYPE_GROUND_ROVER: {r}");
+    assert_eq!(r["unknown_command"], serde_json::json!([55555, 3]), "signed UNSUPPORTED: {r}");
     assert_eq!(r["ack"], 0, "MAV_MISSION_ACCEPTED: {r}");
     assert!(r["rerequests"].as_u64().unwrap() >= 1, "the ignored request was asked again: {r}");
     assert_eq!(r["arm_result"], 0, "MAV_RESULT_ACCEPTED: {r}");
@@ -206,6 +207,12 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert_eq!(r["alive_after"], true, "the link still answers: {r}");
     assert_eq!(r["get_home"], serde_json::json!([410, 0, 470_000_000]), "HOME_POSITION: {r}");
     assert_eq!(r["protocol_version"], serde_json::json!([519, 0, [200, 200, 200]]), "{r}");
+    // Ids the dialect does not know: UNSUPPORTED (3) with their own id, only for us.
+    let unsupported = [1, 7, 12, 55555, 60000, 65000, 60001].map(|c| serde_json::json!([c, 3]));
+    assert_eq!(r["unknown_commands"], serde_json::json!(unsupported), "{r}");
+    assert_eq!(r["unknown_other_system"], false, "{r}");
+    // The datagram: SET_MESSAGE_INTERVAL (511) of 3.4e38 µs, DENIED (2).
+    assert_eq!(r["replayed"], serde_json::json!([511, 2]), "{r}");
     assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
     // RTL: from metres east of home back to it.
     assert!(r["away"][1].as_f64().unwrap() > 0.5, "AUTO drove the mission east: {r}");
@@ -383,4 +390,38 @@ async fn mavsdk_flies_a_mission_with_its_own_plugins() {
     // answers INVALID_ARGUMENT inside MAVSDK 4.1 and sends nothing; printed as raw_clear.)
     assert_eq!((&r["clear"], &r["after_clear"]), (&"SUCCESS".into(), &0.into()), "{r}");
     assert_eq!(state(&gw).await["mode"], "disarmed");
+}
+
+/// The ground-station failsafe (`[ground_station.failsafe]`, 1 s, hold) with a pymavlink
+/// ground station (`tests/mavlink/gcs_failsafe.py`): heard at 2 Hz while the mission drives,
+/// nothing trips; silent, the gateway says so, shows HOLD and brings the rover to rest; heard
+/// again, the failsafe clears.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_silent_ground_station_trips_the_failsafe_into_hold() {
+    let gcs_port = free_udp_port();
+    let ground_station = ground_station_at_home(gcs_port, 10.0)
+        + "\n[ground_station.failsafe]\ntimeout_s = 1.0\naction = \"hold\"\n";
+    let gw =
+        Gateway::start_with_text("pymavlink-failsafe", &(config_text(&[LOOSE]) + &ground_station));
+    let r = summary(python_peer(
+        "gcs_failsafe.py",
+        &[format!("--link=udpout:127.0.0.1:{gcs_port}"), "--east=8".into(), "--drive=2.5".into()],
+    ));
+    println!("pymavlink failsafe: {r}");
+    assert_eq!((r["mission_ack"].as_u64(), r["auto"].as_u64()), (Some(0), Some(0)), "{r}");
+    assert_eq!(r["arm"], 0, "{r}");
+    assert_eq!(r["moved"], true, "{r}");
+    assert_eq!(r["texts_while_heard"], serde_json::json!([]), "tripped while heard: {r}");
+    let after = f(&r, "tripped_after_s");
+    assert!((1.0..4.0).contains(&after), "tripped {after} s into a 1 s silence: {r}");
+    let texts = r["texts"].to_string();
+    assert!(texts.contains("failsafe: no ground station for") && texts.contains("HOLD"), "{r}");
+    assert_eq!(r["mode_after"], 4, "HOLD in the HEARTBEAT: {r}");
+    assert!(f(&r, "speed_after") < 0.02, "a controlled stop to rest: {r}");
+    assert_eq!(r["cleared"], true, "{r}");
+    let s = state(&gw).await;
+    assert_eq!(s["mode"], "armed", "holding after the controlled stop: {s}");
+    assert!(f(&s, "x_m") < 7.0, "stopped short of the mission's end: {s}");
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("ugv_failsafes_total{source=\"ground_station\"} 1"), "{metrics}");
 }

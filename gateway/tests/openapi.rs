@@ -18,13 +18,14 @@ const WITH_TOKEN: (&str, &str) =
     ("# token = \"at-least-16-characters\"", "token = \"correct-horse-battery-staple\"");
 
 /// The operations that ask for the token, as `METHOD path`.
-const SECURED: [&str; 8] = [
+const SECURED: [&str; 9] = [
     "post /v1/trajectories",
     "delete /v1/trajectories/current",
     "post /v1/arm",
     "post /v1/disarm",
     "post /v1/estop",
     "post /v1/reset",
+    "post /v1/operator/heartbeat",
     "patch /v1/params",
     "get /v1/teleop",
 ];

@@ -355,15 +355,15 @@ fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     println!("zenoh acks: {r}");
     let acks = r["acks"].as_array().unwrap();
-    assert_eq!(acks.len(), 8, "one answer per put: {r}");
+    assert_eq!(acks.len(), 9, "one answer per put: {r}");
     assert!(acks.iter().all(|a| a["robot_id"] == "rover3"), "{r}");
     let keys: Vec<_> = acks.iter().map(|a| a["key"].as_str().unwrap()).collect();
     assert_eq!(
         keys,
-        ["reference", "reference/queue", "reference", "cmd", "cmd", "cmd", "cmd", "cmd"]
+        ["reference", "reference/queue", "reference", "cmd", "cmd", "cmd", "cmd", "cmd", "cmd"]
     );
     let accepted: Vec<_> = acks.iter().map(|a| a["accepted"].as_bool().unwrap()).collect();
-    assert_eq!(accepted, [true, true, false, true, false, true, false, false], "{r}");
+    assert_eq!(accepted, [true, true, false, true, false, true, false, false, true], "{r}");
     let tags: Vec<_> = acks.iter().map(|a| a["request"].as_str()).collect();
     let sent = ["ref-1", "queue-1", "bad-ref", "cmd-arm", "cmd-fly", "cmd-estop"];
     assert_eq!(tags[..6], sent.map(Some), "attachments echoed: {r}");
@@ -382,6 +382,8 @@ fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     assert_eq!(tags[7], Some("cmd-huge"), "{r}");
     assert_eq!(acks[7]["error"]["error"], "body_too_large", "{r}");
     assert!(acks[7]["error"]["detail"].as_str().unwrap().len() < 100, "{r}");
+    // The operator heartbeat is answered with the mode (the failsafe is not configured here).
+    assert_eq!((tags[8], &acks[8]["mode"]), (Some("cmd-heartbeat"), &"e_stopped".into()), "{r}");
     assert!(out.stdout.len() < 20_000, "the answers echo the input: {} bytes", out.stdout.len());
     assert_eq!(r["telemetry"][0]["robot_id"], "rover3", "{r}");
     assert!(r["telemetry"][0]["seq"].as_u64().is_some(), "{r}");

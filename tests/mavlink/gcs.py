@@ -55,6 +55,10 @@ def main() -> int:
         print(json.dumps({"error": "no heartbeat"}))
         return 1
     out["vehicle_type"] = hb.type
+    # A command id the dialect does not know, answered on the signed link.
+    m.mav.command_long_send(1, 1, 55555, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    out["unknown_command"] = [ack.command, ack.result] if ack else None
 
     m.mav.mission_count_send(1, 1, len(points))
     skipped = False

@@ -202,6 +202,24 @@ def main() -> int:
     payload = packet[10:10 + packet[1]].ljust(6, b"\0") if v else b""
     versions = list(struct.unpack("<3H", payload[:6])) if v else None
     out["protocol_version"] = [ack.command, ack.result, versions] if ack else None
+    # Command ids the dialect does not know (COMMAND_LONG, then COMMAND_INT): UNSUPPORTED,
+    # with their own id; one for another system is not ours to answer.
+    unknown = []
+    for cmd in (1, 7, 12, 55555, 60000, 65000):
+        m.mav.command_long_send(1, 1, cmd, 0, 0, 0, 0, 0, 0, 0, 0)
+        ack = recv(["COMMAND_ACK"])
+        unknown.append([ack.command, ack.result] if ack else None)
+    m.mav.command_int_send(1, 1, 0, 60001, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    ack = recv(["COMMAND_ACK"])
+    unknown.append([ack.command, ack.result] if ack else None)
+    out["unknown_commands"] = unknown
+    m.mav.command_long_send(42, 1, 55555, 0, 0, 0, 0, 0, 0, 0, 0)
+    out["unknown_other_system"] = recv(["COMMAND_ACK"], 1.0) is not None
+    # The datagram that once killed the link (SET_MESSAGE_INTERVAL of 3.4e38 µs), replayed.
+    m.write(bytes.fromhex("fd20000000ffbe4c0000000000429ec97f7f0000000000000000000000000000"
+                          "000000000000ff0101014e02"))
+    ack = recv(["COMMAND_ACK"])
+    out["replayed"] = [ack.command, ack.result] if ack else None
     # Armed in HOLD: it holds (and the transition is said). MISSION_START drives the mission
     # east; 4 s later RTL brings it back to home.
     m.mav.command_long_send(1, 1, L.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)

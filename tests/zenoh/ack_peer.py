@@ -26,6 +26,7 @@ PUTS = [
     ("cmd", json.dumps({"cmd": "estop"}), "cmd-estop"),
     ("cmd", "arm", None),
     ("cmd", "x" * 1_000_000, "cmd-huge"),
+    ("cmd", "heartbeat", "cmd-heartbeat"),
 ]
 
 

@@ -38,7 +38,7 @@ use ugv_backend::{
 
 use crate::clock::VehicleClock;
 use crate::frames::{self, FrameError};
-use crate::link::{Link, LinkSettings};
+use crate::link::{Link, LinkSettings, Received};
 use crate::profile::Setpoints;
 
 /// Settings of the MAVLink back end.
@@ -222,8 +222,9 @@ fn receive(
     let (mut attitude, mut clock) = (None, VehicleClock::default());
     while !shared.stop.load(Ordering::Acquire) {
         let (header, msg) = match link.receive() {
-            Ok(m) => m,
-            Err(MessageReadError::Parse(_)) => {
+            Ok(Received::Message(header, msg)) => (header, msg),
+            // No command from a vehicle is ours to serve: undecodable is malformed.
+            Ok(Received::UnknownCommand(_)) | Err(MessageReadError::Parse(_)) => {
                 shared.malformed.fetch_add(1, Ordering::Relaxed);
                 let now = micros(start, Instant::now()).max(1);
                 shared.malformed_us.store(now, Ordering::Release);

@@ -3,14 +3,23 @@
 //! system and component ids, per-link sequence numbers (kept by the `mavlink` crate's
 //! connection, one counter per link in write order) and optional message signing with a
 //! 32-byte secret key. A [`WireTap`] on the link sees every packet sent and received.
+//!
+//! A COMMAND_LONG or COMMAND_INT whose command id the dialect does not know cannot be
+//! decoded by the `mavlink` crate (its `MavCmd` has no room for it): the link hands it over
+//! as an [`UnknownCommand`] so that it can be answered, and [`Link::refuse_unknown`] sends
+//! that COMMAND_ACK, built by hand (signed like the rest; its sequence number is the link's
+//! own count, not the connection's, so a ground station may count one packet lost).
 
 use std::io;
 use std::sync::Arc;
+use std::sync::atomic::{AtomicU8, Ordering};
 use std::time::{Duration, SystemTime};
 
-use mavlink::dialects::common::MavMessage;
+use mavlink::dialects::common::{COMMAND_ACK_DATA, MavCmd, MavMessage, MavResult};
+use mavlink::error::{MessageReadError, ParserError};
 use mavlink::{
-    Connectable, ConnectionAddress, MAVLinkV2MessageRaw, MavConnection, MavHeader, MavlinkVersion,
+    Connectable, ConnectionAddress, MAVLinkMessageRaw, MAVLinkV2MessageRaw, MavConnection,
+    MavHeader, MavlinkVersion, Message, MessageData, SigningConfig, SigningData,
 };
 use ugv_backend::{MAX_MAVLINK_PACKET, WireFrame, WireTap};
 
@@ -65,6 +74,74 @@ pub struct Link {
     header: MavHeader,
     serial: bool,
     tap: WireTap,
+    /// Signs what we build by hand (the connection's own signing state is not reachable).
+    signing: Option<Arc<SigningData>>,
+    /// Sequence numbers of what we build by hand.
+    own_sequence: Arc<AtomicU8>,
+}
+
+/// What the link received (returned once per message and matched at once: not boxed, so a
+/// receive allocates nothing).
+#[derive(Debug, Clone, PartialEq)]
+#[allow(clippy::large_enum_variant)]
+pub enum Received {
+    /// A message of the dialect.
+    Message(MavHeader, MavMessage),
+    /// A command the dialect does not know.
+    UnknownCommand(UnknownCommand),
+}
+
+/// A COMMAND_LONG or COMMAND_INT with a command id the dialect does not know.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UnknownCommand {
+    /// Who sent it.
+    pub header: MavHeader,
+    /// Its command id.
+    pub command: u16,
+    /// Its target system.
+    pub target_system: u8,
+    /// Its target component.
+    pub target_component: u8,
+}
+
+const COMMAND_INT: u32 = 75;
+const COMMAND_LONG: u32 = 76;
+
+impl UnknownCommand {
+    /// `raw` as an unknown command, if it is one: a COMMAND_LONG or COMMAND_INT (both carry
+    /// the command at payload offset 28, the targets at 30 and 31) whose command id is not
+    /// the dialect's.
+    fn of(raw: &MAVLinkMessageRaw, error: &ParserError) -> Option<UnknownCommand> {
+        let is_command = matches!(raw.message_id(), COMMAND_INT | COMMAND_LONG);
+        if !is_command || !matches!(error, ParserError::InvalidEnum { enum_type: "MavCmd", .. }) {
+            return None;
+        }
+        // MAVLink 2 drops trailing zero bytes of a payload.
+        let mut payload = [0u8; 35];
+        let n = raw.payload().len().min(payload.len());
+        payload[..n].copy_from_slice(&raw.payload()[..n]);
+        Some(UnknownCommand {
+            header: header_of(raw),
+            command: u16::from_le_bytes([payload[28], payload[29]]),
+            target_system: payload[30],
+            target_component: payload[31],
+        })
+    }
+}
+
+fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
+    match raw {
+        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+    }
+}
+
+fn header_of(raw: &MAVLinkMessageRaw) -> MavHeader {
+    MavHeader {
+        system_id: raw.system_id(),
+        component_id: raw.component_id(),
+        sequence: raw.sequence(),
+    }
 }
 
 /// Checks a connection string without opening it.
@@ -95,14 +172,12 @@ impl Link {
         let mut connection = address.connect::<MavMessage>()?;
         connection.set_protocol_version(MavlinkVersion::V2);
         connection.set_allow_recv_any_version(false);
+        let config = |s: &Signing| SigningConfig::new(s.key, s.link_id, true, s.allow_unsigned);
         if let Some(s) = &settings.signing {
-            connection.setup_signing(Some(mavlink::SigningConfig::new(
-                s.key,
-                s.link_id,
-                true,
-                s.allow_unsigned,
-            )));
+            connection.setup_signing(Some(config(s)));
         }
+        let signing =
+            settings.signing.as_ref().map(|s| Arc::new(SigningData::from_config(config(s))));
         Ok(Link {
             serial: settings.address.starts_with("serial:"),
             connection: Arc::new(connection),
@@ -112,6 +187,8 @@ impl Link {
                 sequence: 0,
             },
             tap: WireTap::off(),
+            signing,
+            own_sequence: Arc::new(AtomicU8::new(0)),
         })
     }
 
@@ -133,12 +210,72 @@ impl Link {
 
     /// The next message, or an error once the read timeout passes with none, so receive
     /// loops can check for a stop. (The mavlink crate's blocking `recv` on a serial port
-    /// retries its timeouts forever; its `try_recv` there is one read with the timeout.)
-    pub fn receive(&self) -> Result<(MavHeader, MavMessage), mavlink::error::MessageReadError> {
-        let (header, msg) =
-            if self.serial { self.connection.try_recv() } else { self.connection.recv() }?;
-        self.record(false, &header, &msg);
-        Ok((header, msg))
+    /// retries its timeouts forever; its `try_recv` there is one read with the timeout, and
+    /// decodes as it reads: an unknown command on a serial link is an undecodable message.)
+    pub fn receive(&self) -> Result<Received, MessageReadError> {
+        if self.serial {
+            let (header, msg) = self.connection.try_recv()?;
+            self.record(false, &header, &msg);
+            return Ok(Received::Message(header, msg));
+        }
+        let raw = self.connection.recv_raw()?;
+        match MavMessage::parse(raw.version(), raw.message_id(), raw.payload()) {
+            Ok(msg) => {
+                let header = header_of(&raw);
+                self.record(false, &header, &msg);
+                Ok(Received::Message(header, msg))
+            }
+            Err(e) => match UnknownCommand::of(&raw, &e) {
+                Some(unknown) => {
+                    self.record_bytes(false, raw_bytes(&raw));
+                    Ok(Received::UnknownCommand(unknown))
+                }
+                None => Err(MessageReadError::Parse(e)),
+            },
+        }
+    }
+
+    /// Answers `unknown` with a COMMAND_ACK of `result` (UNSUPPORTED, normally) carrying its
+    /// command id.
+    pub fn refuse_unknown(
+        &self,
+        unknown: &UnknownCommand,
+        result: MavResult,
+    ) -> Result<bool, mavlink::error::MessageWriteError> {
+        let ack = COMMAND_ACK_DATA {
+            // A placeholder the dialect can encode; its two bytes are the id's below.
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            result,
+            target_system: unknown.header.system_id as u8,
+            target_component: unknown.header.component_id,
+            ..COMMAND_ACK_DATA::DEFAULT
+        };
+        let header = MavHeader {
+            sequence: self.own_sequence.fetch_add(1, Ordering::Relaxed),
+            ..self.header
+        };
+        let mut raw = MAVLinkV2MessageRaw::new();
+        if self.signing.is_some() {
+            raw.serialize_message_for_signing(header, &MavMessage::COMMAND_ACK(ack));
+        } else {
+            raw.serialize_message(header, &MavMessage::COMMAND_ACK(ack));
+        }
+        // COMMAND_ACK's payload starts with the command (u16): put the id there and sum the
+        // frame again (CRC over header and payload, with the message's CRC extra).
+        let frame = raw.as_mut_slice();
+        frame[10..12].copy_from_slice(&unknown.command.to_le_bytes());
+        let end = 10 + usize::from(frame[1]);
+        let crc = mavlink::calculate_crc(&frame[1..end], COMMAND_ACK_DATA::EXTRA_CRC);
+        frame[end..end + 2].copy_from_slice(&crc.to_le_bytes());
+        if let Some(signing) = &self.signing {
+            signing.sign_message(&mut raw);
+        }
+        let raw = MAVLinkMessageRaw::V2(raw);
+        let sent = self.connection.send_raw(&raw).map(|n| n > 0)?;
+        if sent {
+            self.record_bytes(true, raw_bytes(&raw));
+        }
+        Ok(sent)
     }
 
     /// To the tap, re-encoded unsigned (a sent packet's sequence number, which the
@@ -149,10 +286,17 @@ impl Link {
         }
         let mut raw = MAVLinkV2MessageRaw::new();
         raw.serialize_message(*header, msg);
-        let bytes = raw.raw_bytes();
+        self.record_bytes(sent, raw.raw_bytes());
+    }
+
+    fn record_bytes(&self, sent: bool, bytes: &[u8]) {
+        if !self.tap.is_on() {
+            return;
+        }
         let mut packet = [0; MAX_MAVLINK_PACKET];
-        packet[..bytes.len()].copy_from_slice(bytes);
-        let frame = WireFrame::Mavlink { sent, len: bytes.len() as u16, packet };
+        let len = bytes.len().min(MAX_MAVLINK_PACKET);
+        packet[..len].copy_from_slice(&bytes[..len]);
+        let frame = WireFrame::Mavlink { sent, len: len as u16, packet };
         self.tap.record(SystemTime::now(), frame);
     }
 

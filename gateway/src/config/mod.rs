@@ -12,6 +12,7 @@ use serde::Deserialize;
 use ugv_control::{ControlLaw, Gains, Law, Tuning, Vehicle};
 use ugv_planner::TeleopLimits;
 
+use crate::core::failsafe::FailsafeAction;
 use crate::core::tunables::Tunables;
 
 /// The environment variable that overrides `http.token`.
@@ -128,6 +129,11 @@ pub struct Config {
     /// Foxglove live (optional).
     #[serde(default)]
     pub foxglove: Option<sinks::FoxgloveConfig>,
+    /// The HTTP/Zenoh operator's failsafe (optional): an operator that sends heartbeats
+    /// (`POST /v1/operator/heartbeat`, Zenoh `cmd` `heartbeat`) and falls silent while the
+    /// rover tracks trips it. `action` is `hold` or `continue`.
+    #[serde(default)]
+    pub operator_failsafe: Option<FailsafeConfig>,
 }
 
 /// The gateway as a ROS 2 node on rmw_zenoh (`[ros2]`): on the `[zenoh]` session, which must
@@ -245,6 +251,33 @@ pub struct GroundStationConfig {
     /// Home for global waypoints: longitude, degrees.
     #[serde(default)]
     pub home_lon_deg: Option<f64>,
+    /// What to do when every ground station falls silent while the rover drives in a mode
+    /// one commanded (`[ground_station.failsafe]`; without it, nothing: ArduPilot's
+    /// FS_GCS_ENABLE = 0).
+    #[serde(default)]
+    pub failsafe: Option<FailsafeConfig>,
+}
+
+/// An operator failsafe: the silence that trips it and what it then does.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct FailsafeConfig {
+    /// Silence (no heartbeat) that trips it, s.
+    pub timeout_s: f64,
+    /// `hold` (a controlled stop, then hold armed), `continue` (announce only) or `rtl`
+    /// (drive home; the ground station's only).
+    pub action: FailsafeAction,
+}
+
+impl FailsafeConfig {
+    fn validate(&self, section: &str) -> Result<(), ConfigError> {
+        check(&format!("{section}.timeout_s"), self.timeout_s, 0.5, 600.0)
+    }
+
+    /// The silence that trips it.
+    pub fn timeout(&self) -> std::time::Duration {
+        std::time::Duration::from_secs_f64(self.timeout_s)
+    }
 }
 
 /// Zenoh settings.
@@ -1054,11 +1087,24 @@ impl Config {
                 }
             }
         }
+        if let Some(f) = &self.operator_failsafe {
+            f.validate("operator_failsafe")?;
+            if f.action == FailsafeAction::Rtl {
+                return Err(bad(
+                    "operator_failsafe.action",
+                    "rtl".into(),
+                    "hold or continue (rtl is the ground station's: [ground_station.failsafe])",
+                ));
+            }
+        }
         if let Some(g) = &self.ground_station {
             g.link.validate("ground_station.link")?;
             check("ground_station.item_timeout_s", g.item_timeout_s, 1e-2, 60.0)?;
             check("ground_station.retries", f64::from(g.retries), 0.0, 100.0)?;
             check("ground_station.telemetry_hz", g.telemetry_hz, 0.1, 100.0)?;
+            if let Some(f) = &g.failsafe {
+                f.validate("ground_station.failsafe")?;
+            }
             match (g.home_lat_deg, g.home_lon_deg) {
                 (None, None) => {}
                 (Some(lat), Some(lon)) => {

@@ -11,6 +11,9 @@
 //! explained in STATUSTEXT. Progress goes back as MISSION_CURRENT (with the mission's size and
 //! state, on change and at 1 Hz) and MISSION_ITEM_REACHED, the rover's state as
 //! LOCAL_POSITION_NED, ATTITUDE and ODOMETRY at `telemetry_hz`, with a 1 Hz HEARTBEAT.
+//! With `[ground_station.failsafe]`, every ground station (MAV_TYPE_GCS) silent for its
+//! timeout while the rover is armed in AUTO, RTL or GUIDED is the operator failsafe
+//! ([`crate::core::failsafe`]): HOLD, RTL or drive on, said in a STATUSTEXT.
 //!
 //! Two threads share the link: one receives (and answers), one sends the periodic streams.
 
@@ -34,6 +37,7 @@ use mavlink::dialects::common::{
 };
 use ugv_mavlink::Link;
 use ugv_mavlink::frames;
+use ugv_mavlink::link::{Received, UnknownCommand};
 use ugv_mavlink::mission::{Event, Home, MissionPlan, MissionServer, MissionSettings};
 use ugv_mavlink::streams::{IntervalError, Schedule};
 use ugv_planner::TrajectoryRequest;
@@ -41,7 +45,8 @@ use ugv_planner::request::{Waypoint, WaypointPath};
 
 use ugv_backend::Lock;
 
-use crate::config::GroundStationConfig;
+use crate::config::{FailsafeConfig, GroundStationConfig};
+use crate::core::failsafe::{Change, Failsafe, FailsafeAction, FailsafeSource};
 use crate::core::handoff::Telemetry;
 use crate::core::refusal::Remedy;
 use crate::core::supervisor::{Mode, Transition};
@@ -94,6 +99,8 @@ struct GroundStation {
     arm_asked_by: Lock<Option<((u8, u8), u64)>>,
     /// The parameter values the link last announced.
     announced: Lock<Tunables>,
+    /// The ground-station failsafe and its action, when configured.
+    failsafe: Option<(Lock<Failsafe>, FailsafeAction)>,
 }
 
 /// The final answer to an arm answered IN_PROGRESS, once the tick `t` shows one.
@@ -182,6 +189,9 @@ pub fn start(
         arm_asked_by: Lock::new(None),
         announced: Lock::new(announced),
         mode: Lock::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
+        failsafe: config
+            .failsafe
+            .map(|f: FailsafeConfig| (Lock::new(Failsafe::new(f.timeout())), f.action)),
     });
     let rx = shared.clone();
     std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
@@ -200,7 +210,11 @@ impl GroundStation {
     fn receive(&self) {
         loop {
             let (header, msg) = match self.link.receive() {
-                Ok(m) => m,
+                Ok(Received::Message(header, msg)) => (header, msg),
+                Ok(Received::UnknownCommand(c)) => {
+                    self.refuse_unknown(&c);
+                    continue;
+                }
                 Err(mavlink::error::MessageReadError::Parse(e)) => {
                     tracing::debug!("ground station: undecodable message: {e}");
                     continue;
@@ -216,6 +230,11 @@ impl GroundStation {
                 }
             };
             let peer = (header.system_id as u8, header.component_id);
+            if let MavMessage::HEARTBEAT(h) = &msg
+                && h.mavtype == MavType::MAV_TYPE_GCS
+            {
+                self.ground_station_heard(Instant::now());
+            }
             let long = match &msg {
                 MavMessage::COMMAND_LONG(c) => Some(c.clone()),
                 MavMessage::COMMAND_INT(c) => Some(COMMAND_LONG_DATA {
@@ -313,6 +332,19 @@ impl GroundStation {
                 }
                 None => {}
             }
+        }
+    }
+
+    /// A command whose id the dialect does not know, addressed to us: UNSUPPORTED, as for
+    /// the ids it knows that we do not serve.
+    fn refuse_unknown(&self, c: &UnknownCommand) {
+        let own = (self.link.system_id(), self.link.component_id());
+        if c.target_system != own.0 || (c.target_component != 0 && c.target_component != own.1) {
+            return;
+        }
+        tracing::debug!(command = c.command, "ground station: unknown command: UNSUPPORTED");
+        if let Err(e) = self.link.refuse_unknown(c, MavResult::MAV_RESULT_UNSUPPORTED) {
+            tracing::debug!("ground station: send failed: {e}");
         }
     }
 
@@ -763,7 +795,46 @@ impl GroundStation {
             }
             self.finish_arm(latest.as_ref());
             self.announce_params();
+            self.watch_ground_stations(now);
             std::thread::sleep(Duration::from_millis(10));
+        }
+    }
+
+    /// A ground station's HEARTBEAT: the failsafe, if it had tripped, is cleared.
+    fn ground_station_heard(&self, now: Instant) {
+        let Some((failsafe, action)) = &self.failsafe else { return };
+        let change = failsafe.lock().heard(now);
+        if let Some(change) = change {
+            self.say(MavSeverity::MAV_SEVERITY_INFO, "failsafe cleared: ground station heard");
+            self.app.failsafe(FailsafeSource::GroundStation, change, *action);
+        }
+    }
+
+    /// Trips the failsafe when every ground station has been silent for its timeout while
+    /// the rover is armed in a mode one commanded, and acts.
+    fn watch_ground_stations(&self, now: Instant) {
+        let Some((failsafe, action)) = &self.failsafe else { return };
+        let selected = self.mode.lock().selected;
+        let engaged = self.armed() && selected != VehicleMode::Hold;
+        let Some(change @ Change::Lost { silent_s }) = failsafe.lock().poll(now, engaged) else {
+            return;
+        };
+        let (then, mode) = match action {
+            FailsafeAction::Hold => ("HOLD", Some(VehicleMode::Hold)),
+            FailsafeAction::Rtl if selected != VehicleMode::Rtl => ("RTL", Some(VehicleMode::Rtl)),
+            FailsafeAction::Rtl | FailsafeAction::Continue => ("continuing", None),
+        };
+        self.say(
+            MavSeverity::MAV_SEVERITY_CRITICAL,
+            &format!("failsafe: no ground station for {silent_s:.1} s: {then}"),
+        );
+        self.app.failsafe(FailsafeSource::GroundStation, change, *action);
+        if let Some(mode) = mode
+            && let Err(why) = self.enter(mode, true)
+        {
+            // RTL refused (no path home from here): hold instead.
+            self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("failsafe {then}: {why}: HOLD"));
+            let _ = self.enter(VehicleMode::Hold, true);
         }
     }
 

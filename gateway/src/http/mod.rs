@@ -122,6 +122,7 @@ pub fn router(app: Arc<App>, doors: &Doors) -> Router {
         .route("/v1/disarm", post(disarm))
         .route("/v1/estop", post(estop))
         .route("/v1/reset", post(reset))
+        .route("/v1/operator/heartbeat", post(operator_heartbeat))
         .route("/v1/state", get(state))
         .route("/v1/params", get(params).patch(change_params))
         .route("/v1/telemetry", get(telemetry))
@@ -311,6 +312,18 @@ async fn estop(
     Ok(Json(ModeReply { mode: app.service.estop().await? }))
 }
 
+/// The operator's heartbeat (with `[operator_failsafe]`: silent past its timeout while the
+/// rover tracks, the gateway stops or announces it); answers the mode.
+#[utoipa::path(post, path = "/v1/operator/heartbeat", security(("bearer" = [])),
+    responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 503, body = ErrorBody)))]
+async fn operator_heartbeat(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+) -> Result<Json<ModeReply>, ApiError> {
+    authorize(&app, &headers, None)?;
+    Ok(Json(ModeReply { mode: app.service.operator_heartbeat(Instant::now())? }))
+}
+
 /// Clear a latched fault or e-stop (to Disarmed).
 #[utoipa::path(post, path = "/v1/reset", security(("bearer" = [])),
     responses((status = 200, body = ModeReply), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 503, body = ErrorBody)))]
@@ -462,7 +475,7 @@ async fn metrics(State(app): State<Arc<App>>) -> impl IntoResponse {
     let latest = *app.service.hub.latest.borrow();
     (
         [(header::CONTENT_TYPE, "text/plain; version=0.0.4")],
-        metrics_text(latest.as_ref(), &app.service.hub.faults, &app.service.hub.recording),
+        metrics_text(latest.as_ref(), &app.service.hub),
     )
 }
 
@@ -512,6 +525,7 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         disarm,
         estop,
         reset,
+        operator_heartbeat,
         state,
         params,
         change_params,
@@ -534,6 +548,8 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         Mode,
         SubmitMode,
         crate::core::supervisor::Transition,
+        crate::core::failsafe::FailsafeSource,
+        crate::core::failsafe::FailsafeAction,
         crate::service::events::ServiceEvent
     ))
 )]

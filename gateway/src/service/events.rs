@@ -5,6 +5,7 @@ use serde::Serialize;
 use ugv_planner::TrajectoryRequest;
 use ugv_planner::teleop::TeleopSetpoint;
 
+use crate::core::failsafe::{FailsafeAction, FailsafeSource};
 use crate::service::SubmitMode;
 
 /// One thing the service took.
@@ -26,6 +27,16 @@ pub enum ServiceEvent {
         command: &'static str,
         /// `ok` or the refusal, in words.
         result: String,
+    },
+    /// An operator failsafe: tripped (with how long the operator had been silent) or cleared
+    /// (no `silent_s`: heard again).
+    Failsafe {
+        /// Whose silence.
+        source: FailsafeSource,
+        /// What it makes the rover do.
+        action: FailsafeAction,
+        /// Silent this long when it tripped, s; none when the operator is back.
+        silent_s: Option<f64>,
     },
     /// A teleop setpoint handed to the control loop.
     Teleop {

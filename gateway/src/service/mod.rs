@@ -26,8 +26,11 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use tokio::sync::{Mutex, Semaphore, oneshot};
+use ugv_backend::Lock;
 use ugv_planner::{Bounds, ErrorKind, Plan, TeleopSetpoint, TrajectoryRequest};
 
+use crate::config::FailsafeConfig;
+use crate::core::failsafe::{Change, Failsafe, FailsafeAction, FailsafeSource};
 use crate::core::handoff::{Answer, Rejection, Reply, Request, Shared, TeleopMessage};
 use crate::core::refusal::{Action, Refusal, Remedy};
 use crate::core::runtime::QUEUE_CAPACITY;
@@ -218,6 +221,8 @@ pub struct Service {
     paths: Mutex<BTreeMap<u64, Arc<PlanPath>>>,
     /// One parameter change at a time (each is made on top of the last).
     retuning: Mutex<()>,
+    /// The HTTP/Zenoh operator's failsafe and its action, when configured.
+    operator: Option<(Lock<Failsafe>, FailsafeAction)>,
 }
 
 /// `value` as a `T`, or the field that does not fit.
@@ -272,6 +277,7 @@ impl Service {
         bounds: Bounds,
         max_start_offset_m: f64,
         params: Params,
+        operator_failsafe: Option<FailsafeConfig>,
     ) -> Arc<Self> {
         Arc::new(Service {
             shared,
@@ -284,7 +290,49 @@ impl Service {
             records: Mutex::new(BTreeMap::new()),
             paths: Mutex::new(BTreeMap::new()),
             retuning: Mutex::new(()),
+            operator: operator_failsafe.map(|f| (Lock::new(Failsafe::new(f.timeout())), f.action)),
         })
+    }
+
+    /// The HTTP/Zenoh operator's heartbeat: it keeps the operator failsafe from tripping,
+    /// and clears it once tripped. Without `[operator_failsafe]` it changes nothing. The
+    /// answer is the mode now.
+    pub fn operator_heartbeat(&self, now: Instant) -> Result<Mode, ServiceError> {
+        if let Some((failsafe, action)) = &self.operator {
+            let change = failsafe.lock().heard(now);
+            if let Some(change) = change {
+                self.failsafe(FailsafeSource::Operator, change, *action);
+            }
+        }
+        let latest = *self.hub.latest.borrow();
+        latest.map(|t| t.mode).ok_or(ServiceError::Busy("the control loop has not ticked yet"))
+    }
+
+    /// Watches the operator failsafe every 100 ms (with `[operator_failsafe]`): an operator
+    /// silent for its timeout while the rover tracks is a controlled stop (`hold`) or only
+    /// announced (`continue`).
+    pub fn spawn_operator_watch(self: &Arc<Self>) {
+        if self.operator.is_none() {
+            return;
+        }
+        let service = self.clone();
+        tokio::spawn(async move {
+            let mut interval = tokio::time::interval(Duration::from_millis(100));
+            loop {
+                interval.tick().await;
+                service.watch_operator(Instant::now());
+            }
+        });
+    }
+
+    fn watch_operator(&self, now: Instant) {
+        let Some((failsafe, action)) = &self.operator else { return };
+        let tracking = self.hub.latest.borrow().is_some_and(|t| t.mode == Mode::Tracking);
+        let Some(change) = failsafe.lock().poll(now, tracking) else { return };
+        self.failsafe(FailsafeSource::Operator, change, *action);
+        if *action == FailsafeAction::Hold {
+            let _ = self.stop();
+        }
     }
 
     fn enqueue(&self, r: Request) -> Result<(), ServiceError> {
@@ -475,6 +523,22 @@ impl Service {
         let _ = self.hub.events.send(event);
     }
 
+    /// An operator's failsafe tripped or cleared: logged, counted and recorded as an event.
+    pub fn failsafe(&self, source: FailsafeSource, change: Change, action: FailsafeAction) {
+        let silent_s = match change {
+            Change::Lost { silent_s } => {
+                tracing::warn!(?source, ?action, silent_s, "failsafe: the operator fell silent");
+                self.hub.failsafes.count(source);
+                Some(silent_s)
+            }
+            Change::Regained => {
+                tracing::info!(?source, "failsafe: the operator is heard again");
+                None
+            }
+        };
+        self.record(ServiceEvent::Failsafe { source, action, silent_s });
+    }
+
     fn record_command(&self, command: &'static str, result: &Result<Mode, ServiceError>) {
         let result = match result {
             Ok(mode) => format!("ok: {mode:?}"),
@@ -586,7 +650,8 @@ mod tests {
         let hub = crate::service::telemetry::spawn(shared.clone(), 500.0);
         let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
         let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
-        let service = Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params);
+        let service =
+            Service::new(shared.clone(), hub.clone(), Bounds::default(), 0.5, params, None);
         (shared, hub, service)
     }
 

@@ -10,6 +10,7 @@ use std::time::Duration;
 use serde::Serialize;
 use tokio::sync::{broadcast, watch};
 
+use crate::core::failsafe::{FailsafeCounts, FailsafeSource};
 use crate::core::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
 use crate::core::supervisor::{Latched, Mode, Reason, Transition};
 
@@ -191,6 +192,8 @@ pub struct Hub {
     pub events: broadcast::Sender<crate::service::events::ServiceEvent>,
     /// The recorder's counters (zero while not recording).
     pub recording: Arc<RecordingCounts>,
+    /// How often each operator failsafe tripped.
+    pub failsafes: Arc<FailsafeCounts>,
 }
 
 impl Hub {
@@ -217,6 +220,7 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
         transitions: transitions.clone(),
         faults: faults.clone(),
         events: broadcast::channel(256).0,
+        failsafes: Arc::default(),
         recording: Arc::default(),
     };
     tokio::spawn(async move {
@@ -265,11 +269,8 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
 }
 
 /// The Prometheus text exposition of the newest tick and the counters.
-pub fn metrics_text(
-    t: Option<&Telemetry>,
-    faults: &FaultCounts,
-    recording: &RecordingCounts,
-) -> String {
+pub fn metrics_text(t: Option<&Telemetry>, hub: &Hub) -> String {
+    let (faults, recording) = (&hub.faults, &hub.recording);
     use std::fmt::Write;
     let mut s = String::new();
     let mut gauge = |name: &str, help: &str, v: f64| {
@@ -341,6 +342,16 @@ pub fn metrics_text(
     ] {
         let _ =
             writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));
+    }
+    let _ = writeln!(
+        s,
+        "# HELP ugv_failsafes_total Operator failsafes tripped, by whose silence\n# TYPE ugv_failsafes_total counter"
+    );
+    for (source, name) in
+        [(FailsafeSource::GroundStation, "ground_station"), (FailsafeSource::Operator, "operator")]
+    {
+        let _ =
+            writeln!(s, "ugv_failsafes_total{{source=\"{name}\"}} {}", hub.failsafes.get(source));
     }
     if let Some(t) = t {
         let _ = writeln!(

@@ -247,10 +247,13 @@ pub async fn start(
                     "reset" => app.command(ModeCommand::Reset).await,
                     "estop" => app.estop().await,
                     "stop" => app.stop(),
+                    "heartbeat" => app.operator_heartbeat(std::time::Instant::now()),
                     _ => {
                         let body = ErrorBody {
                             error: "unknown_command",
-                            detail: format!("{word:?}: expected arm, disarm, estop, reset or stop"),
+                            detail: format!(
+                                "{word:?}: expected arm, disarm, estop, heartbeat, reset or stop"
+                            ),
                             field: Some("cmd".into()),
                         };
                         acks.answer("cmd", &sample, Outcome::Error(body)).await;
