@@ -18,6 +18,7 @@ use ugv_gateway::config::{BackendConfig, Config};
 use ugv_gateway::core::handoff::Shared;
 use ugv_gateway::service::Service;
 use ugv_gateway::service::params::{self, Params};
+use ugv_gateway::service::parts::{self, Parts};
 use ugv_gateway::{core::runtime, http, service::telemetry};
 use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
 use ugv_planner::Bounds;
@@ -43,6 +44,11 @@ struct Cli {
     /// the start (for tests of /healthz, the systemd watchdog and the exit status).
     #[arg(long, value_name = "WHAT:T", hide = true, value_parser = injection)]
     inject: Option<runtime::Injection>,
+    /// Test hook: each named part (`gcs-rx`, `foxglove`, `embedded-sim`, …) panics once,
+    /// when it first starts or, with `:SECONDS`, that long after the start (for tests of the
+    /// supervision of parts).
+    #[arg(long, value_name = "PART[:S],…", hide = true, value_delimiter = ',')]
+    inject_panic: Vec<String>,
 }
 
 fn injection(s: &str) -> Result<runtime::Injection, String> {
@@ -57,6 +63,8 @@ fn injection(s: &str) -> Result<runtime::Injection, String> {
 
 fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
+    ugv_backend::panic_once_in(cli.inject_panic.iter().map(String::as_str))
+        .map_err(|e| anyhow::anyhow!("--inject-panic {e}"))?;
     if let Some(path) = cli.check_config {
         let config = Config::load(&path)?;
         for w in config.warnings() {
@@ -103,6 +111,12 @@ async fn serve(
     for w in config.warnings() {
         tracing::warn!("{w}");
     }
+    // Before the back end's threads start: a panic there is counted against them.
+    let parts = Parts::new();
+    parts::install_panic_hook(parts.clone());
+    for name in vital_threads(&config.backend) {
+        parts::vital(&parts, name);
+    }
     let backend = open_backend(&config, tap)?;
     let backend_name = backend.name();
     let shared = Shared::new();
@@ -131,7 +145,7 @@ async fn serve(
         })?;
         tracing::info!(priority = p, "control thread on SCHED_FIFO");
     }
-    let hub = telemetry::spawn(shared.clone(), config.control.rate_hz);
+    let hub = telemetry::spawn(shared.clone(), config.control.rate_hz, parts);
     let service = Service::new(
         shared.clone(),
         hub,
@@ -329,6 +343,15 @@ fn open_can<D: Drives>(
 }
 
 /// The configured back end, its raw traffic to `tap`.
+/// The back end's threads the state comes through (not restarted: see `service::parts`).
+fn vital_threads(backend: &BackendConfig) -> &'static [&'static str] {
+    match backend {
+        BackendConfig::Sim(_) => &["embedded-sim"],
+        BackendConfig::Mavlink(_) => &["mavlink-rx", "mavlink-tx"],
+        BackendConfig::OdriveCan(_) | BackendConfig::Cia402Can(_) => &["can-receive"],
+    }
+}
+
 fn open_backend(config: &Config, tap: WireTap) -> anyhow::Result<Box<dyn ugv_backend::Backend>> {
     Ok(match &config.backend {
         BackendConfig::Sim(sim) => {

@@ -116,3 +116,116 @@ fn the_shipped_systemd_unit_is_valid_and_uses_the_notify_watchdog() {
     let said = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success() && said.trim().is_empty(), "systemd-analyze: {said}");
 }
+
+/// `/v1/metrics`' failure count of `part`, if it is listed.
+async fn failures(gw: &Gateway, part: &str) -> Option<u64> {
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let line = format!("ugv_part_failures_total{{part=\"{part}\"}} ");
+    metrics.lines().find_map(|l| l.strip_prefix(&line)).map(|n| n.parse().unwrap())
+}
+
+/// Parts that panic once (the `--inject-panic` test hook) — the ground station's receive and
+/// send threads, Foxglove's feed, the recording's feed and its writer — are logged with their
+/// names, counted, started again after their backoff, and work again: a ground station's
+/// HEARTBEAT is answered with ours.
+#[tokio::test(flavor = "multi_thread")]
+async fn parts_that_panic_are_logged_counted_and_started_again() {
+    let gcs_port = free_udp_port();
+    let dir = temp_dir("parts-recordings");
+    let text = config_text(&[
+        NO_ZENOH,
+        (RECORDING_OFF, "[recording]\nenabled = true"),
+        ("dir = \"recordings\"", &format!("dir = {:?}", dir.to_str().unwrap())),
+        (
+            "enabled = false\nbind = \"127.0.0.1:8765\"",
+            &format!("enabled = true\nbind = \"127.0.0.1:{}\"", free_port()),
+        ),
+    ]) + &format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    );
+    let parts = ["gcs-rx", "gcs-tx", "foxglove", "recording", "recorder"];
+    let gw = Gateway::start_with("parts", &text, &["--inject-panic", &parts.join(",")], &[]);
+    let started = Instant::now();
+    for part in parts {
+        while failures(&gw, part).await != Some(1) {
+            assert!(started.elapsed() < Duration::from_secs(20), "{part} never counted");
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        }
+    }
+    // Back after the first backoff (1 s).
+    let (status, health) = loop {
+        let (status, health) = healthz(&gw).await;
+        if health["status"] == "ok" || started.elapsed() > Duration::from_secs(20) {
+            break (status, health);
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    };
+    assert_eq!((status, &health["status"]), (200, &"ok".into()), "{health}");
+    for part in parts {
+        assert_eq!(failures(&gw, part).await, Some(1), "{part}: once, then running");
+        assert!(gw.logged("injected panic in"), "the panic is logged");
+    }
+    for thread in ["gcs-rx", "gcs-tx", "recorder"] {
+        assert!(gw.logged(&format!("panic in thread '{thread}'")), "{thread} named in the log");
+    }
+    for task in ["gcs-rx", "gcs-tx", "foxglove", "recording"] {
+        assert!(gw.logged(&format!("{task} panicked: starting it again")), "{task}");
+    }
+    // The restarted ground-station threads answer a ground station.
+    let settings = ugv_mavlink::LinkSettings {
+        address: format!("udpout:127.0.0.1:{gcs_port}"),
+        system_id: 255,
+        component_id: 190,
+        signing: None,
+    };
+    let link = ugv_mavlink::Link::open(&settings, Duration::from_millis(100)).unwrap();
+    let ours = mavlink::dialects::common::MavMessage::HEARTBEAT(
+        mavlink::dialects::common::HEARTBEAT_DATA {
+            mavtype: mavlink::dialects::common::MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        },
+    );
+    let answered = loop {
+        link.send(&ours).unwrap();
+        let got = link.receive();
+        if let Ok(ugv_mavlink::link::Received::Message(h, m)) = &got
+            && h.system_id == 1
+            && matches!(m, mavlink::dialects::common::MavMessage::HEARTBEAT(_))
+        {
+            break true;
+        }
+        if started.elapsed() > Duration::from_secs(30) {
+            break false;
+        }
+    };
+    assert!(answered, "no HEARTBEAT from the restarted ground-station link");
+}
+
+/// A back end's own thread (the embedded simulator's, here) that panics while the rover
+/// tracks is not restarted: the state stops, the state watchdog stops the rover (a latched
+/// `stale_state`, zero torque), and the part stays degraded in `/healthz` and `/v1/state`.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_back_end_thread_that_panics_stops_the_rover_and_stays_degraded() {
+    let gw = Gateway::start_with(
+        "vital-part",
+        &config_text(&[NO_ZENOH]),
+        &["--inject-panic", "embedded-sim:6"],
+        &[],
+    );
+    let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.5, "duration_s": 60}"#;
+    submit(&gw, line).await;
+    let armed = arm_when_ready(&gw, Duration::from_secs(5)).await;
+    assert_eq!(armed["mode"], "tracking", "armed before the panic: {armed}");
+    let s = wait_for(&gw, Duration::from_secs(20), "the fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["latched"]["reason"], "stale_state", "{s}");
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    assert_eq!(s["degraded"], serde_json::json!(["embedded-sim"]), "{s}");
+    let (status, health) = healthz(&gw).await;
+    assert_eq!(status, 200, "the control loop still ticks: {health}");
+    assert_eq!(health["status"], "degraded", "{health}");
+    assert_eq!(health["degraded"], serde_json::json!(["embedded-sim"]), "{health}");
+    assert_eq!(failures(&gw, "embedded-sim").await, Some(1));
+    assert!(gw.logged("panic in thread 'embedded-sim'"));
+}

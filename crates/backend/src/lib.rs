@@ -7,12 +7,14 @@
 //! its tick. Back ends with I/O of their own run it elsewhere (a thread or a Tokio task)
 //! and exchange values with these methods through latest-value slots.
 
+mod inject;
 mod lock;
 mod slot;
 mod wire;
 
 use std::time::Instant;
 
+pub use inject::{inject_panic, panic_once_in};
 pub use lock::Lock;
 #[cfg(feature = "lock-count")]
 pub use lock::locks_taken;

@@ -173,6 +173,7 @@ fn simulate(
     let mut origin = Instant::now();
     let mut plant = Plant::new(settings);
     while !switches.stop.load(Ordering::Acquire) {
+        ugv_backend::inject_panic("embedded-sim");
         let behind = origin.elapsed().as_secs_f64() - plant.time_s();
         if behind > MAX_CATCH_UP_S {
             // Stalled far too long (a debugger, a suspended process): resume from now

@@ -221,6 +221,7 @@ fn receive(
     let target = u32::from(s.setpoints.target_system);
     let (mut attitude, mut clock) = (None, VehicleClock::default());
     while !shared.stop.load(Ordering::Acquire) {
+        ugv_backend::inject_panic("mavlink-rx");
         let (header, msg) = match link.receive() {
             Ok(Received::Message(header, msg)) => (header, msg),
             // No command from a vehicle is ours to serve: undecodable is malformed.

@@ -15,7 +15,8 @@
 //! timeout while the rover is armed in AUTO, RTL or GUIDED is the operator failsafe
 //! ([`crate::core::failsafe`]): HOLD, RTL or drive on, said in a STATUSTEXT.
 //!
-//! Two threads share the link: one receives (and answers), one sends the periodic streams.
+//! Two threads share the link: one receives (and answers), one sends the periodic streams;
+//! each is a supervised part (`gcs-rx`, `gcs-tx`), started again should it fail.
 
 // SET_MODE, MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, MAV_CMD_GET_HOME_POSITION and
 // MAV_CMD_REQUEST_PROTOCOL_VERSION are superseded in the XML, but MAVProxy and QGroundControl
@@ -52,6 +53,7 @@ use crate::core::refusal::Remedy;
 use crate::core::supervisor::{Mode, Transition};
 use crate::gcs::vehicle_mode::{Ours, VehicleMode, displayed};
 use crate::service::params::{PARAMS, Tunables};
+use crate::service::parts;
 use crate::service::{ModeCommand, Service, ServiceError, SubmitMode};
 use params::ParamRequest;
 
@@ -193,10 +195,11 @@ pub fn start(
             .failsafe
             .map(|f: FailsafeConfig| (Lock::new(Failsafe::new(f.timeout())), f.action)),
     });
-    let rx = shared.clone();
-    std::thread::Builder::new().name("gcs-rx".into()).spawn(move || rx.receive())?;
-    let transitions = shared.app.hub.transitions.subscribe();
-    std::thread::Builder::new().name("gcs-tx".into()).spawn(move || shared.stream(transitions))?;
+    let (rx, parts) = (shared.clone(), shared.app.hub.parts.clone());
+    parts::thread(&parts, "gcs-rx", move || rx.receive())?;
+    parts::thread(&parts, "gcs-tx", move || {
+        shared.stream(shared.app.hub.transitions.subscribe());
+    })?;
     Ok(())
 }
 

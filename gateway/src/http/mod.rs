@@ -385,13 +385,26 @@ async fn change_params(
     Ok(Json(param_list(&app)))
 }
 
+/// The newest tick's state, and the parts of the gateway that are down.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct StateView {
+    /// The tick.
+    #[serde(flatten)]
+    pub state: StateReport,
+    /// Supervised parts not running now (a panic or an exit; restarting, or a back end's
+    /// thread that is not restarted), by name; absent when every part runs.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub degraded: Vec<String>,
+}
+
 /// Pose, velocities, errors, estimates, mode and tick statistics of the newest tick.
-#[utoipa::path(get, path = "/v1/state", responses((status = 200, body = StateReport), (status = 503, body = ErrorBody)))]
-async fn state(State(app): State<Arc<App>>) -> Result<Json<StateReport>, ApiError> {
+#[utoipa::path(get, path = "/v1/state", responses((status = 200, body = StateView), (status = 503, body = ErrorBody)))]
+async fn state(State(app): State<Arc<App>>) -> Result<Json<StateView>, ApiError> {
     let t = (*app.service.hub.latest.borrow()).ok_or_else(|| {
         ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "starting", "no control tick yet")
     })?;
-    Ok(Json(StateReport::from(&t)))
+    let degraded = app.service.hub.parts.degraded();
+    Ok(Json(StateView { state: StateReport::from(&t), degraded }))
 }
 
 /// Server-Sent Events: `state` events at `rate_hz`, `transition` events on every mode change.
@@ -500,14 +513,28 @@ async fn method_not_allowed(method: axum::http::Method, uri: axum::http::Uri) ->
     )
 }
 
-/// Liveness: 200 while the control loop ticks, 503 with the reason when it stalled,
-/// stopped or never started.
-#[utoipa::path(get, path = "/healthz", responses((status = 200, body = ModeReply), (status = 503, body = ErrorBody)))]
-async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiError> {
+/// What `/healthz` says while the control loop ticks.
+#[derive(Debug, Clone, Serialize, utoipa::ToSchema)]
+pub struct Health {
+    /// Supervisor mode.
+    pub mode: Mode,
+    /// `ok`, or `degraded` while a part is down.
+    pub status: &'static str,
+    /// The parts that are down, by name (see `/v1/state`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub degraded: Vec<String>,
+}
+
+/// Liveness: 200 while the control loop ticks (`degraded`, naming the parts, while a
+/// supervised part is down), 503 with the reason when it stalled, stopped or never started.
+#[utoipa::path(get, path = "/healthz", responses((status = 200, body = Health), (status = 503, body = ErrorBody)))]
+async fn healthz(State(app): State<Arc<App>>) -> Result<Json<Health>, ApiError> {
     let dead = |why: String| ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "not_ticking", why);
     app.service.shared.control_alive(Instant::now()).map_err(dead)?;
     let t = (*app.service.hub.latest.borrow()).ok_or_else(|| dead("no telemetry yet".into()))?;
-    Ok(Json(ModeReply { mode: t.mode }))
+    let degraded = app.service.hub.parts.degraded();
+    let status = if degraded.is_empty() { "ok" } else { "degraded" };
+    Ok(Json(Health { mode: t.mode, status, degraded }))
 }
 
 #[derive(utoipa::OpenApi)]
@@ -542,6 +569,8 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<ModeReply>, ApiErro
         CurrentTrajectory,
         ModeReply,
         StateReport,
+        StateView,
+        Health,
         ParamList,
         ParamChanges,
         PlanPath,

@@ -16,6 +16,7 @@ pub mod decimation;
 pub mod error_body;
 pub mod events;
 pub mod params;
+pub mod parts;
 pub mod plan_path;
 pub mod telemetry;
 
@@ -647,7 +648,7 @@ mod tests {
     /// A service on `configs/sim.toml`'s parameters, with no control thread behind it.
     fn service_of_sim() -> (Arc<Shared>, Hub, Arc<Service>) {
         let shared = Shared::new();
-        let hub = crate::service::telemetry::spawn(shared.clone(), 500.0);
+        let hub = crate::service::telemetry::spawn(shared.clone(), 500.0, Default::default());
         let sim = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs/sim.toml");
         let params = Params::new(crate::config::Config::load(sim.as_ref()).unwrap(), None);
         let service =

@@ -13,6 +13,7 @@ use tokio::sync::{broadcast, watch};
 use crate::core::failsafe::{FailsafeCounts, FailsafeSource};
 use crate::core::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
 use crate::core::supervisor::{Latched, Mode, Reason, Transition};
+use crate::service::parts::Parts;
 
 /// The back end's link counters since start.
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
@@ -194,6 +195,8 @@ pub struct Hub {
     pub recording: Arc<RecordingCounts>,
     /// How often each operator failsafe tripped.
     pub failsafes: Arc<FailsafeCounts>,
+    /// The supervised parts beside the control loop, and their health.
+    pub parts: Arc<Parts>,
 }
 
 impl Hub {
@@ -207,8 +210,8 @@ impl Hub {
     }
 }
 
-/// Starts the drain task.
-pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
+/// Starts the drain task; `parts` is the registry of supervised parts the hub carries.
+pub fn spawn(shared: Arc<Shared>, control_hz: f64, parts: Arc<Parts>) -> Hub {
     let (latest_tx, latest) = watch::channel(None);
     let (ticks, _) = broadcast::channel(1024);
     let (transitions, _) = broadcast::channel(256);
@@ -221,6 +224,7 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64) -> Hub {
         faults: faults.clone(),
         events: broadcast::channel(256).0,
         failsafes: Arc::default(),
+        parts,
         recording: Arc::default(),
     };
     tokio::spawn(async move {
@@ -342,6 +346,13 @@ pub fn metrics_text(t: Option<&Telemetry>, hub: &Hub) -> String {
     ] {
         let _ =
             writeln!(s, "ugv_faults_total{{reason=\"{reason}\"}} {}", c.load(Ordering::Relaxed));
+    }
+    let _ = writeln!(
+        s,
+        "# HELP ugv_part_failures_total Panics and early exits of the gateway's parts, by part\n# TYPE ugv_part_failures_total counter"
+    );
+    for (name, health) in hub.parts.snapshot() {
+        let _ = writeln!(s, "ugv_part_failures_total{{part=\"{name}\"}} {}", health.failures);
     }
     let _ = writeln!(
         s,

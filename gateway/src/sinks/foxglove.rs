@@ -19,6 +19,7 @@ use foxglove::{
 use tokio::sync::broadcast::error::RecvError;
 
 use crate::config::sinks::FoxgloveConfig;
+use crate::service::parts;
 use crate::service::telemetry::{Hub, StateReport};
 use crate::sinks::schemas::{Schemas, transition_json};
 
@@ -71,29 +72,34 @@ pub async fn start(
         .start()
         .await
         .map_err(|e| anyhow!("foxglove.bind {}: {e}", cfg.bind))?;
-    let (mut ticks, mut changes, mut taken) =
-        (hub.ticks_at(cfg.rate_hz), hub.transitions.subscribe(), hub.events.subscribe());
-    let task = tokio::spawn(async move {
-        loop {
-            tokio::select! {
-                t = ticks.next() => match t {
-                    Some(t) if telemetry.has_sinks() => {
-                        let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
-                        telemetry.log(&json);
-                    }
-                    Some(_) => {}
-                    None => break,
-                },
-                t = changes.recv() => match t {
-                    Ok(t) => transitions.log(&transition_json(&t)),
-                    Err(RecvError::Closed) => break,
-                    Err(RecvError::Lagged(_)) => {}
-                },
-                e = taken.recv() => match e {
-                    Ok(e) => events.log(&serde_json::to_vec(&e).unwrap_or_default()),
-                    Err(RecvError::Closed) => break,
-                    Err(RecvError::Lagged(_)) => {}
-                },
+    let (hub, rate_hz) = (hub.clone(), cfg.rate_hz);
+    let task = parts::task(&hub.parts.clone(), "foxglove", move || {
+        let (telemetry, transitions, events) =
+            (telemetry.clone(), transitions.clone(), events.clone());
+        let (mut ticks, mut changes, mut taken) =
+            (hub.ticks_at(rate_hz), hub.transitions.subscribe(), hub.events.subscribe());
+        async move {
+            loop {
+                tokio::select! {
+                    t = ticks.next() => match t {
+                        Some(t) if telemetry.has_sinks() => {
+                            let json = serde_json::to_vec(&StateReport::from(&t)).unwrap_or_default();
+                            telemetry.log(&json);
+                        }
+                        Some(_) => {}
+                        None => break,
+                    },
+                    t = changes.recv() => match t {
+                        Ok(t) => transitions.log(&transition_json(&t)),
+                        Err(RecvError::Closed) => break,
+                        Err(RecvError::Lagged(_)) => {}
+                    },
+                    e = taken.recv() => match e {
+                        Ok(e) => events.log(&serde_json::to_vec(&e).unwrap_or_default()),
+                        Err(RecvError::Closed) => break,
+                        Err(RecvError::Lagged(_)) => {}
+                    },
+                }
             }
         }
     });

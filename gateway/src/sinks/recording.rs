@@ -25,6 +25,7 @@
 use std::collections::{BTreeMap, VecDeque};
 use std::fs::File;
 use std::io::BufWriter;
+use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::Ordering;
@@ -33,7 +34,7 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
 use tokio::sync::broadcast::error::RecvError;
-use ugv_backend::WireInbox;
+use ugv_backend::{WireInbox, inject_panic};
 
 use crate::config::Ros2Config;
 use crate::config::sinks::RecordingConfig;
@@ -42,6 +43,7 @@ use crate::core::supervisor::Transition;
 use crate::ros2_wire::messages::{Odometry, RosMessage, Time, to_cdr};
 use crate::service::decimation::Decimator;
 use crate::service::events::ServiceEvent;
+use crate::service::parts::{self, Parts};
 use crate::service::telemetry::{Hub, RecordingCounts, StateReport};
 use crate::sinks::schemas::{Schemas, transition_json};
 use crate::sinks::wire_json::{self, WireChannel};
@@ -117,38 +119,43 @@ pub fn start(
         decimator: Decimator::new(r.rate_hz, hub.control_hz),
     });
     let files = Files::new(cfg, robot_id, counts.clone(), schemas, odometry);
+    let parts = hub.parts.clone();
+    parts.started("recorder");
     let writer = std::thread::Builder::new()
         .name("recorder".into())
-        .spawn(move || write_all(files, inbox, wire))
+        .spawn(move || write_all(files, inbox, wire, &parts))
         .context("starting the recorder thread")?;
-    let (mut ticks, mut transitions, mut events) =
-        (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
-    let sender = queue.clone();
-    let task = tokio::spawn(async move {
-        let push = |e: Entry| match sender.try_send(e) {
-            Ok(()) => true,
-            Err(TrySendError::Full(_)) => {
-                counts.dropped.fetch_add(1, Ordering::Relaxed);
-                true
-            }
-            Err(TrySendError::Disconnected(_)) => false,
-        };
-        loop {
-            let entry = tokio::select! {
-                t = ticks.recv() => t.map(|t| Entry::Tick(now_ns(), Box::new(t))),
-                t = transitions.recv() => t.map(|t| Entry::Transition(now_ns(), t)),
-                e = events.recv() => e.map(|e| Entry::Event(now_ns(), e)),
+    let (hub, sender) = (hub.clone(), queue.clone());
+    let task = parts::task(&hub.parts.clone(), "recording", move || {
+        let (sender, counts) = (sender.clone(), counts.clone());
+        let (mut ticks, mut transitions, mut events) =
+            (hub.ticks.subscribe(), hub.transitions.subscribe(), hub.events.subscribe());
+        async move {
+            let push = |e: Entry| match sender.try_send(e) {
+                Ok(()) => true,
+                Err(TrySendError::Full(_)) => {
+                    counts.dropped.fetch_add(1, Ordering::Relaxed);
+                    true
+                }
+                Err(TrySendError::Disconnected(_)) => false,
             };
-            match entry {
-                Ok(e) => {
-                    if !push(e) {
-                        break;
+            loop {
+                let entry = tokio::select! {
+                    t = ticks.recv() => t.map(|t| Entry::Tick(now_ns(), Box::new(t))),
+                    t = transitions.recv() => t.map(|t| Entry::Transition(now_ns(), t)),
+                    e = events.recv() => e.map(|e| Entry::Event(now_ns(), e)),
+                };
+                match entry {
+                    Ok(e) => {
+                        if !push(e) {
+                            break;
+                        }
                     }
+                    Err(RecvError::Lagged(n)) => {
+                        counts.dropped.fetch_add(n, Ordering::Relaxed);
+                    }
+                    Err(RecvError::Closed) => break,
                 }
-                Err(RecvError::Lagged(n)) => {
-                    counts.dropped.fetch_add(n, Ordering::Relaxed);
-                }
-                Err(RecvError::Closed) => break,
             }
         }
     });
@@ -159,12 +166,31 @@ fn now_ns() -> u64 {
     SystemTime::now().duration_since(UNIX_EPOCH).map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// The writer thread: every entry until the queue closes, then the open file finished.
-fn write_all(mut files: Files, inbox: Receiver<Entry>, wire: Option<WireInbox>) {
+/// The writer thread: every entry until the queue closes, then the open file finished. An
+/// entry whose writing panics costs the open file (closed as far as it still can be, or
+/// dropped) and is counted against the `recorder` part; the next arming records again.
+fn write_all(mut files: Files, inbox: Receiver<Entry>, wire: Option<WireInbox>, parts: &Parts) {
     loop {
         match inbox.recv_timeout(WIRE_POLL) {
             Ok(Entry::Stop) => break,
-            Ok(entry) => files.take(entry),
+            Ok(entry) => {
+                let took = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                    inject_panic("recorder");
+                    files.take(entry);
+                }));
+                // The panic hook counted it against this thread, the `recorder` part.
+                if took.is_err() {
+                    let closed = std::panic::catch_unwind(AssertUnwindSafe(|| {
+                        files.close("the recorder failed");
+                    }));
+                    if closed.is_err() {
+                        let open = files.open.take();
+                        let _ = std::panic::catch_unwind(AssertUnwindSafe(|| drop(open)));
+                    }
+                    tracing::warn!("recorder: an entry failed; the open file was closed");
+                    parts.started("recorder");
+                }
+            }
             Err(std::sync::mpsc::RecvTimeoutError::Timeout) => files.flush_if_due(),
             Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => break,
         }

@@ -34,11 +34,13 @@ use anyhow::anyhow;
 use serde::{Deserialize, Serialize};
 use zenoh::bytes::Encoding;
 use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
 
 use crate::config::ZenohConfig;
 use crate::core::refusal::Remedy;
 use crate::core::supervisor::Mode;
 use crate::service::error_body::ErrorBody;
+use crate::service::parts;
 use crate::service::telemetry::StateReport;
 use crate::service::{
     ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo, parse_trajectory,
@@ -167,14 +169,19 @@ pub async fn start(
             .await
             .map_err(|e| anyhow!("{e}"))?;
         let (app, acks) = (app.clone(), acks.clone());
+        let part = if mode == SubmitMode::Replace { "zenoh-reference" } else { "zenoh-queue" };
+        app.hub.parts.started(part);
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                let outcome =
-                    match submit(&app, &sample.payload().to_bytes(), mode, body_limit).await {
+                parts::guarded(&app.hub.parts, part, async {
+                    let bytes = sample.payload().to_bytes();
+                    let outcome = match submit(&app, &bytes, mode, body_limit).await {
                         Ok(info) => Outcome::Trajectory(info),
                         Err(body) => Outcome::Error(body),
                     };
-                acks.answer(key, &sample, outcome).await;
+                    acks.answer(key, &sample, outcome).await;
+                })
+                .await;
             }
         }));
     }
@@ -207,18 +214,22 @@ pub async fn start(
         session.declare_subscriber(format!("{prefix}/teleop")).await.map_err(|e| anyhow!("{e}"))?;
     {
         let (app, report) = (app.clone(), report.clone());
+        app.hub.parts.started("zenoh-teleop");
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                let result = serde_json::from_slice(&sample.payload().to_bytes())
-                    .map_err(|e| ErrorBody {
-                        error: "invalid_setpoint",
-                        detail: e.to_string(),
-                        field: None,
-                    })
-                    .and_then(|sp| app.teleop(sp).map_err(|e| error_body(&e)));
-                if let Err(body) = result {
-                    report(body).await;
-                }
+                parts::guarded(&app.hub.parts, "zenoh-teleop", async {
+                    let result = serde_json::from_slice(&sample.payload().to_bytes())
+                        .map_err(|e| ErrorBody {
+                            error: "invalid_setpoint",
+                            detail: e.to_string(),
+                            field: None,
+                        })
+                        .and_then(|sp| app.teleop(sp).map_err(|e| error_body(&e)));
+                    if let Err(body) = result {
+                        report(body).await;
+                    }
+                })
+                .await;
             }
         }));
     }
@@ -228,40 +239,10 @@ pub async fn start(
         session.declare_subscriber(format!("{prefix}/cmd")).await.map_err(|e| anyhow!("{e}"))?;
     {
         let (app, acks) = (app.clone(), acks.clone());
+        app.hub.parts.started("zenoh-cmd");
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                let bytes = sample.payload().to_bytes();
-                if bytes.len() > MAX_CMD_BYTES {
-                    let detail =
-                        format!("{} bytes: a command is at most {MAX_CMD_BYTES}", bytes.len());
-                    let body =
-                        ErrorBody { error: "body_too_large", detail, field: Some("cmd".into()) };
-                    acks.answer("cmd", &sample, Outcome::Error(body)).await;
-                    continue;
-                }
-                let text = String::from_utf8_lossy(&bytes).trim().to_string();
-                let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
-                let result = match word.as_str() {
-                    "arm" => app.command(ModeCommand::Arm).await,
-                    "disarm" => app.command(ModeCommand::Disarm).await,
-                    "reset" => app.command(ModeCommand::Reset).await,
-                    "estop" => app.estop().await,
-                    "stop" => app.stop(),
-                    "heartbeat" => app.operator_heartbeat(std::time::Instant::now()),
-                    _ => {
-                        let body = ErrorBody {
-                            error: "unknown_command",
-                            detail: format!(
-                                "{word:?}: expected arm, disarm, estop, heartbeat, reset or stop"
-                            ),
-                            field: Some("cmd".into()),
-                        };
-                        acks.answer("cmd", &sample, Outcome::Error(body)).await;
-                        continue;
-                    }
-                };
-                let outcome = result.map_or_else(|e| Outcome::Error(error_body(&e)), Outcome::Mode);
-                acks.answer("cmd", &sample, outcome).await;
+                parts::guarded(&app.hub.parts, "zenoh-cmd", command(&app, &acks, &sample)).await;
             }
         }));
     }
@@ -338,6 +319,38 @@ pub async fn start(
         std::future::pending::<()>().await;
     }));
     Ok(ZenohLink { session, tasks })
+}
+
+/// One put on `cmd`: the mode command it names, answered on `ack`.
+async fn command(app: &Service, acks: &Acks, sample: &Sample) {
+    let bytes = sample.payload().to_bytes();
+    if bytes.len() > MAX_CMD_BYTES {
+        let detail = format!("{} bytes: a command is at most {MAX_CMD_BYTES}", bytes.len());
+        let body = ErrorBody { error: "body_too_large", detail, field: Some("cmd".into()) };
+        acks.answer("cmd", sample, Outcome::Error(body)).await;
+        return;
+    }
+    let text = String::from_utf8_lossy(&bytes).trim().to_string();
+    let word = serde_json::from_str::<CmdMessage>(&text).map(|m| m.cmd).unwrap_or(text);
+    let result = match word.as_str() {
+        "arm" => app.command(ModeCommand::Arm).await,
+        "disarm" => app.command(ModeCommand::Disarm).await,
+        "reset" => app.command(ModeCommand::Reset).await,
+        "estop" => app.estop().await,
+        "stop" => app.stop(),
+        "heartbeat" => app.operator_heartbeat(std::time::Instant::now()),
+        _ => {
+            let body = ErrorBody {
+                error: "unknown_command",
+                detail: format!("{word:?}: expected arm, disarm, estop, heartbeat, reset or stop"),
+                field: Some("cmd".into()),
+            };
+            acks.answer("cmd", sample, Outcome::Error(body)).await;
+            return;
+        }
+    };
+    let outcome = result.map_or_else(|e| Outcome::Error(error_body(&e)), Outcome::Mode);
+    acks.answer("cmd", sample, outcome).await;
 }
 
 /// Logs a rejected message and answers it on `ugv/<id>/errors`, its detail cut short.

@@ -32,6 +32,7 @@ use crate::ros2_wire::graph::{Endpoint, Node, Role, gid, resolve};
 use crate::ros2_wire::messages::*;
 use crate::ros2_wire::odometry;
 use crate::service::error_body::ErrorBody;
+use crate::service::parts;
 use crate::service::telemetry::StateReport;
 use crate::service::{Service, SubmitMode};
 
@@ -132,21 +133,27 @@ pub async fn start(
             .map_err(|e| anyhow!("declaring {key}: {e}"))?;
         tokens.push(declare(node.endpoint_token(e)).await?);
         let (app, errors, odom_frame) = (app.clone(), errors.clone(), cfg.odom_frame.clone());
+        let part = if matches!(kind, Inbound::Path) { "ros2-plan" } else { "ros2-cmd-vel" };
+        app.hub.parts.started(part);
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
-                // As rmw_zenoh's own subscriptions: no sample without its attachment.
-                let attachment = sample.attachment().map(|a| a.to_bytes());
-                let attached = Attachment::from_bytes(attachment.as_deref().unwrap_or_default());
-                let payload = sample.payload().to_bytes();
-                let taken = match attached {
-                    Ok(_) => receive(kind, &payload, &app, &odom_frame).await,
-                    Err(detail) => {
-                        Err(ErrorBody { error: "invalid_attachment", detail, field: None })
+                parts::guarded(&app.hub.parts, part, async {
+                    // As rmw_zenoh's own subscriptions: no sample without its attachment.
+                    let attachment = sample.attachment().map(|a| a.to_bytes());
+                    let attached =
+                        Attachment::from_bytes(attachment.as_deref().unwrap_or_default());
+                    let payload = sample.payload().to_bytes();
+                    let taken = match attached {
+                        Ok(_) => receive(kind, &payload, &app, &odom_frame).await,
+                        Err(detail) => {
+                            Err(ErrorBody { error: "invalid_attachment", detail, field: None })
+                        }
+                    };
+                    if let Err(body) = taken {
+                        crate::zenoh::report(&errors, body).await;
                     }
-                };
-                if let Err(body) = taken {
-                    crate::zenoh::report(&errors, body).await;
-                }
+                })
+                .await;
             }
         }));
     }
