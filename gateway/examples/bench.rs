@@ -11,6 +11,10 @@
 //! (messages/s, MB/s, drops), the tick's p99 compute time with recording on and off, and
 //! the gateway's RSS.
 //!
+//! `bench gcs [RATE] [SECONDS]` only floods the ground-station link (`udpin:`) with RATE
+//! HEARTBEAT datagrams a second (default 14 000, for 5 s) and prints how many the link read
+//! and how many the kernel dropped (`ugv_gcs_messages_total`, `ugv_gcs_kernel_drops_total`).
+//!
 //! `bench rss [N]` only POSTs N trajectories (default 100 000) and prints the gateway's RSS
 //! after the first thousand and at the end: the service keeps records of the newest ones
 //! only. `UGV_GATEWAY_BIN` runs another build of the gateway (a debug one, say).
@@ -45,6 +49,10 @@ fn recordings_dir() -> std::path::PathBuf {
 }
 
 fn start(rate_hz: u32, recording: bool) -> Gateway {
+    start_with(rate_hz, recording, "")
+}
+
+fn start_with(rate_hz: u32, recording: bool, extra: &str) -> Gateway {
     let zport = free_port();
     let _ = std::fs::remove_dir_all(recordings_dir());
     let dir = format!("dir = {:?}", recordings_dir().to_str().unwrap());
@@ -59,7 +67,7 @@ fn start(rate_hz: u32, recording: bool) -> Gateway {
             &format!("listen = [\"tcp/127.0.0.1:{zport}\"]"),
         );
     let config = std::env::temp_dir().join(format!("ugv-bench-{rate_hz}.toml"));
-    std::fs::write(&config, text).unwrap();
+    std::fs::write(&config, text + extra).unwrap();
     let bin =
         std::env::var("UGV_GATEWAY_BIN").unwrap_or_else(|_| "target/release/ugv-gateway".into());
     let mut child = Command::new(&bin)
@@ -132,6 +140,12 @@ async fn rss_over_posts(http: &reqwest::Client, n: usize) {
 async fn main() {
     let http = reqwest::Client::new();
     let args: Vec<String> = std::env::args().collect();
+    if args.get(1).map(String::as_str) == Some("gcs") {
+        let rate = args.get(2).map_or(14_000, |n| n.parse().expect("RATE: datagrams a second"));
+        let seconds = args.get(3).map_or(5, |n| n.parse().expect("SECONDS"));
+        flood_ground_station(&http, rate, seconds).await;
+        return;
+    }
     if args.get(1).map(String::as_str) == Some("rss") {
         let n = args.get(2).map_or(100_000, |n| n.parse().expect("N: a number of POSTs"));
         rss_over_posts(&http, n).await;
@@ -291,6 +305,59 @@ async fn zenoh_telemetry(endpoint: &str, seconds: f64) -> Seen {
 }
 
 /// The recorder over 5 s at the control rate: messages/s and MB/s written, records dropped.
+/// `rate` HEARTBEATs a second for `seconds` at the ground-station link; what it read and
+/// what the kernel dropped.
+async fn flood_ground_station(http: &reqwest::Client, rate: u64, seconds: u64) {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let gw = start_with(
+        500,
+        false,
+        &format!(
+            "\n[ground_station]\nitem_timeout_s = 1.0\nretries = 5\ntelemetry_hz = 10.0\n\n\
+             [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
+             component_id = 1\n"
+        ),
+    );
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    let heartbeat = mavlink::dialects::common::HEARTBEAT_DATA {
+        mavtype: mavlink::dialects::common::MavType::MAV_TYPE_GCS,
+        ..Default::default()
+    };
+    let header = mavlink::MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+    raw.serialize_message_data(header, &heartbeat);
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    let counter = |name: &'static str| {
+        let url = format!("{}/metrics", gw.base);
+        async move {
+            let m = http.get(url).send().await.unwrap().text().await.unwrap();
+            ugv_gateway::service::telemetry::metric(&m, name) as u64
+        }
+    };
+    let (read0, dropped0) =
+        (counter("ugv_gcs_messages_total").await, counter("ugv_gcs_kernel_drops_total").await);
+    let t = Instant::now();
+    let mut sent = 0u64;
+    while t.elapsed() < Duration::from_secs(seconds) {
+        // Paced by the millisecond: as many as the rate allows by now.
+        let due = (t.elapsed().as_secs_f64() * rate as f64) as u64;
+        while sent < due {
+            socket.send_to(raw.raw_bytes(), ("127.0.0.1", port)).unwrap();
+            sent += 1;
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let took = t.elapsed().as_secs_f64();
+    tokio::time::sleep(Duration::from_secs(2)).await; // the drop count is read once a second
+    let read = counter("ugv_gcs_messages_total").await - read0;
+    let dropped = counter("ugv_gcs_kernel_drops_total").await - dropped0;
+    println!(
+        "ground station flood: {sent} HEARTBEATs in {took:.1} s ({:.0}/s): {read} read ({:.0}/s), {dropped} dropped by the kernel, {} unaccounted",
+        sent as f64 / took,
+        read as f64 / took,
+        sent.saturating_sub(read + dropped)
+    );
+}
+
 async fn report_recorder(http: &reqwest::Client, gw: &Gateway) {
     let metrics = || async {
         let m =

@@ -424,4 +424,8 @@ async fn a_silent_ground_station_trips_the_failsafe_into_hold() {
     assert!(f(&s, "x_m") < 7.0, "stopped short of the mission's end: {s}");
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
     assert!(metrics.contains("ugv_failsafes_total{source=\"ground_station\"} 1"), "{metrics}");
+    // Every datagram read is counted, and none was dropped by the kernel at this rate.
+    let read = metrics.lines().find_map(|l| l.strip_prefix("ugv_gcs_messages_total "));
+    assert!(read.unwrap().parse::<u64>().unwrap() > 10, "{metrics}");
+    assert!(metrics.contains("ugv_gcs_kernel_drops_total 0"), "{metrics}");
 }

@@ -29,14 +29,16 @@ def main() -> int:
     out = {"texts": []}
     beating = True
     next_beat = 0.0
+    last_beat = 0.0
 
     def recv(types, timeout=5.0):
-        nonlocal next_beat
+        nonlocal next_beat, last_beat
         end = time.monotonic() + timeout
         while time.monotonic() < end:
             if beating and time.monotonic() >= next_beat:
                 m.mav.heartbeat_send(L.MAV_TYPE_GCS, L.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-                next_beat = time.monotonic() + 0.5
+                last_beat = time.monotonic()
+                next_beat = last_beat + 0.5
             msg = m.recv_match(blocking=True, timeout=0.05)
             if msg is None:
                 continue
@@ -85,7 +87,8 @@ def main() -> int:
     while tripped is None and time.monotonic() < end:
         recv(["STATUSTEXT"], 0.5)
         tripped = next((t for t, x in out["texts"] if x.startswith("failsafe:")), None)
-    out["tripped_after_s"] = None if tripped is None else round(tripped - silent_at, 3)
+    # From our last heartbeat, the silence the gateway sees.
+    out["tripped_after_s"] = None if tripped is None else round(tripped - last_beat, 3)
     hb = recv(["HEARTBEAT"], 3.0)
     out["mode_after"] = hb.custom_mode if hb else None
     # At rest within a few seconds of the controlled stop.

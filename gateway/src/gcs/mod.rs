@@ -23,6 +23,7 @@
 // still send them.
 #![allow(deprecated)]
 
+pub mod kernel_drops;
 pub mod params;
 pub mod telemetry;
 pub mod vehicle_mode;
@@ -103,6 +104,8 @@ struct GroundStation {
     announced: Lock<Tunables>,
     /// The ground-station failsafe and its action, when configured.
     failsafe: Option<(Lock<Failsafe>, FailsafeAction)>,
+    /// Our local UDP port (a `udpin:` link), whose kernel drops are counted.
+    port: Option<u16>,
 }
 
 /// The final answer to an arm answered IN_PROGRESS, once the tick `t` shows one.
@@ -191,6 +194,7 @@ pub fn start(
         arm_asked_by: Lock::new(None),
         announced: Lock::new(announced),
         mode: Lock::new(ModeState { selected: VehicleMode::Hold, ours: Ours::default() }),
+        port: kernel_drops::udpin_port(&config.link.address),
         failsafe: config
             .failsafe
             .map(|f: FailsafeConfig| (Lock::new(Failsafe::new(f.timeout())), f.action)),
@@ -212,7 +216,11 @@ impl GroundStation {
 
     fn receive(&self) {
         loop {
-            let (header, msg) = match self.link.receive() {
+            let received = self.link.receive();
+            if received.is_ok() {
+                self.app.hub.ground_station.messages.fetch_add(1, Ordering::Relaxed);
+            }
+            let (header, msg) = match received {
                 Ok(Received::Message(header, msg)) => (header, msg),
                 Ok(Received::UnknownCommand(c)) => {
                     self.refuse_unknown(&c);
@@ -761,8 +769,16 @@ impl GroundStation {
 
     fn stream(&self, mut transitions: tokio::sync::broadcast::Receiver<Transition>) {
         let mut last_current = None;
+        let mut drops_read = Instant::now();
         loop {
             let now = Instant::now();
+            if let Some(port) = self.port
+                && now >= drops_read
+            {
+                let drops = kernel_drops::udp_drops(port).unwrap_or(0);
+                self.app.hub.ground_station.kernel_drops.store(drops, Ordering::Relaxed);
+                drops_read = now + Duration::from_secs(1);
+            }
             let latest = self.latest();
             let due = self.schedule.lock().due(now);
             for id in due {

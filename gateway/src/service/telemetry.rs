@@ -197,6 +197,17 @@ pub struct Hub {
     pub failsafes: Arc<FailsafeCounts>,
     /// The supervised parts beside the control loop, and their health.
     pub parts: Arc<Parts>,
+    /// What the ground-station link received, and what the kernel dropped before it could.
+    pub ground_station: Arc<GroundStationCounts>,
+}
+
+/// The ground-station link's input counters (for `/metrics`).
+#[derive(Debug, Default)]
+pub struct GroundStationCounts {
+    /// Messages read off the link (decoded or an unknown command).
+    pub messages: AtomicU64,
+    /// Datagrams the kernel dropped on the link's socket (a `udpin:` link's), as last read.
+    pub kernel_drops: AtomicU64,
 }
 
 impl Hub {
@@ -225,6 +236,7 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64, parts: Arc<Parts>) -> Hub {
         events: broadcast::channel(256).0,
         failsafes: Arc::default(),
         parts,
+        ground_station: Arc::default(),
         recording: Arc::default(),
     };
     tokio::spawn(async move {
@@ -330,6 +342,19 @@ pub fn metrics_text(t: Option<&Telemetry>, hub: &Hub) -> String {
         load(&recording.dropped),
     );
     counter("ugv_recording_files_total", "MCAP files finished", "", load(&recording.files));
+    let gcs = &hub.ground_station;
+    counter(
+        "ugv_gcs_messages_total",
+        "Messages the ground-station link read",
+        "",
+        load(&gcs.messages),
+    );
+    counter(
+        "ugv_gcs_kernel_drops_total",
+        "Datagrams the kernel dropped on the ground-station socket (udpin links) before it read them",
+        "",
+        load(&gcs.kernel_drops),
+    );
     let _ = writeln!(
         s,
         "# HELP ugv_faults_total Faults and e-stops latched, by reason\n# TYPE ugv_faults_total counter"
