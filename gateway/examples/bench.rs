@@ -15,6 +15,10 @@
 //! HEARTBEAT datagrams a second (default 14 000, for 5 s) and prints how many the link read
 //! and how many the kernel dropped (`ugv_gcs_messages_total`, `ugv_gcs_kernel_drops_total`).
 //!
+//! `bench fuzz [N]` sends N inputs (default 10⁶; see [`fuzz`]) to a gateway on its embedded
+//! simulator, half while it is disarmed and half while it tracks a circle, and prints what
+//! came of them.
+//!
 //! `bench rss [N]` only POSTs N trajectories (default 100 000) and prints the gateway's RSS
 //! after the first thousand and at the end: the service keeps records of the newest ones
 //! only. `UGV_GATEWAY_BIN` runs another build of the gateway (a debug one, say).
@@ -35,6 +39,8 @@ struct Gateway {
     child: Child,
     base: String,
     zenoh: String,
+    /// Bytes the gateway logged so far, and its lines that report a panic.
+    logged: Arc<(AtomicU64, AtomicU64)>,
 }
 
 impl Drop for Gateway {
@@ -61,6 +67,11 @@ fn start_with(rate_hz: u32, recording: bool, extra: &str) -> Gateway {
         .replace("bind = \"127.0.0.1:8080\"", "bind = \"127.0.0.1:0\"")
         .replace("rate_hz = 500\n", &format!("rate_hz = {rate_hz}\n"))
         .replace("telemetry_rate_hz = 50.0", "telemetry_rate_hz = 500.0")
+        // One benchmark client is one address: the shipped per-client limit would measure itself.
+        .replace(
+            "rate_limit = { requests_per_s = 10.0, burst = 20 }",
+            "rate_limit = { requests_per_s = 1e6, burst = 100000 }",
+        )
         .replace("enabled = true\ndir = \"recordings\"", &format!("enabled = {recording}\n{dir}"))
         .replace(
             "listen = [\"tcp/127.0.0.1:7447\"]",
@@ -85,8 +96,18 @@ fn start_with(rate_hz: u32, recording: bool, extra: &str) -> Gateway {
             break rest.chars().take_while(|c| !c.is_whitespace() && *c != ',').collect::<String>();
         }
     };
-    std::thread::spawn(move || for _ in lines {});
-    Gateway { child, base: format!("http://{addr}"), zenoh: format!("tcp/127.0.0.1:{zport}") }
+    let logged = Arc::new((AtomicU64::new(0), AtomicU64::new(0)));
+    let counts = logged.clone();
+    std::thread::spawn(move || {
+        for line in lines.map_while(Result::ok) {
+            counts.0.fetch_add(line.len() as u64 + 1, Ordering::Relaxed);
+            if line.contains("panic in thread") {
+                counts.1.fetch_add(1, Ordering::Relaxed);
+            }
+        }
+    });
+    let (base, zenoh) = (format!("http://{addr}"), format!("tcp/127.0.0.1:{zport}"));
+    Gateway { child, base, zenoh, logged }
 }
 
 fn percentile(sorted: &[f64], p: f64) -> f64 {
@@ -144,6 +165,11 @@ async fn main() {
         let rate = args.get(2).map_or(14_000, |n| n.parse().expect("RATE: datagrams a second"));
         let seconds = args.get(3).map_or(5, |n| n.parse().expect("SECONDS"));
         flood_ground_station(&http, rate, seconds).await;
+        return;
+    }
+    if args.get(1).map(String::as_str) == Some("fuzz") {
+        let n = args.get(2).map_or(1_000_000, |n| n.parse().expect("N: inputs"));
+        fuzz(&http, n).await;
         return;
     }
     if args.get(1).map(String::as_str) == Some("rss") {
@@ -393,4 +419,251 @@ async fn post_to(http: &reqwest::Client, gw: &Gateway, path: &str, body: &'stati
         .send()
         .await
         .unwrap();
+}
+
+/// A small seeded generator (xorshift64*): the fuzz benchmark's inputs are the same on
+/// every run.
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+
+    /// A float that is plausible, extreme or not a number.
+    fn float(&mut self) -> f32 {
+        match self.below(4) {
+            0 => f32::from_bits(self.next() as u32),
+            1 => [f32::NAN, f32::INFINITY, -1.0, 0.0, 3.4e38, 1e-45][self.below(6) as usize],
+            _ => (self.below(20_000) as f32 - 10_000.0) / 100.0,
+        }
+    }
+}
+
+/// Commands that are valid motion or mode requests (arm, mode, mission start, set current,
+/// reposition): never sent, so that what moves or stops the rover can only be a bug.
+const COMMANDS_THAT_MOVE: [u16; 5] = [400, 176, 300, 224, 192];
+
+/// One fuzzed ground-station datagram: a COMMAND_LONG or COMMAND_INT of any id and
+/// parameters, a PARAM_SET of any name and value, a mission message with any fields, a
+/// valid packet with bytes flipped, or garbage.
+fn mavlink_input(rng: &mut Rng) -> Vec<u8> {
+    use mavlink::dialects::common::*;
+    let target = if rng.below(4) == 0 { rng.below(256) as u8 } else { 1 };
+    let command = loop {
+        let c = if rng.below(2) == 0 { rng.below(600) as u16 } else { rng.next() as u16 };
+        if !COMMANDS_THAT_MOVE.contains(&c) {
+            break c;
+        }
+    };
+    let mut raw = mavlink::MAVLinkV2MessageRaw::new();
+    let header = mavlink::MavHeader { system_id: 255, component_id: 190, sequence: 0 };
+    let placeholder = MavCmd::MAV_CMD_NAV_WAYPOINT;
+    let [p1, p2, p3, p4, p5, p6, p7] = [(); 7].map(|()| rng.float());
+    let msg = match rng.below(6) {
+        0 | 1 => MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p1,
+            param2: p2,
+            param3: p3,
+            param4: p4,
+            param5: p5,
+            param6: p6,
+            param7: p7,
+            command: placeholder,
+            target_system: target,
+            target_component: 1,
+            confirmation: 0,
+        }),
+        2 => {
+            let names = ["K1", "K4", "MAX_TORQUE", "TELEOP_SPEED", "NOPE", "", "SIGMA2"];
+            let name = names[rng.below(names.len() as u64) as usize];
+            MavMessage::PARAM_SET(PARAM_SET_DATA {
+                param_value: p1,
+                target_system: target,
+                target_component: 1,
+                param_id: name.into(),
+                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+            })
+        }
+        // At least two items: an upload of one (ArduPilot's home slot) or none is a valid
+        // clear, which stops the rover.
+        3 => MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+            count: (rng.next() as u16).max(2),
+            target_system: target,
+            target_component: 1,
+            ..MISSION_COUNT_DATA::DEFAULT
+        }),
+        4 => MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            param1: p1,
+            param2: p2,
+            x: rng.next() as i32,
+            y: rng.next() as i32,
+            z: p3,
+            seq: rng.below(8) as u16,
+            command: placeholder,
+            target_system: target,
+            target_component: 1,
+            ..MISSION_ITEM_INT_DATA::DEFAULT
+        }),
+        _ => {
+            let mut garbage = vec![0u8; rng.below(300) as usize];
+            garbage.iter_mut().for_each(|b| *b = rng.next() as u8);
+            return garbage;
+        }
+    };
+    raw.serialize_message(header, &msg);
+    let mut bytes = raw.raw_bytes().to_vec();
+    if matches!(msg, MavMessage::COMMAND_LONG(_)) {
+        // The command id, any u16, over the placeholder (CRC summed again).
+        bytes[10 + 28..10 + 30].copy_from_slice(&command.to_le_bytes());
+        let end = bytes.len() - 2;
+        let extra = <COMMAND_LONG_DATA as mavlink::MessageData>::EXTRA_CRC;
+        let crc = mavlink::calculate_crc(&bytes[1..end], extra);
+        bytes[end..].copy_from_slice(&crc.to_le_bytes());
+    }
+    if rng.below(5) == 0 {
+        let k = rng.below(bytes.len() as u64) as usize;
+        bytes[k] ^= 1 << rng.below(8);
+    }
+    bytes
+}
+
+/// One fuzzed HTTP request body: a trajectory (dry run) or a parameter change, with a value
+/// that is wrong in some way.
+fn http_input(rng: &mut Rng) -> (&'static str, &'static str, String) {
+    let v = rng.float();
+    let value = if v.is_finite() { format!("{v}") } else { "null".into() };
+    match rng.below(3) {
+        0 => (
+            "POST",
+            "/v1/trajectories?dry_run=true",
+            format!(
+                r#"{{"kind": "waypoints", "points": [{{"x_m": {value}, "y_m": 0}}, {{"x_m": {value}, "y_m": {value}}}]}}"#
+            ),
+        ),
+        1 => (
+            "POST",
+            "/v1/trajectories?dry_run=true",
+            format!(
+                r#"{{"kind": "primitive", "shape": "circle", "radius_m": {value}, "duration_s": {value}, "speed_mps": 1e9}}"#
+            ),
+        ),
+        _ => (
+            "PATCH",
+            "/v1/params",
+            format!(r#"{{"K1": {}, "K4": -1}}"#, if v.is_finite() { 1e12 } else { -1.0 }),
+        ),
+    }
+}
+
+/// `n` fuzzed inputs to a gateway on its embedded simulator: half while it is disarmed, half
+/// while it tracks a circle. Ground-station datagrams at about 14 000/s (over `udpin:`) with
+/// an HTTP client beside them. Prints the inputs, the refusals answered, the drift while
+/// disarmed, the fastest speed then, the tracking error at the end, RSS, log bytes and
+/// panics.
+async fn fuzz(http: &reqwest::Client, n: u64) {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let gw = start_with(
+        500,
+        false,
+        &format!(
+            "\n[ground_station]\nitem_timeout_s = 1.0\nretries = 5\ntelemetry_hz = 10.0\n\n\
+             [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
+             component_id = 1\n"
+        ),
+    );
+    let state = |gw: &Gateway| {
+        let url = format!("{}/v1/state", gw.base);
+        let http = http.clone();
+        async move { http.get(url).send().await.unwrap().json::<serde_json::Value>().await.unwrap() }
+    };
+    let num = |s: &serde_json::Value, k: &str| s[k].as_f64().unwrap_or(f64::NAN);
+    let socket = Arc::new(std::net::UdpSocket::bind("127.0.0.1:0").unwrap());
+    socket.set_read_timeout(Some(Duration::from_millis(50))).unwrap();
+    let answers = Arc::new(AtomicU64::new(0));
+    {
+        let (socket, answers) = (socket.clone(), answers.clone());
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 512];
+            loop {
+                let len = socket.recv(&mut buf).unwrap_or(0);
+                // COMMAND_ACK 77, MISSION_ACK 47, PARAM_VALUE 22, STATUSTEXT 253
+                if len > 10 && buf[0] == 0xFD && matches!(buf[7], 77 | 47 | 22 | 253) {
+                    answers.fetch_add(1, Ordering::Relaxed);
+                }
+            }
+        });
+    }
+    let rss0 = rss_kib(gw.child.id());
+    let mut rng = Rng(0x5eed_f022);
+    let (mut sent, mut refused_http, mut fastest, mut http_total) = (0u64, 0u64, 0f64, 0u64);
+    for phase in ["disarmed", "tracking"] {
+        if phase == "tracking" {
+            post_to(http, &gw, "/v1/trajectories", CIRCLE).await;
+            post_to(http, &gw, "/v1/arm", "").await;
+            tokio::time::sleep(Duration::from_secs(3)).await;
+        }
+        let before = state(&gw).await;
+        let t = Instant::now();
+        let (mut phase_sent, mut requests) = (0u64, 0u64);
+        while phase_sent < n / 2 {
+            let due = (t.elapsed().as_secs_f64() * 14_000.0) as u64;
+            while phase_sent < due.min(n / 2) {
+                let _ = socket.send_to(&mavlink_input(&mut rng), ("127.0.0.1", port));
+                phase_sent += 1;
+            }
+            // An HTTP request every millisecond or so, between the datagrams.
+            let (method, path, body) = http_input(&mut rng);
+            let method = reqwest::Method::from_bytes(method.as_bytes()).unwrap();
+            let r = http
+                .request(method, format!("{}{path}", gw.base))
+                .header("content-type", "application/json")
+                .body(body)
+                .send()
+                .await
+                .unwrap();
+            refused_http += u64::from(r.status().is_client_error());
+            phase_sent += 1;
+            requests += 1;
+            if phase == "disarmed" && requests.is_multiple_of(200) {
+                fastest = fastest.max(num(&state(&gw).await, "v_mps").abs());
+            }
+        }
+        sent += phase_sent;
+        http_total += requests;
+        let after = state(&gw).await;
+        let drift = (num(&after, "x_m") - num(&before, "x_m"))
+            .hypot(num(&after, "y_m") - num(&before, "y_m"));
+        let error = num(&after, "xe_m").hypot(num(&after, "ye_m"));
+        println!(
+            "fuzz {phase}: {phase_sent} inputs in {:.0} s; mode {} after; moved {drift:.4} m; tracking error {error:.4} m",
+            t.elapsed().as_secs_f64(),
+            after["mode"],
+        );
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let metrics =
+        http.get(format!("{}/metrics", gw.base)).send().await.unwrap().text().await.unwrap();
+    let part_failures: f64 = metrics
+        .lines()
+        .filter(|l| l.starts_with("ugv_part_failures_total{"))
+        .filter_map(|l| l.rsplit(' ').next()?.parse::<f64>().ok())
+        .sum();
+    let metric = |name| ugv_gateway::service::telemetry::metric(&metrics, name);
+    println!(
+        "fuzz: {sent} inputs; {} ground-station answers (ACKs, PARAM_VALUEs, STATUSTEXTs), {refused_http} HTTP refusals of {http_total} requests; fastest while disarmed {fastest:.3} m/s; {} read, {} dropped by the kernel; RSS {rss0} → {} KiB; {} log bytes; {} panics logged, {part_failures} part failures",
+        answers.load(Ordering::Relaxed),
+        metric("ugv_gcs_messages_total"),
+        metric("ugv_gcs_kernel_drops_total"),
+        rss_kib(gw.child.id()),
+        gw.logged.0.load(Ordering::Relaxed),
+        gw.logged.1.load(Ordering::Relaxed),
+    );
 }
