@@ -386,6 +386,14 @@ async fn mavsdk_flies_a_mission_with_its_own_plugins() {
         (&serde_json::json!("SUCCESS"), &serde_json::json!("SUCCESS")),
         "{r}"
     );
+    // A second mission after the first finished (MAVSDK arms an armed rover before every
+    // start: answered as ArduPilot does), driven to its end again.
+    for key in ["second_upload", "second_arm", "second_start"] {
+        assert_eq!(r[key], "SUCCESS", "{key}: {r}");
+    }
+    let progress = r["second_progress"].as_array().unwrap();
+    assert_eq!(progress.last().unwrap(), &serde_json::json!([2, 2]), "followed to the end: {r}");
+    near(&pair(&r["second_end"]), points[1], 0.05);
     // The mission plugin's clear: cleared, nothing left to download. (mission_raw's clear
     // answers INVALID_ARGUMENT inside MAVSDK 4.1 and sends nothing; printed as raw_clear.)
     assert_eq!((&r["clear"], &r["after_clear"]), (&"SUCCESS".into(), &0.into()), "{r}");

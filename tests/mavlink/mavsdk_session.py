@@ -67,6 +67,26 @@ def main() -> int:
         time.sleep(0.1)
     out["mode_after_rtl"] = telemetry.flight_mode().name
     out["hold"] = action.hold().name
+    # A second mission after the first finished, as MAVSDK starts every mission: upload,
+    # arm (already armed), start; followed to its end. RTL left the rover at home facing
+    # north-east: the same mission again is one it can start.
+    again = [MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=0.0,
+                         speed_m_s=a.speed, is_fly_through=True)
+             for lat, lon in json.loads(a.points)]
+    out["second_upload"] = mission.upload_mission(MissionPlan(again)).name
+    out["second_arm"] = action.arm().name
+    out["second_start"] = mission.start_mission().name
+    progress, deadline = [], time.monotonic() + 60
+    while time.monotonic() < deadline:
+        pr = mission.mission_progress()
+        if not progress or progress[-1] != [pr.current, pr.total]:
+            progress.append([pr.current, pr.total])
+        if mission.is_mission_finished():
+            break
+        time.sleep(0.1)
+    out["second_progress"] = progress
+    pos = telemetry.position()
+    out["second_end"] = [pos.latitude_deg, pos.longitude_deg]
     out["disarm"] = action.disarm().name
     # Clearing: mission_raw's clear (MAVSDK 4.1 refuses it itself for this vehicle, sending
     # nothing: recorded, not asserted), then the mission plugin's.

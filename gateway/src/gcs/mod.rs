@@ -50,7 +50,7 @@ use ugv_backend::Lock;
 use crate::config::{FailsafeConfig, GroundStationConfig};
 use crate::core::failsafe::{Change, Failsafe, FailsafeAction, FailsafeSource};
 use crate::core::handoff::Telemetry;
-use crate::core::refusal::Remedy;
+use crate::core::refusal::{Refusal, Remedy};
 use crate::core::supervisor::{Mode, Transition};
 use crate::gcs::vehicle_mode::{Ours, VehicleMode, displayed};
 use crate::service::params::{PARAMS, Tunables};
@@ -461,16 +461,25 @@ impl GroundStation {
     }
 
     /// The waypoint path of `plan` from the rover's pose, and how many points were put
-    /// before the mission's (to name items in the planner's errors).
+    /// before the mission's (to name items in the planner's errors). A first item behind
+    /// the rover is reached by a turn towards it first, as for RTL (an autopilot would turn
+    /// on the spot; the planner makes no path that starts by reversing its heading).
     fn path(&self, plan: &MissionPlan) -> (TrajectoryRequest, usize) {
         let mut waypoints: Vec<Waypoint> = plan
             .points
             .iter()
             .map(|p| Waypoint { x_m: p.x_m, y_m: p.y_m, heading_rad: None, speed_mps: p.speed_mps })
             .collect();
-        // A speed change before the first waypoint: from where the rover stands.
         let mut added = 0;
-        if let (Some(speed), Some(t)) = (plan.start_speed_mps, self.latest()) {
+        let latest = self.latest();
+        if let (Some(t), Some(first)) = (latest, plan.points.first())
+            && let Some(turn) = turn_towards(&t.state, (first.x_m, first.y_m))
+        {
+            waypoints.insert(0, turn);
+            added += 1;
+        }
+        // A speed change before the first waypoint: from where the rover stands.
+        if let (Some(speed), Some(t)) = (plan.start_speed_mps, latest) {
             let here = Waypoint {
                 x_m: t.state.x,
                 y_m: t.state.y,
@@ -478,7 +487,7 @@ impl GroundStation {
                 speed_mps: Some(speed),
             };
             waypoints.insert(0, here);
-            added = 1;
+            added += 1;
         }
         let request = TrajectoryRequest::Waypoints(WaypointPath {
             points: waypoints,
@@ -549,12 +558,7 @@ impl GroundStation {
         let here = self.latest().map(|t| t.state).unwrap_or_default();
         let point = |x_m, y_m| Waypoint { x_m, y_m, heading_rad: None, speed_mps: None };
         let mut points = vec![point(here.x, here.y)];
-        let towards = (-here.y).atan2(-here.x) - here.theta;
-        let off = towards.sin().atan2(towards.cos()); // wrapped to (−π, π]
-        if off.abs() > std::f64::consts::FRAC_PI_2 {
-            let side = here.theta + std::f64::consts::FRAC_PI_2 * off.signum();
-            points.push(point(here.x + side.cos(), here.y + side.sin()));
-        }
+        points.extend(turn_towards(&here, (0.0, 0.0)));
         points.push(point(0.0, 0.0));
         let request = TrajectoryRequest::Waypoints(WaypointPath {
             points,
@@ -681,12 +685,21 @@ impl GroundStation {
             MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => {
                 let arm = param1 == 1.0;
                 let command = if arm { ModeCommand::Arm } else { ModeCommand::Disarm };
-                match self.runtime.block_on(self.app.command(command)) {
-                    Ok(_) => {
+                // Already so is done, as ArduPilot answers it (MAVSDK arms before every
+                // mission start, armed or not).
+                let answer = match self.runtime.block_on(self.app.command(command)) {
+                    Err(ServiceError::Refused(Refusal::AlreadyArmed(mode))) => Ok(Some(mode)),
+                    Err(ServiceError::Refused(Refusal::AlreadyDisarmed)) => Ok(None),
+                    answer => answer.map(|_| None),
+                };
+                match answer {
+                    Ok(already) => {
                         // Armed in AUTO or RTL: that mode starts now (once the vehicle has
-                        // confirmed the arm); in HOLD it holds.
+                        // confirmed the arm), unless it was armed and driving already; in
+                        // HOLD it holds.
                         let selected = self.mode.lock().selected;
                         if arm
+                            && already != Some(Mode::Tracking)
                             && matches!(selected, VehicleMode::Auto | VehicleMode::Rtl)
                             && let Err(why) = self.enter(selected, true)
                         {
@@ -911,6 +924,22 @@ impl GroundStation {
         };
         p.current().map(|s| (s, state))
     }
+}
+
+/// With `target` more than 90° off the heading of a rover at `here`, the point 1 m to its
+/// side towards it: driving there first turns the rover towards the target.
+fn turn_towards(here: &ugv_control::State, (x, y): (f64, f64)) -> Option<Waypoint> {
+    let towards = (y - here.y).atan2(x - here.x) - here.theta;
+    let off = towards.sin().atan2(towards.cos()); // wrapped to (−π, π]
+    (off.abs() > std::f64::consts::FRAC_PI_2).then(|| {
+        let side = here.theta + std::f64::consts::FRAC_PI_2 * off.signum();
+        Waypoint {
+            x_m: here.x + side.cos(),
+            y_m: here.y + side.sin(),
+            heading_rad: None,
+            speed_mps: None,
+        }
+    })
 }
 
 /// Our HEARTBEAT: SAFETY_ARMED only once the vehicle has confirmed the arm.
