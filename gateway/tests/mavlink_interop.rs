@@ -216,6 +216,9 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert!(said("Disarmed -> Armed"), "transitions in words: {texts:?}");
     // RTL: from metres east of home back to it.
     assert!(r["away"][1].as_f64().unwrap() > 0.5, "AUTO drove the mission east: {r}");
+    // A RALLY clear while tracking: UNSUPPORTED for RALLY, and the mission drives on.
+    assert_eq!(r["rally_clear_tracking"], serde_json::json!([3, 2]), "{r}");
+    assert!(f(&r, "moved_after_rally_clear") > 0.5, "still driving after it: {r}");
     assert_eq!((&r["rtl"], &r["rtl_mode"]), (&serde_json::json!(0), &serde_json::json!(11)), "{r}");
     assert!(f(&r, "rtl_home_distance") < 0.05, "RTL ends at home: {r}");
     assert_eq!(state(&gw).await["mode"], "disarmed", "disarmed again: {r}");

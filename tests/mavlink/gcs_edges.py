@@ -230,10 +230,19 @@ def main() -> int:
     # Tracking: a limit may not change, a gain not by more than ×2; both refused, it drives on.
     out["param_torque_tracking"] = param_set("MAX_TORQUE", 20.0)
     out["param_k1_tracking"] = param_set("K1", 40.0)
+    # A RALLY (then FENCE) clear while tracking: refused for its type, and the mission drives on.
+    m.mav.mission_clear_all_send(1, 1, RALLY)
+    ack = recv(["MISSION_ACK"])
+    out["rally_clear_tracking"] = [ack.type, ack.mission_type] if ack else None
+    m.mav.command_long_send(1, 1, L.MAV_CMD_REQUEST_MESSAGE, 0, 32, 0, 0, 0, 0, 0, 0)
+    before = recv(["LOCAL_POSITION_NED"], 1.0)
+    time.sleep(0.5)
     pos, end = None, time.monotonic() + 3.0
     while time.monotonic() < end:  # reading as we wait: nothing stale is left queued
         pos = recv(["LOCAL_POSITION_NED"], 0.5) or pos
     out["away"] = [pos.x, pos.y] if pos else None
+    out["moved_after_rally_clear"] = (
+        ((pos.x - before.x) ** 2 + (pos.y - before.y) ** 2) ** 0.5 if pos and before else None)
     m.mav.command_long_send(1, 1, L.MAV_CMD_DO_SET_MODE, 0, flag, 11, 0, 0, 0, 0, 0)
     ack = recv(["COMMAND_ACK"])
     out["rtl"] = ack.result if ack else None
