@@ -19,6 +19,7 @@ use ugv_gateway::core::handoff::Shared;
 use ugv_gateway::service::Service;
 use ugv_gateway::service::params::{self, Params};
 use ugv_gateway::service::parts::{self, Parts};
+use ugv_gateway::sinks::log_budget;
 use ugv_gateway::{core::runtime, http, service::telemetry};
 use ugv_mavlink::{MavlinkBackend, MavlinkSettings};
 use ugv_planner::Bounds;
@@ -73,13 +74,8 @@ fn main() -> anyhow::Result<()> {
         println!("{}: ok", path.display());
         return Ok(());
     }
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
-        )
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stdout()))
-        .init();
     let mut config = Config::load(&cli.config)?;
+    init_log(&config)?;
     if let Some(path) = &cli.params_file {
         let changes =
             params::load(path).with_context(|| format!("--params-file {}", path.display()))?;
@@ -343,6 +339,24 @@ fn open_can<D: Drives>(
 }
 
 /// The configured back end, its raw traffic to `tap`.
+/// The log: `RUST_LOG` (default `info`), within `log.max_lines_per_s`.
+fn init_log(config: &Config) -> anyhow::Result<()> {
+    use tracing_subscriber::prelude::*;
+    let budget = std::sync::Arc::new(log_budget::LogBudget::new(
+        config.log.max_lines_per_s,
+        std::time::Instant::now(),
+    ));
+    let filter =
+        tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into());
+    let ansi = std::io::IsTerminal::is_terminal(&std::io::stdout());
+    tracing_subscriber::registry()
+        .with(filter)
+        .with(log_budget::BudgetLayer(budget.clone()))
+        .with(tracing_subscriber::fmt::layer().with_ansi(ansi))
+        .init();
+    log_budget::spawn_reporter(budget).context("starting the log budget's reporter")
+}
+
 /// The back end's threads the state comes through (not restarted: see `service::parts`).
 fn vital_threads(backend: &BackendConfig) -> &'static [&'static str] {
     match backend {

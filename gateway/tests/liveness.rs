@@ -229,3 +229,54 @@ async fn a_back_end_thread_that_panics_stops_the_rover_and_stays_degraded() {
     assert_eq!(failures(&gw, "embedded-sim").await, Some(1));
     assert!(gw.logged("panic in thread 'embedded-sim'"));
 }
+
+/// The log's budget (`[log] max_lines_per_s = 50`): 2 000 refused PARAM_SETs in about a
+/// second, each a warning, leave at most 50 lines in any second of the log and a line that
+/// counts the rest.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_flood_of_refusals_cannot_grow_the_log_faster_than_its_budget() {
+    let gcs_port = free_udp_port();
+    let text = config_text(&[NO_ZENOH])
+        + &format!(
+            "\n[log]\nmax_lines_per_s = 50\n\n[ground_station]\nitem_timeout_s = 0.3\n\
+             retries = 5\ntelemetry_hz = 5.0\n\n[ground_station.link]\n\
+             address = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\ncomponent_id = 1\n"
+        );
+    let gw = Gateway::start_with_text("log-budget", &text);
+    let settings = ugv_mavlink::LinkSettings {
+        address: format!("udpout:127.0.0.1:{gcs_port}"),
+        system_id: 255,
+        component_id: 190,
+        signing: None,
+    };
+    let link = ugv_mavlink::Link::open(&settings, Duration::from_millis(100)).unwrap();
+    let refused = mavlink::dialects::common::MavMessage::PARAM_SET(
+        mavlink::dialects::common::PARAM_SET_DATA {
+            param_value: f32::NAN,
+            target_system: 1,
+            target_component: 1,
+            param_id: "K1".into(),
+            param_type: mavlink::dialects::common::MavParamType::MAV_PARAM_TYPE_REAL32,
+        },
+    );
+    let log = gw.log_handle();
+    let before = log.lock().len();
+    for _ in 0..2000 {
+        link.send(&refused).unwrap();
+        std::thread::sleep(Duration::from_micros(300));
+    }
+    let reported = Instant::now();
+    while !gw.logged("lines dropped over the budget of 50 a second") {
+        assert!(reported.elapsed() < Duration::from_secs(10), "no report of the dropped lines");
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let lines: Vec<String> = log.lock()[before..].to_vec();
+    let refusals = lines.iter().filter(|l| l.contains("PARAM_SET refused")).count();
+    let dropped: u64 = lines
+        .iter()
+        .filter_map(|l| l.split("log: ").nth(1)?.split(' ').next()?.parse::<u64>().ok())
+        .sum();
+    println!("log budget: {refusals} refusals logged, {dropped} dropped, of 2000 sent");
+    assert!(refusals > 0 && refusals <= 50 * 3, "{refusals} refusal lines in about 2 s");
+    assert!(dropped >= 2000 - 50 * 3 - 100, "dropped {dropped}");
+}

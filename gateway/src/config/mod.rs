@@ -129,6 +129,9 @@ pub struct Config {
     /// Foxglove live (optional).
     #[serde(default)]
     pub foxglove: Option<sinks::FoxgloveConfig>,
+    /// The log (`[log]`, optional: its defaults).
+    #[serde(default)]
+    pub log: LogConfig,
     /// The HTTP/Zenoh operator's failsafe (optional): an operator that sends heartbeats
     /// (`POST /v1/operator/heartbeat`, Zenoh `cmd` `heartbeat`) and falls silent while the
     /// rover tracks trips it. `action` is `hold` or `continue`.
@@ -256,6 +259,20 @@ pub struct GroundStationConfig {
     /// FS_GCS_ENABLE = 0).
     #[serde(default)]
     pub failsafe: Option<FailsafeConfig>,
+}
+
+/// The log.
+#[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LogConfig {
+    /// At most this many lines a second reach the log; the rest are dropped and counted.
+    pub max_lines_per_s: u64,
+}
+
+impl Default for LogConfig {
+    fn default() -> Self {
+        LogConfig { max_lines_per_s: 200 }
+    }
 }
 
 /// An operator failsafe: the silence that trips it and what it then does.
@@ -1087,6 +1104,7 @@ impl Config {
                 }
             }
         }
+        check("log.max_lines_per_s", self.log.max_lines_per_s as f64, 10.0, 100_000.0)?;
         if let Some(f) = &self.operator_failsafe {
             f.validate("operator_failsafe")?;
             if f.action == FailsafeAction::Rtl {
