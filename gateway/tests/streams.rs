@@ -122,3 +122,57 @@ async fn telemetry_keeps_the_rate_tick_for_tick_up_to_the_loop_rate() {
         assert!((in_ticks / rate - 1.0).abs() < 0.02, "{rate} Hz asked, {in_ticks} delivered");
     }
 }
+
+/// The gateway's resident memory, KiB.
+fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+/// Inputs at each door's size limit and past it — 50 HTTP bodies of 1 MiB (the body limit)
+/// and 20 teleop frames of 1 MiB (the frame limit is 1 KiB: the session ends) — are refused,
+/// and leave the gateway's memory within 10 MB of where it was.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_burst_of_the_largest_inputs_is_refused_and_leaves_memory_where_it_was() {
+    let gw = Gateway::start("burst", &[]);
+    let url = gw.url("/v1/teleop").replacen("http://", "ws://", 1);
+    // Warm up: one of each, so the comparison starts with the buffers a door always has.
+    let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+    ws.send(Message::Text(r#"{"v_mps": 0, "omega_radps": 0}"#.into())).await.unwrap();
+    let body = vec![b' '; 1 << 20];
+    let post = |body: Vec<u8>| {
+        client()
+            .post(gw.url("/v1/trajectories"))
+            .header("content-type", "application/json")
+            .body(body)
+            .send()
+    };
+    post(body.clone()).await.unwrap();
+    tokio::time::sleep(Duration::from_secs(1)).await;
+    let start = rss_kib(gw.pid());
+    for _ in 0..5 {
+        let answers = futures::future::join_all((0..10).map(|_| post(body.clone()))).await;
+        for a in answers {
+            let status = a.unwrap().status().as_u16();
+            assert!(matches!(status, 400 | 413), "a 1 MiB body of spaces: {status}");
+        }
+    }
+    for _ in 0..20 {
+        let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
+        let _ = ws.send(Message::Text("x".repeat(1 << 20).into())).await;
+        let end = tokio::time::timeout(Duration::from_secs(5), ws.next()).await.unwrap();
+        assert!(
+            !matches!(end, Some(Ok(Message::Text(_)))),
+            "a 1 MiB teleop frame was read and answered: {end:?}"
+        );
+    }
+    tokio::time::sleep(Duration::from_secs(2)).await;
+    let end = rss_kib(gw.pid());
+    println!(
+        "burst: RSS {start} KiB before, {end} KiB after ({:+} KiB)",
+        end as i64 - start as i64
+    );
+    assert!(end < start + 10 * 1024, "RSS {start} → {end} KiB");
+    assert_eq!(state(&gw).await["mode"], "disarmed", "nothing moved");
+}

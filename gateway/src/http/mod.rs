@@ -443,7 +443,12 @@ async fn telemetry(
     Ok(Sse::new(events).keep_alive(KeepAlive::default()))
 }
 
-/// WebSocket taking the live (v, ω) setpoint stream as JSON text frames.
+/// The largest teleop frame taken: a setpoint is under a hundred bytes. A larger one ends
+/// the session before it is buffered (and the teleop deadline stops the rover).
+pub const MAX_TELEOP_FRAME_BYTES: usize = 1024;
+
+/// WebSocket taking the live (v, ω) setpoint stream as JSON text frames (at most
+/// [`MAX_TELEOP_FRAME_BYTES`] each).
 #[utoipa::path(get, path = "/v1/teleop", params(TeleopQuery), security(("bearer" = [])),
     responses((status = 101, description = "WebSocket of TeleopSetpoint text frames"), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 429, body = ErrorBody, description = "past this client's http.rate_limit; Retry-After says when to try again", headers(("Retry-After" = u64, description = "seconds")))))]
 async fn teleop(
@@ -456,6 +461,7 @@ async fn teleop(
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
     authorize(&app, &headers, q.token.as_deref())?;
     let ws = ws.map_err(|e| ApiError::new(e.status(), "not_a_websocket", e.body_text()))?;
+    let ws = ws.max_frame_size(MAX_TELEOP_FRAME_BYTES).max_message_size(MAX_TELEOP_FRAME_BYTES);
     Ok(ws.on_upgrade(move |socket| teleop_session(app, socket)))
 }
 
