@@ -56,7 +56,10 @@ fn the_tick_path_and_the_receive_task_do_not_allocate() {
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
     assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
     // The tap saw our torque frames (node 1's Set_Input_Torque, 0x2E) and turned the rest
-    // away without allocating.
+    // away without allocating. (Its receive task stopped first: draining a queue it still
+    // fills would read more than the queue holds.)
+    drop(backend);
+    std::thread::sleep(Duration::from_millis(200)); // the abort reaches the task on its runtime
     let torque = |f: &WireFrame| matches!(f, WireFrame::Can { id: 0x2E, len: 4, .. });
     let recorded: Vec<_> = std::iter::from_fn(|| inbox.next()).collect();
     assert_eq!(recorded.len(), 256);
