@@ -110,6 +110,17 @@ fn start_with(rate_hz: u32, recording: bool, extra: &str) -> Gateway {
     Gateway { child, base, zenoh, logged }
 }
 
+/// A gateway at 500 Hz with a ground-station link on a free `udpin:` port, and the port.
+fn start_with_ground_station() -> (Gateway, u16) {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
+    let section = format!(
+        "\n[ground_station]\nitem_timeout_s = 1.0\nretries = 5\ntelemetry_hz = 10.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    );
+    (start_with(500, false, &section), port)
+}
+
 fn percentile(sorted: &[f64], p: f64) -> f64 {
     sorted[((sorted.len() - 1) as f64 * p).round() as usize]
 }
@@ -330,20 +341,10 @@ async fn zenoh_telemetry(endpoint: &str, seconds: f64) -> Seen {
     seen
 }
 
-/// The recorder over 5 s at the control rate: messages/s and MB/s written, records dropped.
 /// `rate` HEARTBEATs a second for `seconds` at the ground-station link; what it read and
 /// what the kernel dropped.
 async fn flood_ground_station(http: &reqwest::Client, rate: u64, seconds: u64) {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let gw = start_with(
-        500,
-        false,
-        &format!(
-            "\n[ground_station]\nitem_timeout_s = 1.0\nretries = 5\ntelemetry_hz = 10.0\n\n\
-             [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
-             component_id = 1\n"
-        ),
-    );
+    let (gw, port) = start_with_ground_station();
     let mut raw = mavlink::MAVLinkV2MessageRaw::new();
     let heartbeat = mavlink::dialects::common::HEARTBEAT_DATA {
         mavtype: mavlink::dialects::common::MavType::MAV_TYPE_GCS,
@@ -384,6 +385,7 @@ async fn flood_ground_station(http: &reqwest::Client, rate: u64, seconds: u64) {
     );
 }
 
+/// The recorder over 5 s at the control rate: messages/s and MB/s written, records dropped.
 async fn report_recorder(http: &reqwest::Client, gw: &Gateway) {
     let metrics = || async {
         let m =
@@ -569,16 +571,7 @@ fn http_input(rng: &mut Rng) -> (&'static str, &'static str, String) {
 /// disarmed, the fastest speed then, the tracking error at the end, RSS, log bytes and
 /// panics.
 async fn fuzz(http: &reqwest::Client, n: u64) {
-    let port = std::net::UdpSocket::bind("127.0.0.1:0").unwrap().local_addr().unwrap().port();
-    let gw = start_with(
-        500,
-        false,
-        &format!(
-            "\n[ground_station]\nitem_timeout_s = 1.0\nretries = 5\ntelemetry_hz = 10.0\n\n\
-             [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
-             component_id = 1\n"
-        ),
-    );
+    let (gw, port) = start_with_ground_station();
     let state = |gw: &Gateway| {
         let url = format!("{}/v1/state", gw.base);
         let http = http.clone();

@@ -117,6 +117,26 @@ fn the_shipped_systemd_unit_is_valid_and_uses_the_notify_watchdog() {
     assert!(out.status.success() && said.trim().is_empty(), "systemd-analyze: {said}");
 }
 
+/// A `[ground_station]` section on `udpin:` `port`.
+fn ground_station_section(port: u16) -> String {
+    format!(
+        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\n\
+         [ground_station.link]\naddress = \"udpin:127.0.0.1:{port}\"\nsystem_id = 1\n\
+         component_id = 1\n"
+    )
+}
+
+/// A ground station's end of that link (system 255, component 190, unsigned).
+fn ground_station(port: u16) -> ugv_mavlink::Link {
+    let settings = ugv_mavlink::LinkSettings {
+        address: format!("udpout:127.0.0.1:{port}"),
+        system_id: 255,
+        component_id: 190,
+        signing: None,
+    };
+    ugv_mavlink::Link::open(&settings, Duration::from_millis(100)).unwrap()
+}
+
 /// `/v1/metrics`' failure count of `part`, if it is listed.
 async fn failures(gw: &Gateway, part: &str) -> Option<u64> {
     let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
@@ -140,11 +160,7 @@ async fn parts_that_panic_are_logged_counted_and_started_again() {
             "enabled = false\nbind = \"127.0.0.1:8765\"",
             &format!("enabled = true\nbind = \"127.0.0.1:{}\"", free_port()),
         ),
-    ]) + &format!(
-        "\n[ground_station]\nitem_timeout_s = 0.3\nretries = 5\ntelemetry_hz = 5.0\n\n\
-         [ground_station.link]\naddress = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\n\
-         component_id = 1\n"
-    );
+    ]) + &ground_station_section(gcs_port);
     let parts = ["gcs-rx", "gcs-tx", "foxglove", "recording", "recorder"];
     let gw = Gateway::start_with("parts", &text, &["--inject-panic", &parts.join(",")], &[]);
     let started = Instant::now();
@@ -174,13 +190,7 @@ async fn parts_that_panic_are_logged_counted_and_started_again() {
         assert!(gw.logged(&format!("{task} panicked: starting it again")), "{task}");
     }
     // The restarted ground-station threads answer a ground station.
-    let settings = ugv_mavlink::LinkSettings {
-        address: format!("udpout:127.0.0.1:{gcs_port}"),
-        system_id: 255,
-        component_id: 190,
-        signing: None,
-    };
-    let link = ugv_mavlink::Link::open(&settings, Duration::from_millis(100)).unwrap();
+    let link = ground_station(gcs_port);
     let ours = mavlink::dialects::common::MavMessage::HEARTBEAT(
         mavlink::dialects::common::HEARTBEAT_DATA {
             mavtype: mavlink::dialects::common::MavType::MAV_TYPE_GCS,
@@ -237,19 +247,10 @@ async fn a_back_end_thread_that_panics_stops_the_rover_and_stays_degraded() {
 async fn a_flood_of_refusals_cannot_grow_the_log_faster_than_its_budget() {
     let gcs_port = free_udp_port();
     let text = config_text(&[NO_ZENOH])
-        + &format!(
-            "\n[log]\nmax_lines_per_s = 50\n\n[ground_station]\nitem_timeout_s = 0.3\n\
-             retries = 5\ntelemetry_hz = 5.0\n\n[ground_station.link]\n\
-             address = \"udpin:127.0.0.1:{gcs_port}\"\nsystem_id = 1\ncomponent_id = 1\n"
-        );
+        + "\n[log]\nmax_lines_per_s = 50\n"
+        + &ground_station_section(gcs_port);
     let gw = Gateway::start_with_text("log-budget", &text);
-    let settings = ugv_mavlink::LinkSettings {
-        address: format!("udpout:127.0.0.1:{gcs_port}"),
-        system_id: 255,
-        component_id: 190,
-        signing: None,
-    };
-    let link = ugv_mavlink::Link::open(&settings, Duration::from_millis(100)).unwrap();
+    let link = ground_station(gcs_port);
     let refused = mavlink::dialects::common::MavMessage::PARAM_SET(
         mavlink::dialects::common::PARAM_SET_DATA {
             param_value: f32::NAN,

@@ -19,6 +19,19 @@ from mavsdk.plugins.param import Param
 from mavsdk.plugins.telemetry import Telemetry
 
 
+def follow(mission):
+    """The mission's (current, total) as it changes, until it is finished (60 s at most)."""
+    progress, deadline = [], time.monotonic() + 60
+    while time.monotonic() < deadline:
+        pr = mission.mission_progress()
+        if not progress or progress[-1] != [pr.current, pr.total]:
+            progress.append([pr.current, pr.total])
+        if mission.is_mission_finished():
+            break
+        time.sleep(0.1)
+    return progress
+
+
 def main() -> int:
     p = argparse.ArgumentParser()
     p.add_argument("--link", required=True)
@@ -49,15 +62,7 @@ def main() -> int:
     out["downloaded"] = [[i.latitude_deg, i.longitude_deg] for i in mission.download_mission().mission_items]
     out["arm"] = action.arm().name
     out["start"] = mission.start_mission().name
-    progress, deadline = [], time.monotonic() + 60
-    while time.monotonic() < deadline:
-        pr = mission.mission_progress()
-        if not progress or progress[-1] != [pr.current, pr.total]:
-            progress.append([pr.current, pr.total])
-        if mission.is_mission_finished():
-            break
-        time.sleep(0.1)
-    out["progress"] = progress
+    out["progress"] = follow(mission)
     out["mode_in_mission"] = telemetry.flight_mode().name
     pos = telemetry.position()
     out["end"] = [pos.latitude_deg, pos.longitude_deg]
@@ -76,15 +81,7 @@ def main() -> int:
     out["second_upload"] = mission.upload_mission(MissionPlan(again)).name
     out["second_arm"] = action.arm().name
     out["second_start"] = mission.start_mission().name
-    progress, deadline = [], time.monotonic() + 60
-    while time.monotonic() < deadline:
-        pr = mission.mission_progress()
-        if not progress or progress[-1] != [pr.current, pr.total]:
-            progress.append([pr.current, pr.total])
-        if mission.is_mission_finished():
-            break
-        time.sleep(0.1)
-    out["second_progress"] = progress
+    out["second_progress"] = follow(mission)
     pos = telemetry.position()
     out["second_end"] = [pos.latitude_deg, pos.longitude_deg]
     out["disarm"] = action.disarm().name

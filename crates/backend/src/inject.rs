@@ -4,11 +4,14 @@
 //! them); a restarted part runs normally. Nothing is named unless a test asks.
 
 use std::collections::BTreeMap;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::Lock;
 
 static PENDING: Lock<BTreeMap<String, Instant>> = Lock::new(BTreeMap::new());
+/// Anything named at all: without it, [`inject_panic`] (called in receive loops) takes no lock.
+static ANY: AtomicBool = AtomicBool::new(false);
 
 /// Makes each of `parts` (`name` or `name:seconds`) panic once, at its first call of
 /// [`inject_panic`] once the seconds have passed.
@@ -25,6 +28,7 @@ pub fn panic_once_in<'a>(parts: impl IntoIterator<Item = &'a str>) -> Result<(),
             None => (part, Duration::ZERO),
         };
         pending.insert(name.into(), now + after);
+        ANY.store(true, Ordering::Release);
     }
     Ok(())
 }
@@ -32,6 +36,9 @@ pub fn panic_once_in<'a>(parts: impl IntoIterator<Item = &'a str>) -> Result<(),
 /// Panics if `part` was named to [`panic_once_in`], its time has come, and it has not
 /// panicked since.
 pub fn inject_panic(part: &str) {
+    if !ANY.load(Ordering::Acquire) {
+        return;
+    }
     let mut pending = PENDING.lock();
     if pending.get(part).is_some_and(|at| Instant::now() >= *at) {
         pending.remove(part);
