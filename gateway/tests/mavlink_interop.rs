@@ -222,6 +222,11 @@ async fn ground_station_edges_legacy_items_fence_rally_other_systems_and_refusal
     assert_eq!((&r["rtl"], &r["rtl_mode"]), (&serde_json::json!(0), &serde_json::json!(11)), "{r}");
     assert!(f(&r, "rtl_home_distance") < 0.05, "RTL ends at home: {r}");
     assert_eq!(state(&gw).await["mode"], "disarmed", "disarmed again: {r}");
+    // Counted too: the 7 mission refusals above, 4 parameters, the steering mode, 2 intervals,
+    // 3 odd arms, 7 unknown ids (not the other system's), the datagram and the rally clear.
+    let counted = refused(&gw, "ground_station").await;
+    println!("ground-station refusals counted: {counted}");
+    assert_eq!(counted, 25.0, "each refusal counted once");
 }
 
 /// MAVProxy (PyPI) driven from its console as an operator would (`tests/mavlink/

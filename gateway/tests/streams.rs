@@ -123,13 +123,6 @@ async fn telemetry_keeps_the_rate_tick_for_tick_up_to_the_loop_rate() {
     }
 }
 
-/// The gateway's resident memory, KiB.
-fn rss_kib(pid: u32) -> u64 {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
-    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse().unwrap()
-}
-
 /// Inputs at each door's size limit and past it — 50 HTTP bodies of 1 MiB (the body limit)
 /// and 20 teleop frames of 1 MiB (the frame limit is 1 KiB: the session ends) — are refused,
 /// and leave the gateway's memory within 10 MB of where it was.
@@ -175,4 +168,9 @@ async fn a_burst_of_the_largest_inputs_is_refused_and_leaves_memory_where_it_was
     );
     assert!(end < start + 10 * 1024, "RSS {start} → {end} KiB");
     assert_eq!(state(&gw).await["mode"], "disarmed", "nothing moved");
+    // Each refusal counted once at its door: the 51 bodies, the 20 frames and the warm-up
+    // setpoint (teleop while disarmed).
+    let counts = [refused(&gw, "http").await, refused(&gw, "teleop").await];
+    assert_eq!(counts, [51.0, 21.0], "refusals counted at http and teleop");
+    assert_eq!(refused(&gw, "zenoh").await, 0.0, "no Zenoh input came");
 }

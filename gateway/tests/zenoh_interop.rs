@@ -388,3 +388,47 @@ fn the_config_files_endpoints_are_used_and_every_command_put_is_acknowledged() {
     assert_eq!(r["telemetry"][0]["robot_id"], "rover3", "{r}");
     assert!(r["telemetry"][0]["seq"].as_u64().is_some(), "{r}");
 }
+
+/// The largest inputs a Zenoh or ROS 2 client can send (`tests/zenoh/burst_peer.py`): ten
+/// rounds of a payload at `http.body_limit_bytes` on `reference`, `cmd` and `teleop` and a
+/// ROS 2 Path of that size, each answered on `errors` in a few hundred bytes and counted at
+/// its door, and 16 MiB on `reference` and the Path topic, which the transport drops unread.
+/// The gateway's memory ends within 10 MB of where it was, and the link still takes a command.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_burst_of_the_largest_zenoh_and_ros2_inputs_leaves_memory_where_it_was() {
+    let port = free_port();
+    let listen = format!("listen = [\"tcp/127.0.0.1:{port}\"]");
+    let gw = Gateway::start("zenoh-burst", &[("listen = [\"tcp/127.0.0.1:7447\"]", &listen)]);
+    let burst = |rounds: u32| {
+        let out = Command::new(python())
+            .arg(workspace().join("tests/zenoh/burst_peer.py"))
+            .arg(format!("tcp/127.0.0.1:{port}"))
+            .args(["rover1", "1048576", &rounds.to_string()])
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "burst_peer.py failed:\n{stderr}");
+        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
+    };
+    burst(1); // the buffers a door always has
+    tokio::time::sleep(std::time::Duration::from_secs(1)).await;
+    let start = rss_kib(gw.pid());
+    let r = burst(10);
+    tokio::time::sleep(std::time::Duration::from_secs(2)).await;
+    let end = rss_kib(gw.pid());
+    println!(
+        "zenoh burst: RSS {start} KiB before, {end} KiB after ({:+} KiB)",
+        end as i64 - start as i64
+    );
+    let errors = r["errors"].as_array().unwrap();
+    let kinds: std::collections::BTreeSet<_> =
+        errors.iter().map(|e| e["error"].as_str().unwrap()).collect();
+    println!("errors answered: {} {kinds:?}", errors.len());
+    assert_eq!(errors.len(), 40, "one answer per payload the gateway takes in: {kinds:?}");
+    assert!(errors.iter().all(|e| e.to_string().len() < 1000), "answers cut short: {r}");
+    assert_eq!(r["heartbeat"]["accepted"], true, "the link still takes commands: {r}");
+    let counted = [refused(&gw, "zenoh").await, refused(&gw, "ros2").await];
+    assert_eq!(counted, [33.0, 11.0], "3 Zenoh keys and the Path, 11 rounds each");
+    assert!(end < start + 10 * 1024, "RSS {start} → {end} KiB");
+    assert_eq!(state(&gw).await["mode"], "disarmed", "nothing moved");
+}

@@ -75,11 +75,11 @@ class Publisher:
         self.gid = xxhash.xxh3_128_intdigest(self.token.encode()).to_bytes(16, "little")
         self.session, self.key, self.ros, self.seq = session, key(topic, ros), ros, 0
 
-    def put(self, message, raw=None):
+    def put(self, message, raw=None, **options):
         self.seq += 1
         attachment = struct.pack("<qqB", self.seq, time.time_ns(), 16) + self.gid
         payload = raw if raw is not None else bytes(TYPES.serialize_cdr(message, self.ros))
-        self.session.put(self.key, payload, attachment=attachment)
+        self.session.put(self.key, payload, attachment=attachment, **options)
 
 
 def main():

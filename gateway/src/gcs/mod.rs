@@ -55,6 +55,7 @@ use crate::core::supervisor::{Mode, Transition};
 use crate::gcs::vehicle_mode::{Ours, VehicleMode, displayed};
 use crate::service::params::{PARAMS, Tunables};
 use crate::service::parts;
+use crate::service::refused_inputs::Door;
 use crate::service::{ModeCommand, Service, ServiceError, SubmitMode};
 use params::ParamRequest;
 
@@ -227,6 +228,7 @@ impl GroundStation {
                     continue;
                 }
                 Err(mavlink::error::MessageReadError::Parse(e)) => {
+                    self.refused();
                     tracing::debug!("ground station: undecodable message: {e}");
                     continue;
                 }
@@ -266,6 +268,9 @@ impl GroundStation {
             if let MavMessage::SET_MODE(m) = &msg {
                 if m.target_system == self.link.system_id() {
                     let result = self.set_mode(m.custom_mode);
+                    if result != MavResult::MAV_RESULT_ACCEPTED {
+                        self.refused();
+                    }
                     tracing::info!(custom_mode = m.custom_mode, ?result, "ground station SET_MODE");
                 }
                 continue;
@@ -287,6 +292,11 @@ impl GroundStation {
             }
             let outcome = self.server.lock().handle(peer, &msg, Instant::now());
             for reply in &outcome.replies {
+                if let MavMessage::MISSION_ACK(a) = reply
+                    && a.mavtype != MavMissionResult::MAV_MISSION_ACCEPTED
+                {
+                    self.refused();
+                }
                 self.send(reply);
             }
             match outcome.event {
@@ -305,6 +315,7 @@ impl GroundStation {
                             MavMissionResult::MAV_MISSION_ACCEPTED
                         }
                         Err(why) => {
+                            self.refused();
                             self.say(
                                 MavSeverity::MAV_SEVERITY_WARNING,
                                 &format!("mission refused: {why}"),
@@ -353,6 +364,7 @@ impl GroundStation {
         if c.target_system != own.0 || (c.target_component != 0 && c.target_component != own.1) {
             return;
         }
+        self.refused();
         tracing::debug!(command = c.command, "ground station: unknown command: UNSUPPORTED");
         if let Err(e) = self.link.refuse_unknown(c, MavResult::MAV_RESULT_UNSUPPORTED) {
             tracing::debug!("ground station: send failed: {e}");
@@ -372,6 +384,7 @@ impl GroundStation {
             ParamRequest::Read(i) => self.send(&params::value(&params.tunables(), i)),
             ParamRequest::Set(i, v) => {
                 if let Err(e) = self.runtime.block_on(self.app.set_params(&[(i, v)])) {
+                    self.refused();
                     tracing::warn!("ground station PARAM_SET refused: {e}");
                     self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("param refused: {e}"));
                 }
@@ -380,6 +393,7 @@ impl GroundStation {
                 self.send(&params::value(&t, i));
             }
             ParamRequest::Unknown(name) => {
+                self.refused();
                 self.say(MavSeverity::MAV_SEVERITY_WARNING, &format!("unknown parameter {name:?}"));
             }
         }
@@ -393,6 +407,11 @@ impl GroundStation {
             self.send(&params::value(&now, i));
         }
         *announced = now;
+    }
+
+    /// One more input refused on this link (`/metrics`).
+    fn refused(&self) {
+        self.app.hub.refused.count(Door::GroundStation);
     }
 
     /// STATUSTEXT for the operator: a text longer than one message's 50 bytes goes in
@@ -723,6 +742,9 @@ impl GroundStation {
             }
             _ => MavResult::MAV_RESULT_UNSUPPORTED,
         };
+        if !matches!(result, MavResult::MAV_RESULT_ACCEPTED | MavResult::MAV_RESULT_IN_PROGRESS) {
+            self.refused();
+        }
         self.send(&MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
             command,
             result,

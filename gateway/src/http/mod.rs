@@ -36,6 +36,7 @@ use crate::http::rate_limit::RateLimit;
 use crate::service::error_body::ErrorBody;
 use crate::service::params::{self, ParamError, ParamView};
 use crate::service::plan_path::PlanPath;
+use crate::service::refused_inputs::{Door, RefusedInputs};
 use crate::service::telemetry::{StateReport, metrics_text};
 use crate::service::{
     CurrentTrajectory, ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo,
@@ -168,8 +169,22 @@ fn behind_the_door(routes: Router<Arc<App>>, app: Arc<App>, doors: &Doors) -> Ro
             crate::http::rate_limit::rate_limit,
         ))
         .layer(from_fn_with_state(Arc::new(doors.guard.clone()), crate::http::guard::guard))
+        .layer(from_fn_with_state(app.service.hub.refused.clone(), count_refusals))
         .with_state(app);
     if cors_any_origin { router.layer(tower_http::cors::CorsLayer::permissive()) } else { router }
+}
+
+/// Counts every request answered 4xx, whichever layer or handler refused it.
+async fn count_refusals(
+    State(refused): State<Arc<RefusedInputs>>,
+    request: axum::extract::Request,
+    next: axum::middleware::Next,
+) -> axum::response::Response {
+    let response = next.run(request).await;
+    if response.status().is_client_error() {
+        refused.count(Door::Http);
+    }
+    response
 }
 
 fn authorize(app: &App, headers: &HeaderMap, query_token: Option<&str>) -> Result<(), ApiError> {
@@ -466,11 +481,17 @@ async fn teleop(
 }
 
 async fn teleop_session(app: Arc<App>, mut socket: WebSocket) {
-    while let Some(Ok(msg)) = socket.recv().await {
+    let refused = &app.service.hub.refused;
+    while let Some(msg) = socket.recv().await {
         let text = match msg {
-            Message::Text(t) => t,
-            Message::Close(_) => break,
-            _ => continue,
+            Ok(Message::Text(t)) => t,
+            Ok(Message::Close(_)) => break,
+            Ok(_) => continue,
+            Err(_) => {
+                // A frame over its limit, or a broken one: the session ends.
+                refused.count(Door::Teleop);
+                break;
+            }
         };
         let reply = match serde_json::from_str::<TeleopSetpoint>(&text) {
             Ok(sp) => app.service.teleop(sp).err().map(|e| ErrorBody::from(&e)),
@@ -479,6 +500,7 @@ async fn teleop_session(app: Arc<App>, mut socket: WebSocket) {
             }
         };
         if let Some(body) = reply {
+            refused.count(Door::Teleop);
             let text = serde_json::to_string(&body).unwrap_or_default();
             if socket.send(Message::Text(text.into())).await.is_err() {
                 break;

@@ -18,6 +18,7 @@ pub mod events;
 pub mod params;
 pub mod parts;
 pub mod plan_path;
+pub mod refused_inputs;
 pub mod telemetry;
 
 use std::collections::BTreeMap;

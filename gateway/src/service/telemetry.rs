@@ -14,6 +14,7 @@ use crate::core::failsafe::{FailsafeCounts, FailsafeSource};
 use crate::core::handoff::{JITTER_BUCKETS_S, Shared, Telemetry};
 use crate::core::supervisor::{Latched, Mode, Reason, Transition};
 use crate::service::parts::Parts;
+use crate::service::refused_inputs::{Door, RefusedInputs};
 
 /// The back end's link counters since start.
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
@@ -199,6 +200,8 @@ pub struct Hub {
     pub parts: Arc<Parts>,
     /// What the ground-station link received, and what the kernel dropped before it could.
     pub ground_station: Arc<GroundStationCounts>,
+    /// The inputs each door refused.
+    pub refused: Arc<RefusedInputs>,
 }
 
 /// The ground-station link's input counters (for `/metrics`).
@@ -237,6 +240,7 @@ pub fn spawn(shared: Arc<Shared>, control_hz: f64, parts: Arc<Parts>) -> Hub {
         failsafes: Arc::default(),
         parts,
         ground_station: Arc::default(),
+        refused: Arc::default(),
         recording: Arc::default(),
     };
     tokio::spawn(async move {
@@ -388,6 +392,18 @@ pub fn metrics_text(t: Option<&Telemetry>, hub: &Hub) -> String {
     {
         let _ =
             writeln!(s, "ugv_failsafes_total{{source=\"{name}\"}} {}", hub.failsafes.get(source));
+    }
+    let _ = writeln!(
+        s,
+        "# HELP ugv_refused_inputs_total Inputs refused (undecodable, out of range, too large, or not possible now), by door\n# TYPE ugv_refused_inputs_total counter"
+    );
+    for door in Door::ALL {
+        let _ = writeln!(
+            s,
+            "ugv_refused_inputs_total{{door=\"{}\"}} {}",
+            door.label(),
+            hub.refused.get(door)
+        );
     }
     if let Some(t) = t {
         let _ = writeln!(

@@ -23,6 +23,9 @@
 //! The session starts from `zenoh.config_file` when set; `mode`, `listen`, `connect` and
 //! `multicast_scouting` from the TOML apply on top only where the TOML sets them. Without a
 //! file, what the TOML leaves out is peer mode, no endpoints and no multicast scouting.
+//! The transport reassembles no message over `http.body_limit_bytes` + 64 KiB (a file may
+//! set less), so no input is buffered past the largest one any key takes. Every refusal is
+//! counted in `ugv_refused_inputs_total` (door `zenoh`, or `ros2`).
 //! Several gateways share one network under their own ids.
 
 pub mod ros2;
@@ -41,6 +44,7 @@ use crate::core::refusal::Remedy;
 use crate::core::supervisor::Mode;
 use crate::service::error_body::ErrorBody;
 use crate::service::parts;
+use crate::service::refused_inputs::{Door, RefusedInputs};
 use crate::service::telemetry::StateReport;
 use crate::service::{
     ModeCommand, Service, ServiceError, SubmitMode, TrajectoryInfo, parse_trajectory,
@@ -111,6 +115,15 @@ pub async fn start(
             set(&mut zc, key, value)?;
         }
     }
+    // No message larger than the largest input we take is reassembled: the transport drops
+    // it fragment by fragment, before it is buffered whole (a file may set less).
+    let rx_limit = body_limit + RX_HEADROOM_BYTES;
+    let file_limit = zc.get_json(RX_MAX_MESSAGE_SIZE).ok().and_then(|v| v.parse::<usize>().ok());
+    set(
+        &mut zc,
+        RX_MAX_MESSAGE_SIZE,
+        file_limit.map_or(rx_limit, |f| f.min(rx_limit)).to_string(),
+    )?;
     tracing::info!(
         mode = zc.get_json("mode").unwrap_or_default(),
         listen = zc.get_json("listen/endpoints").unwrap_or_default(),
@@ -142,23 +155,18 @@ pub async fn start(
         .encoding(Encoding::APPLICATION_JSON)
         .await
         .map_err(|e| anyhow!("declaring {prefix}/errors: {e}"))?;
-    let errors = Arc::new(errors);
-    let report = {
-        let errors = errors.clone();
-        move |body: ErrorBody| {
-            let errors = errors.clone();
-            async move { report(&errors, body).await }
-        }
-    };
+    let refusals =
+        Refusals { errors: Arc::new(errors), refused: app.hub.refused.clone(), door: Door::Zenoh };
     let acks = session
         .declare_publisher(format!("{prefix}/ack"))
         .encoding(Encoding::APPLICATION_JSON)
         .await
         .map_err(|e| anyhow!("declaring {prefix}/ack: {e}"))?;
     let acks =
-        Arc::new(Acks { publisher: acks, errors: errors.clone(), robot_id: robot_id.into() });
+        Arc::new(Acks { publisher: acks, refusals: refusals.clone(), robot_id: robot_id.into() });
     if let Some(ros2) = ros2 {
-        tasks.extend(crate::zenoh::ros2::start(&session, ros2, app.clone(), errors.clone()).await?);
+        let refusals = Refusals { door: Door::Ros2, ..refusals.clone() };
+        tasks.extend(crate::zenoh::ros2::start(&session, ros2, app.clone(), refusals).await?);
     }
 
     // reference (replace) and reference/queue
@@ -201,7 +209,8 @@ pub async fn start(
                         query.reply(&key, json).encoding(Encoding::APPLICATION_JSON).await
                     }
                     Err(body) => {
-                        let json = serde_json::to_vec(&body).unwrap_or_default();
+                        app.hub.refused.count(Door::Zenoh);
+                        let json = serde_json::to_vec(&body.truncated()).unwrap_or_default();
                         query.reply_err(json).encoding(Encoding::APPLICATION_JSON).await
                     }
                 };
@@ -213,7 +222,7 @@ pub async fn start(
     let sub =
         session.declare_subscriber(format!("{prefix}/teleop")).await.map_err(|e| anyhow!("{e}"))?;
     {
-        let (app, report) = (app.clone(), report.clone());
+        let (app, refusals) = (app.clone(), refusals.clone());
         app.hub.parts.started("zenoh-teleop");
         tasks.push(tokio::spawn(async move {
             while let Ok(sample) = sub.recv_async().await {
@@ -226,7 +235,7 @@ pub async fn start(
                         })
                         .and_then(|sp| app.teleop(sp).map_err(|e| error_body(&e)));
                     if let Err(body) = result {
-                        report(body).await;
+                        refusals.report(body).await;
                     }
                 })
                 .await;
@@ -353,12 +362,30 @@ async fn command(app: &Service, acks: &Acks, sample: &Sample) {
     acks.answer("cmd", sample, outcome).await;
 }
 
-/// Logs a rejected message and answers it on `ugv/<id>/errors`, its detail cut short.
-pub(crate) async fn report(errors: &zenoh::pubsub::Publisher<'_>, body: ErrorBody) {
-    let body = body.truncated();
-    tracing::warn!(error = body.error, detail = %body.detail, "rejected a Zenoh message");
-    let _ = errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
+/// Where a door's rejected messages go: counted, logged and answered on `ugv/<id>/errors`.
+#[derive(Clone)]
+pub(crate) struct Refusals {
+    errors: Arc<zenoh::pubsub::Publisher<'static>>,
+    refused: Arc<RefusedInputs>,
+    door: Door,
 }
+
+impl Refusals {
+    /// Counts, logs and answers one rejected message, its detail cut short.
+    pub(crate) async fn report(&self, body: ErrorBody) {
+        self.refused.count(self.door);
+        let body = body.truncated();
+        let door = self.door.label();
+        tracing::warn!(door, error = body.error, detail = %body.detail, "rejected a message");
+        let _ = self.errors.put(serde_json::to_vec(&body).unwrap_or_default()).await;
+    }
+}
+
+/// The Zenoh setting that bounds the size of a message the transport reassembles.
+const RX_MAX_MESSAGE_SIZE: &str = "transport/link/rx/max_message_size";
+
+/// What a message may carry beside its payload (key, attachment, encoding), bytes.
+const RX_HEADROOM_BYTES: usize = 64 * 1024;
 
 /// The largest `cmd` payload read (`{"cmd": "disarm"}` is 17 bytes).
 const MAX_CMD_BYTES: usize = 256;
@@ -369,7 +396,7 @@ const MAX_TAG_BYTES: usize = 128;
 /// Where the puts on `reference`, `reference/queue` and `cmd` are answered.
 struct Acks {
     publisher: zenoh::pubsub::Publisher<'static>,
-    errors: Arc<zenoh::pubsub::Publisher<'static>>,
+    refusals: Refusals,
     robot_id: String,
 }
 
@@ -414,7 +441,7 @@ impl Acks {
         let ack = Ack { robot_id: &self.robot_id, key, accepted, request, outcome: &outcome };
         let _ = self.publisher.put(serde_json::to_vec(&ack).unwrap_or_default()).await;
         if let Outcome::Error(body) = outcome {
-            report(&self.errors, body).await;
+            self.refusals.report(body).await;
         }
     }
 }

@@ -23,7 +23,6 @@ use anyhow::anyhow;
 use ugv_planner::teleop::TeleopSetpoint;
 use ugv_planner::{Limits, TrajectoryRequest, Waypoint, WaypointPath};
 use zenoh::bytes::Encoding;
-use zenoh::pubsub::Publisher;
 use zenoh::qos::CongestionControl;
 
 use crate::config::Ros2Config;
@@ -53,11 +52,11 @@ pub const TRACKING_FIELDS: [&str; 9] = [
 const DEPTH: u32 = 10;
 
 /// The node's endpoints and their tasks on `session`; the tasks hold the tokens.
-pub async fn start(
+pub(crate) async fn start(
     session: &zenoh::Session,
     cfg: &Ros2Config,
     app: Arc<Service>,
-    errors: Arc<Publisher<'static>>,
+    refusals: crate::zenoh::Refusals,
 ) -> anyhow::Result<Vec<tokio::task::JoinHandle<()>>> {
     let node = Node {
         domain_id: cfg.domain_id,
@@ -132,7 +131,7 @@ pub async fn start(
             .await
             .map_err(|e| anyhow!("declaring {key}: {e}"))?;
         tokens.push(declare(node.endpoint_token(e)).await?);
-        let (app, errors, odom_frame) = (app.clone(), errors.clone(), cfg.odom_frame.clone());
+        let (app, refusals, odom_frame) = (app.clone(), refusals.clone(), cfg.odom_frame.clone());
         let part = if matches!(kind, Inbound::Path) { "ros2-plan" } else { "ros2-cmd-vel" };
         app.hub.parts.started(part);
         tasks.push(tokio::spawn(async move {
@@ -150,7 +149,7 @@ pub async fn start(
                         }
                     };
                     if let Err(body) = taken {
-                        crate::zenoh::report(&errors, body).await;
+                        refusals.report(body).await;
                     }
                 })
                 .await;

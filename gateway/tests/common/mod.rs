@@ -244,6 +244,20 @@ pub async fn get_json(gw: &Gateway, path: &str) -> Value {
     client().get(gw.url(path)).send().await.expect("GET").json().await.expect("JSON")
 }
 
+/// The inputs `door` refused so far (`ugv_refused_inputs_total` in `/metrics`).
+pub async fn refused(gw: &Gateway, door: &str) -> f64 {
+    let text = client().get(gw.url("/metrics")).send().await.expect("GET").text().await.unwrap();
+    let name = format!("ugv_refused_inputs_total{{door=\"{door}\"}}");
+    ugv_gateway::service::telemetry::metric(&text, &name)
+}
+
+/// A process's resident memory, KiB.
+pub fn rss_kib(pid: u32) -> u64 {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
 pub async fn post_json(gw: &Gateway, path: &str, body: &str) -> (u16, Value) {
     let r = client()
         .post(gw.url(path))
