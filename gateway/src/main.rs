@@ -126,6 +126,7 @@ async fn serve(
         max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
         state_timeout_s: l.state_timeout_s,
         teleop: l.teleop,
+        path_speed_mps: config.tunables().path_speed_mps,
         watch: l.watch_limits(),
         max_start_offset_m: l.max_start_offset_m,
         inject,

@@ -361,14 +361,15 @@ async fn mavsdk_flies_a_mission_with_its_own_plugins() {
         (f(&r, "k1"), &r["set_gamma1"], f(&r, "gamma1")),
         (3.0, &serde_json::json!("SUCCESS"), 9.5)
     );
-    let gamma1 = get_json(&gw, "/v1/params").await["params"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .find(|p| p["name"] == "GAMMA1")
-        .unwrap()["value"]
-        .clone();
-    assert_eq!(gamma1, 9.5, "the param plugin's write is the gateway's value");
+    let params = get_json(&gw, "/v1/params").await;
+    let param = |name: &str| {
+        let list = params["params"].as_array().unwrap();
+        list.iter().find(|p| p["name"] == name).unwrap()["value"].clone()
+    };
+    assert_eq!(param("GAMMA1"), 9.5, "the param plugin's write is the gateway's value");
+    // ArduPilot Rover's CRUISE_SPEED is our WP_SPEED, read and set by that name.
+    assert_eq!((f(&r, "cruise_speed"), &r["set_cruise_speed"]), (1.0, &"SUCCESS".into()), "{r}");
+    assert!((param("WP_SPEED").as_f64().unwrap() - 0.4).abs() < 1e-6, "{params}");
     assert_eq!(r["upload"], "SUCCESS", "{r}");
     let downloaded: Vec<[f64; 2]> = serde_json::from_value(r["downloaded"].clone()).unwrap();
     assert_eq!(downloaded.len(), 2, "{r}");

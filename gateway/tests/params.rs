@@ -34,7 +34,10 @@ async fn gains_change_live_and_bad_or_unsafe_changes_are_refused_with_the_reason
     let list = get_json(&gw, "/v1/params").await;
     let names: Vec<&str> =
         list["params"].as_array().unwrap().iter().map(|p| p["name"].as_str().unwrap()).collect();
-    assert_eq!(names.len(), 18, "{names:?}");
+    assert_eq!(names.len(), 19, "{names:?}");
+    let wp_speed = list["params"].as_array().unwrap().iter().find(|p| p["name"] == "WP_SPEED");
+    let wp_speed = wp_speed.unwrap();
+    assert_eq!((&wp_speed["value"], &wp_speed["live"]), (&json!(1.0), &json!("plans")));
     assert_eq!(&names[..3], ["K1", "K2", "K3"]);
     assert_eq!(value(&list, "K1"), 3.0, "configs/sim.toml's k1 (kinematic_bandwidth_radps)");
     let k1 = &list["params"][0];

@@ -19,6 +19,12 @@ fn ros2_tools_list_echo_and_drive_the_gateway() {
     let port = free_port();
     let listen = format!("listen = [\"tcp/127.0.0.1:{port}\"]");
     let gw = Gateway::start("ros2", &[("listen = [\"tcp/127.0.0.1:7447\"]", &listen)]);
+    // A Path names no speed: it is planned at WP_SPEED (limits.path_speed_mps).
+    let patched = tokio::runtime::Runtime::new().unwrap().block_on(async {
+        let r = client().patch(gw.url("/v1/params")).json(&json!({"WP_SPEED": 0.25}));
+        r.send().await.unwrap().status().as_u16()
+    });
+    assert_eq!(patched, 200, "WP_SPEED set");
     let out = Command::new(python())
         .arg(workspace().join("tests/zenoh/ros2_peer.py"))
         .arg(format!("tcp/127.0.0.1:{port}"))
@@ -107,5 +113,8 @@ fn ros2_tools_list_echo_and_drive_the_gateway() {
     for (w, s) in waypoints.iter().zip(square) {
         assert!((w[0] - x0 - s[0]).abs() < 1e-9 && (w[1] - y0 - s[1]).abs() < 1e-9, "{plan}");
     }
+    let mean_speed = plan["length_m"].as_f64().unwrap() / plan["duration_s"].as_f64().unwrap();
+    println!("the Path at WP_SPEED 0.25: {mean_speed:.3} m/s on average");
+    assert!((0.15..=0.25).contains(&mean_speed), "planned at WP_SPEED: {plan}");
     drop(gw);
 }

@@ -60,6 +60,7 @@ fn a_parameter_change_is_applied_and_a_refusal_answered_within_ticks_that_do_not
         max_wheel_torque_nm: s.max_wheel_torque_nm,
         max_torque_slew_nm_per_s: s.max_torque_slew_nm_per_s,
         teleop: s.teleop,
+        path_speed_mps: s.path_speed_mps,
     };
     let mut step = now;
     step.gains.k1 *= 1.5;

@@ -102,7 +102,8 @@ def main() -> int:
 
     mp = Console(a.mavproxy, a.link, a.dir)
     mp.wait("online system 1", 20)
-    mp.wait("Received 18 parameters", 20)
+    count = len(http_json(a.http + "/v1/params")["params"])  # what HTTP lists, MAVLink does
+    mp.wait(f"Received {count} parameters", 20)
 
     m = mp.mark()
     mp.type("param show K*")

@@ -53,6 +53,9 @@ def main() -> int:
     out["k1"] = param.get_param_float("K1")
     out["set_gamma1"] = param.set_param_float("GAMMA1", 9.5).name
     out["gamma1"] = param.get_param_float("GAMMA1")
+    # ArduPilot Rover's name for the mission speed, as MAVSDK users ask for it.
+    out["cruise_speed"] = param.get_param_float("CRUISE_SPEED")
+    out["set_cruise_speed"] = param.set_param_float("CRUISE_SPEED", 0.4).name
     items = [
         MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=0.0,
                     speed_m_s=a.speed, is_fly_through=True)

@@ -207,7 +207,7 @@ def main():
     planned = http(base, "GET", f"/v1/trajectories/{current['id']}/path")
     state = http(base, "GET", "/v1/state")
     out["plan"] = {"kind": current["kind"], "mode": state["mode"], "waypoints": planned["waypoints"],
-                   "start": [x0, y0]}
+                   "start": [x0, y0], "length_m": current["length_m"], "duration_s": current["duration_s"]}
     http(base, "POST", "/v1/disarm")
     for sub in subs:
         sub.undeclare()

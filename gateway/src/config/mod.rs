@@ -480,6 +480,10 @@ pub struct LimitsConfig {
     pub state_timeout_s: f64,
     /// A trajectory starting farther than this from the rover is rejected, m.
     pub max_start_offset_m: f64,
+    /// The speed of a waypoint path whose source names none (a ground-station mission
+    /// without DO_CHANGE_SPEED, a ROS 2 Path), m/s; unset, 1 m/s within the envelope.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub path_speed_mps: Option<f64>,
     /// Teleoperation limits and deadline; also the deceleration of a controlled stop.
     pub teleop: TeleopLimits,
     /// What the platform can do: requests are capped by it, measured motion is watched.
@@ -677,6 +681,9 @@ impl Config {
             max_wheel_torque_nm: l.max_wheel_torque_nm,
             max_torque_slew_nm_per_s: l.max_torque_slew_nm_per_s,
             teleop: l.teleop,
+            path_speed_mps: l.path_speed_mps.unwrap_or(
+                ugv_planner::Limits::default().max_speed_mps.min(l.envelope.max_speed_mps),
+            ),
         }
     }
 
@@ -689,6 +696,7 @@ impl Config {
         l.max_wheel_torque_nm = t.max_wheel_torque_nm;
         l.max_torque_slew_nm_per_s = t.max_torque_slew_nm_per_s;
         l.teleop = t.teleop;
+        l.path_speed_mps = Some(t.path_speed_mps);
     }
 
     /// Reads and validates a file; `UGV_API_TOKEN` overrides the token.
@@ -959,6 +967,9 @@ impl Config {
         check("limits.envelope.max_yaw_rate_radps", e.max_yaw_rate_radps, 1e-3, 100.0)?;
         check("limits.envelope.max_accel_mps2", e.max_accel_mps2, 1e-3, 100.0)?;
         check("limits.envelope.grace_s", e.grace_s, 0.0, 10.0)?;
+        if let Some(v) = l.path_speed_mps {
+            check_positive("limits.path_speed_mps", v, e.max_speed_mps)?;
+        }
         // Teleop within the envelope.
         let tl = &l.teleop;
         check_positive("limits.teleop.max_speed_mps", tl.max_speed_mps, e.max_speed_mps)?;

@@ -50,6 +50,9 @@ pub struct Settings {
     pub state_timeout_s: f64,
     /// Teleop limits, also the controlled stop's deceleration.
     pub teleop: TeleopLimits,
+    /// The speed of a path whose source names none, m/s: not used by the loop, held so its
+    /// copy of the parameters is whole.
+    pub path_speed_mps: f64,
     /// The envelope and tracking limits the supervisor watches.
     pub watch: WatchLimits,
     /// Bounds of the adaptive estimates (projection), N·m: reaching one is divergence.
@@ -242,6 +245,7 @@ impl ControlLoop {
                 max_wheel_torque_nm: settings.max_wheel_torque_nm,
                 max_torque_slew_nm_per_s: settings.max_torque_slew_nm_per_s,
                 teleop: settings.teleop,
+                path_speed_mps: settings.path_speed_mps,
             },
             param_changes: 0,
             settings,

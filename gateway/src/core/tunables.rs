@@ -6,7 +6,7 @@
 
 use serde::Serialize;
 use ugv_control::Gains;
-use ugv_planner::TeleopLimits;
+use ugv_planner::{Limits, TeleopLimits};
 
 use crate::core::supervisor::Mode;
 
@@ -18,6 +18,8 @@ pub enum Live {
     Tunable,
     /// Only while disarmed: it bounds the run in progress.
     Disarmed,
+    /// Any time, by any step: it shapes the next plan, not the run in progress.
+    Plans,
 }
 
 /// The largest factor a gain may change by in one step while the rover is driving.
@@ -34,6 +36,8 @@ pub struct Tunables {
     pub max_torque_slew_nm_per_s: f64,
     /// Teleop limits (also the controlled stop's deceleration).
     pub teleop: TeleopLimits,
+    /// The speed of a waypoint path whose source names none, m/s.
+    pub path_speed_mps: f64,
 }
 
 impl Tunables {
@@ -46,6 +50,12 @@ impl Tunables {
     /// Sets parameter `index` of [`PARAMS`] to `value`.
     pub fn set(&mut self, index: usize, value: f64) {
         *(PARAMS[index].field)(self) = value;
+    }
+
+    /// The planner's limits for a waypoint path whose source names none (a ground-station
+    /// mission, a ROS 2 Path): the default ones at [`Tunables::path_speed_mps`].
+    pub fn path_limits(&self) -> Limits {
+        Limits { max_speed_mps: self.path_speed_mps, ..Limits::default() }
     }
 }
 
@@ -82,7 +92,7 @@ macro_rules! param {
 }
 
 /// Every parameter, in MAVLink `param_index` order.
-pub static PARAMS: [Param; 18] = [
+pub static PARAMS: [Param; 19] = [
     param!("K1", "control.gains.k1", "1/s", "> 0", Tunable, "along-track gain (eq. 6)", |t| t
         .gains
         .k1),
@@ -189,7 +199,20 @@ pub static PARAMS: [Param; 18] = [
         "teleop stops after this long without a setpoint",
         |t| t.teleop.deadline_s
     ),
+    param!(
+        "WP_SPEED",
+        "limits.path_speed_mps",
+        "m/s",
+        "(0, envelope speed]",
+        Plans,
+        "speed of a mission or ROS 2 Path that names none",
+        |t| t.path_speed_mps
+    ),
 ];
+
+/// ArduPilot Rover's names for our parameters, for ground stations that look for them
+/// (MAVLink only): (theirs, ours).
+pub static ALIASES: [(&str, &str); 1] = [("CRUISE_SPEED", "WP_SPEED")];
 
 /// The index of the parameter called `name` (MAVLink names are matched without case).
 pub fn index_of(name: &str) -> Option<usize> {
@@ -232,7 +255,7 @@ pub fn check_live(from: &Tunables, to: &Tunables, mode: Mode) -> Result<(), Retu
             Live::Tunable if b > a * LIVE_FACTOR || b * LIVE_FACTOR < a => {
                 return refuse("by at most a factor of 2 at a time while the rover drives");
             }
-            Live::Tunable => {}
+            Live::Tunable | Live::Plans => {}
         }
     }
     Ok(())

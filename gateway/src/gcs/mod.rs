@@ -377,12 +377,12 @@ impl GroundStation {
         match request {
             ParamRequest::List => {
                 let t = params.tunables();
-                for i in 0..PARAMS.len() {
-                    self.send(&params::value(&t, i));
+                for (i, p) in PARAMS.iter().enumerate() {
+                    self.send(&params::value(&t, i, p.name));
                 }
             }
-            ParamRequest::Read(i) => self.send(&params::value(&params.tunables(), i)),
-            ParamRequest::Set(i, v) => {
+            ParamRequest::Read(i, name) => self.send(&params::value(&params.tunables(), i, name)),
+            ParamRequest::Set(i, name, v) => {
                 if let Err(e) = self.runtime.block_on(self.app.set_params(&[(i, v)])) {
                     self.refused();
                     tracing::warn!("ground station PARAM_SET refused: {e}");
@@ -390,7 +390,7 @@ impl GroundStation {
                 }
                 let t = params.tunables();
                 *self.announced.lock() = t;
-                self.send(&params::value(&t, i));
+                self.send(&params::value(&t, i, name));
             }
             ParamRequest::Unknown(name) => {
                 self.refused();
@@ -404,7 +404,7 @@ impl GroundStation {
         let now = self.app.params.tunables();
         let mut announced = self.announced.lock();
         for i in (0..PARAMS.len()).filter(|&i| announced.get(i) != now.get(i)) {
-            self.send(&params::value(&now, i));
+            self.send(&params::value(&now, i, PARAMS[i].name));
         }
         *announced = now;
     }
@@ -510,7 +510,7 @@ impl GroundStation {
         }
         let request = TrajectoryRequest::Waypoints(WaypointPath {
             points: waypoints,
-            limits: Default::default(),
+            limits: self.app.params.tunables().path_limits(),
             stop_at_end: true,
             looped: false,
             start_from_current_pose: true,
@@ -581,7 +581,7 @@ impl GroundStation {
         points.push(point(0.0, 0.0));
         let request = TrajectoryRequest::Waypoints(WaypointPath {
             points,
-            limits: Default::default(),
+            limits: self.app.params.tunables().path_limits(),
             stop_at_end: true,
             looped: false,
             start_from_current_pose: true,

@@ -195,7 +195,7 @@ async fn receive(
         Inbound::TwistStamped => from_cdr::<TwistStamped>(payload).map(|m| m.twist),
         Inbound::Path => {
             let path = from_cdr::<Path>(payload).map_err(malformed)?;
-            let request = waypoints(&path, odom_frame)?;
+            let request = waypoints(&path, odom_frame, app.params.tunables().path_limits())?;
             let submitted = app.submit(&request, SubmitMode::Replace).await;
             return submitted.map(|_| ()).map_err(|e| super::error_body(&e));
         }
@@ -205,8 +205,13 @@ async fn receive(
     app.teleop(sp).map_err(|e| super::error_body(&e))
 }
 
-/// A `nav_msgs/Path` in `odom_frame` as a waypoint path through its positions.
-fn waypoints(path: &Path, odom_frame: &str) -> Result<TrajectoryRequest, ErrorBody> {
+/// A `nav_msgs/Path` in `odom_frame` as a waypoint path through its positions, planned
+/// within `limits`.
+fn waypoints(
+    path: &Path,
+    odom_frame: &str,
+    limits: Limits,
+) -> Result<TrajectoryRequest, ErrorBody> {
     if path.header.frame_id != odom_frame {
         return Err(ErrorBody {
             error: "invalid_trajectory",
@@ -229,7 +234,7 @@ fn waypoints(path: &Path, odom_frame: &str) -> Result<TrajectoryRequest, ErrorBo
         .collect();
     Ok(TrajectoryRequest::Waypoints(WaypointPath {
         points,
-        limits: Limits::default(),
+        limits,
         stop_at_end: true,
         looped: false,
         start_from_current_pose: false,

@@ -31,6 +31,7 @@ pub fn settings() -> Settings {
         max_torque_slew_nm_per_s: 5000.0,
         state_timeout_s: TIMEOUT_S,
         teleop: TeleopLimits::default(),
+        path_speed_mps: 1.0,
         watch: WatchLimits {
             max_speed_mps: 2.0,
             max_yaw_rate_radps: 3.0,
