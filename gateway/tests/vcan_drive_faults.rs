@@ -54,16 +54,21 @@ struct Rig {
 
 impl Rig {
     async fn driving(name: &str, plant_args: &[&str]) -> Rig {
-        Rig::driving_on(name, plant_args, &config(&env("UGV_VCAN"))).await
+        Rig::driving_on(name, plant_args, &config(&env("UGV_VCAN")), &[]).await
     }
 
-    /// The same with the gateway on `config_text`.
-    async fn driving_on(name: &str, plant_args: &[&str], config_text: &str) -> Rig {
+    /// The same with the gateway on `config_text`, with `gateway_args`.
+    async fn driving_on(
+        name: &str,
+        plant_args: &[&str],
+        config_text: &str,
+        gateway_args: &[&str],
+    ) -> Rig {
         let iface = env("UGV_VCAN");
         let (dump, capture) = candump(&iface);
         let plant = plant(plant_args);
         std::thread::sleep(Duration::from_millis(500));
-        let gw = Gateway::start_with_text(name, config_text);
+        let gw = Gateway::start_with(name, config_text, gateway_args, &[]);
         drive(&gw).await;
         Rig { gw, plant, capture, _dump: Reaper(dump) }
     }
@@ -183,7 +188,8 @@ async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() 
     // longer than the shipped 0.35 s once and about 1 s another time, which made it a lost
     // link instead.
     const TIMEOUT_S: f64 = 3.0;
-    let mut rig = Rig::driving_on("vcan-dropout", &[], &loose_timeouts(&iface, TIMEOUT_S)).await;
+    let mut rig =
+        Rig::driving_on("vcan-dropout", &[], &loose_timeouts(&iface, TIMEOUT_S), &[]).await;
 
     // The plant restarts within the feedback timeout: its axes come back idle.
     let before = rig.captured();
@@ -325,7 +331,7 @@ async fn a_blocked_wheel_ends_in_a_controlled_stop_and_a_latched_fault() {
 #[ignore = "needs vcan: run tests/vcan/run.sh"]
 async fn drives_whose_watchdogs_expired_are_a_classified_fault_that_reset_recovers() {
     let iface = env("UGV_VCAN");
-    let rig = Rig::driving_on("vcan-watchdog", &[], &loose_timeouts(&iface, 1.0)).await;
+    let rig = Rig::driving_on("vcan-watchdog", &[], &loose_timeouts(&iface, 1.0), &[]).await;
     let gw = &rig.gw;
     tokio::time::sleep(Duration::from_millis(500)).await;
     sends_fail(&iface, true);
@@ -337,4 +343,47 @@ async fn drives_whose_watchdogs_expired_are_a_classified_fault_that_reset_recove
     tokio::time::sleep(Duration::from_millis(200)).await;
     assert!(gw.logged("fault=Some(WatchdogExpired)"), "classified as the drives' watchdog");
     rearm(gw).await;
+}
+
+/// The CAN receive task panics while the rover drives (the `--inject-panic` test hook, 10 s
+/// after start: by then it drives). It is a part the control needs and is not restarted: the
+/// state stops, the state watchdog latches `stale_state` and the drives get zero torque, and
+/// the part is counted and stays degraded in `/healthz`.
+#[tokio::test(flavor = "multi_thread")]
+#[ignore = "needs vcan: run tests/vcan/run.sh"]
+async fn a_can_receive_task_that_panics_stops_the_rover_and_stays_degraded() {
+    let text = config(&env("UGV_VCAN"));
+    let panic_at = ["--inject-panic", "can-receive:10"];
+    let rig = Rig::driving_on("vcan-receive-panic", &[], &text, &panic_at).await;
+    let gw = &rig.gw;
+    let s = wait_for(gw, Duration::from_secs(30), "the fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["latched"]["reason"], "stale_state", "{s}");
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    assert_eq!(s["degraded"], serde_json::json!(["can-receive"]), "{s}");
+    assert!(gw.logged("panic in thread 'can-receive'"));
+    let before = rig.captured();
+    let frames = rig.frames_since(before, Duration::from_millis(1000)).await;
+    let ours: Vec<f32> = frames
+        .iter()
+        .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
+        .map(|(_, _, d)| torque(d))
+        .collect();
+    assert!(ours.iter().all(|t| *t == 0.0), "our torques after the fault: {ours:?}");
+    let applied: Vec<_> = frames.iter().filter(|(_, id, _)| *id == 0x7F2).collect();
+    assert!(
+        !applied.is_empty()
+            && applied.iter().all(|(_, _, d)| f32_at(d, 0) == 0.0 && f32_at(d, 4) == 0.0)
+    );
+    let health = get_json(gw, "/healthz").await;
+    assert_eq!(
+        (&health["status"], &health["degraded"]),
+        (&"degraded".into(), &serde_json::json!(["can-receive"])),
+        "{health}"
+    );
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    assert!(metrics.contains("ugv_part_failures_total{part=\"can-receive\"} 1"), "{metrics}");
+    println!(
+        "vcan: can-receive panicked: {} of our torque frames after the fault, all zero",
+        ours.len()
+    );
 }

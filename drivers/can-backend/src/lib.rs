@@ -179,6 +179,7 @@ async fn receive<D: Drives>(
     tap: WireTap,
 ) {
     while !shared.stop.load(Ordering::Acquire) {
+        ugv_backend::inject_panic("can-receive");
         let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
         let frame = read.await.ok().and_then(Result::ok);
         let now = Instant::now();
