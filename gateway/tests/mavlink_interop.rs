@@ -305,6 +305,13 @@ async fn mavproxy_flies_a_plan_in_frame(frame: u8) {
     );
     // Item 0 is home (ArduPilot's slot, never driven to), 1 the speed change.
     assert_eq!(r["reached"], serde_json::json!([2, 3, 4]), "every waypoint, in order: {r}");
+    // Each reported where the rover reached it (LOCAL_POSITION_NED at 5 Hz, in MAVProxy's
+    // log), not a waypoint early.
+    let at: Vec<[f64; 2]> = serde_json::from_value(r["reached_at"].clone()).unwrap();
+    for (seq, (at, point)) in r["reached"].as_array().unwrap().iter().zip(at.iter().zip(&points)) {
+        let off = (at[0] - point[0]).hypot(at[1] - point[1]);
+        assert!(off < 0.35, "item {seq} reported {off:.2} m from it, at {at:?}");
+    }
     let s = &r["state"];
     assert_eq!(s["mode"], "finished", "{s}");
     let miss = (f(s, "x_m") - 3.0).hypot(f(s, "y_m") - 1.5);

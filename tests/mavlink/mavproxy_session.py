@@ -166,18 +166,22 @@ def main() -> int:
         mp.p.wait(5)
 
     log = mavutil.mavlink_connection(os.path.join(a.dir, "mav.tlog"), dialect="common")
-    reached, statustexts, acks = [], [], {}
+    reached, reached_at, statustexts, acks, position = [], [], [], {}, None
     while True:
-        msg = log.recv_match(type=["MISSION_ITEM_REACHED", "STATUSTEXT", "COMMAND_ACK"])
+        msg = log.recv_match(type=["MISSION_ITEM_REACHED", "STATUSTEXT", "COMMAND_ACK", "LOCAL_POSITION_NED"])
         if msg is None:
             break
-        if msg.get_type() == "MISSION_ITEM_REACHED":
+        if msg.get_type() == "LOCAL_POSITION_NED":
+            position = [msg.x, msg.y]
+        elif msg.get_type() == "MISSION_ITEM_REACHED":
             reached.append(msg.seq)
+            reached_at.append(position)  # where the rover was when it was reported
         elif msg.get_type() == "COMMAND_ACK":
             acks.setdefault(str(msg.command), []).append(msg.result)
         else:
             statustexts.append(msg.text)
     summary["reached"] = reached
+    summary["reached_at"] = reached_at
     summary["acks"] = acks  # every COMMAND_ACK the vehicle sent, results by command id
     summary["statustexts"] = statustexts
     print(json.dumps(summary))

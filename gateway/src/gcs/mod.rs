@@ -66,12 +66,20 @@ struct Progress {
     seqs: Vec<u16>,
     /// Where each of them is (ENU, m).
     at: Vec<(f64, f64)>,
+    /// Points the path has before the mission's (a turn, a speed change from where the
+    /// rover stood): the trajectory's waypoint index counts them too.
+    added: usize,
     /// The index (into `seqs`) being approached; all before it were reported reached.
     next: usize,
     finished: bool,
 }
 
 impl Progress {
+    /// The mission items reached while the trajectory approaches its point `waypoint_index`.
+    fn reached(&self, waypoint_index: usize) -> usize {
+        waypoint_index.saturating_sub(self.added).min(self.seqs.len())
+    }
+
     /// The current item: the one approached (the last once all are reached), or, before a
     /// mission runs, the one AUTO or an arm will start from.
     fn current(&self) -> Option<u16> {
@@ -554,6 +562,7 @@ impl GroundStation {
                     trajectory_id: Some(info.id),
                     seqs: points.iter().map(|p| p.seq).collect(),
                     at: points.iter().map(|p| (p.x_m, p.y_m)).collect(),
+                    added,
                     next: 0,
                     finished: false,
                 };
@@ -925,7 +934,7 @@ impl GroundStation {
         let mut p = self.progress.lock();
         let id = p.trajectory_id?;
         let reached = if trajectory_id == id {
-            index.min(p.seqs.len())
+            p.reached(index)
         } else if mode == Mode::Finished && !p.finished {
             // The mission's trajectory ended where it should: its last item is reached too.
             p.finished = true;
@@ -1026,5 +1035,15 @@ mod tests {
             "cannot teleop while Disarmed: not armed: arm first"
         );
         assert_eq!(words(&ServiceError::QueueFull), ServiceError::QueueFull.to_string());
+    }
+
+    #[test]
+    fn items_count_as_reached_only_past_the_points_put_before_them() {
+        let p = Progress { seqs: vec![2, 3, 4], added: 1, ..Progress::default() };
+        // Approaching the speed change's start point (0), then item 2 (1): nothing reached.
+        assert_eq!((p.reached(0), p.reached(1)), (0, 0));
+        assert_eq!((p.reached(2), p.reached(3), p.reached(9)), (1, 2, 3));
+        let none_added = Progress { seqs: vec![0, 1], ..Progress::default() };
+        assert_eq!((none_added.reached(0), none_added.reached(1)), (0, 1));
     }
 }
