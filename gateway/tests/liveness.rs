@@ -138,12 +138,6 @@ fn ground_station(port: u16) -> ugv_mavlink::Link {
 }
 
 /// `/v1/metrics`' failure count of `part`, if it is listed.
-async fn failures(gw: &Gateway, part: &str) -> Option<u64> {
-    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
-    let line = format!("ugv_part_failures_total{{part=\"{part}\"}} ");
-    metrics.lines().find_map(|l| l.strip_prefix(&line)).map(|n| n.parse().unwrap())
-}
-
 /// Parts that panic once (the `--inject-panic` test hook) — the ground station's receive and
 /// send threads, Foxglove's feed, the recording's feed and its writer — are logged with their
 /// names, counted, started again after their backoff, and work again: a ground station's

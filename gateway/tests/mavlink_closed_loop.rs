@@ -176,3 +176,47 @@ async fn a_ground_station_arm_is_in_progress_until_the_autopilot_answers_and_its
     );
     rover.stop.store(true, std::sync::atomic::Ordering::Release);
 }
+
+/// A MAVLink back-end thread that panics while the rover tracks (the `--inject-panic` test
+/// hook, 6 s after start): the rover stops with a latched fault and no setpoint asks for
+/// motion any more, the panic is counted, and the part stays degraded (it is not restarted:
+/// the link is the control's). Returns the latched fault, with the rover's handle.
+async fn back_end_thread_panics(
+    part: &str,
+) -> (serde_json::Value, std::sync::Arc<rover::RoverHandle>, Gateway) {
+    let port = free_udp_port();
+    let (rover, _thread) = sim_rover(port);
+    let text = mavlink_config(port, free_udp_port());
+    let panic_at = format!("{part}:6");
+    let gw = Gateway::start_with(part, &text, &["--inject-panic", &panic_at], &[]);
+    track_spiral(&gw, Duration::from_secs(5), 2.0).await;
+    let s = wait_for(&gw, Duration::from_secs(15), "the fault", |s| s["mode"] == "fault").await;
+    assert_eq!(s["torque_nm"], serde_json::json!([0.0, 0.0]), "{s}");
+    assert_eq!(s["degraded"], serde_json::json!([part]), "{s}");
+    assert_eq!(failures(&gw, part).await, Some(1));
+    assert!(gw.logged(&format!("panic in thread '{part}'")));
+    tokio::time::sleep(Duration::from_millis(300)).await;
+    let moving = rover.moving_setpoints.load(std::sync::atomic::Ordering::Acquire);
+    tokio::time::sleep(Duration::from_millis(1000)).await;
+    let later = rover.moving_setpoints.load(std::sync::atomic::Ordering::Acquire);
+    assert_eq!(moving, later, "setpoints asking for motion after the fault");
+    (s["latched"].clone(), rover, gw)
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_mavlink_receive_thread_that_panics_stops_the_rover() {
+    let (latched, rover, _gw) = back_end_thread_panics("mavlink-rx").await;
+    // No state comes: the back end's own state timeout or the gateway's watchdog, first.
+    assert!(latched["reason"] == "stale_state" || latched["fault"] == "state_timeout", "{latched}");
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}
+
+#[tokio::test(flavor = "multi_thread")]
+async fn a_mavlink_send_thread_that_panics_stops_the_rover() {
+    let (latched, rover, gw) = back_end_thread_panics("mavlink-tx").await;
+    assert_eq!((&latched["reason"], &latched["fault"]), (&"backend".into(), &"link_lost".into()));
+    // The state still comes: the rover is seen coming to rest.
+    wait_for(&gw, Duration::from_secs(10), "the rover at rest", |s| f(s, "v_mps").abs() < 0.02)
+        .await;
+    rover.stop.store(true, std::sync::atomic::Ordering::Release);
+}

@@ -432,3 +432,38 @@ async fn a_burst_of_the_largest_zenoh_and_ros2_inputs_leaves_memory_where_it_was
     assert!(end < start + 10 * 1024, "RSS {start} → {end} KiB");
     assert_eq!(state(&gw).await["mode"], "disarmed", "nothing moved");
 }
+
+/// Each Zenoh and ROS 2 input handler panics on its first input (the `--inject-panic` test
+/// hook): that input alone is lost, the panic is counted under the handler's name, and the
+/// next round of inputs (`tests/zenoh/burst_peer.py`) is answered as usual.
+#[tokio::test(flavor = "multi_thread")]
+async fn an_input_handler_that_panics_loses_only_that_input() {
+    let port = free_port();
+    let listen = format!("listen = [\"tcp/127.0.0.1:{port}\"]");
+    let text = config_text(&[("listen = [\"tcp/127.0.0.1:7447\"]", &listen)]);
+    let handlers = ["zenoh-reference", "zenoh-cmd", "zenoh-teleop", "ros2-plan"];
+    let gw =
+        Gateway::start_with("zenoh-panics", &text, &["--inject-panic", &handlers.join(",")], &[]);
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/burst_peer.py"))
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .args(["rover1", "1048576", "2", "4"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "burst_peer.py failed:\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["errors"].as_array().unwrap().len(), 4, "the second round answered: {r}");
+    assert_eq!(r["heartbeat"]["accepted"], true, "{r}");
+    for part in handlers {
+        assert_eq!(failures(&gw, part).await, Some(1), "{part}");
+        assert!(gw.logged(&format!("{part}: an input's handling panicked")), "{part} logged");
+    }
+    let health = get_json(&gw, "/healthz").await;
+    assert_eq!(health["status"], "ok", "a guarded handler is never down: {health}");
+    let counted = [refused(&gw, "zenoh").await, refused(&gw, "ros2").await];
+    assert_eq!(counted, [3.0, 1.0], "the second round's refusals");
+}

@@ -2,13 +2,14 @@
 (eclipse-zenoh; the ROS 2 Path as rmw_zenoh publishes it, `ros2_peer.Publisher`). Used by
 gateway/tests/zenoh_interop.rs:
 
-    python burst_peer.py ENDPOINT ROBOT_ID BODY_LIMIT ROUNDS
+    python burst_peer.py ENDPOINT ROBOT_ID BODY_LIMIT ROUNDS [ANSWERS]
 
 Each round puts a payload of BODY_LIMIT bytes on `reference`, `cmd` and `teleop`, and a CDR
 `nav_msgs/Path` of BODY_LIMIT bytes that declares more poses than it holds, then one of
 16 MiB on `reference` and on the Path topic. Each put of the largest size the gateway
 takes is answered on `ugv/<id>/errors`. Last, a `heartbeat` on `cmd`, to show the link still
-takes commands. Prints one JSON object: the errors answered, and the heartbeat's ack.
+takes commands, once ANSWERS errors came (default: all, 4 a round) or 30 s passed. Prints one
+JSON object: the errors answered, and the heartbeat's ack.
 """
 
 import json
@@ -31,6 +32,7 @@ def wait_for(items, n, seconds):
 
 def main():
     endpoint, robot, body_limit, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
+    answers = int(sys.argv[5]) if len(sys.argv) > 5 else 4 * rounds
     conf = zenoh.Config()
     conf.insert_json5("mode", '"client"')
     conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
@@ -52,9 +54,10 @@ def main():
         plan.put(None, raw=path(body_limit), **block)
         session.put(f"ugv/{robot}/reference", b"x" * HUGE, **block)
         plan.put(None, raw=path(HUGE), **block)
-    wait_for(errors, 4 * rounds, 30)
+    wait_for(errors, answers, 30)
+    before = len(acks)
     session.put(f"ugv/{robot}/cmd", "heartbeat", **block)
-    wait_for(acks, 2 * rounds + 1, 10)
+    wait_for(acks, before + 1, 10)
     print(json.dumps({"errors": errors, "heartbeat": acks[-1] if acks else None}))
     session.close()
 

@@ -174,7 +174,7 @@ impl MavlinkBackend {
             let (shared, s) = (shared.clone(), settings.clone());
             std::thread::Builder::new()
                 .name("mavlink-tx".into())
-                .spawn(move || Sender::new(link, s, start, command_out, shared).run())?
+                .spawn(move || Sender::new(link, s, start, command_out, shared).run_or_stop())?
         };
         // Every transport's reads time out (TCP at 100 ms inside the mavlink crate), so both
         // threads end soon after `stop`.
@@ -379,11 +379,21 @@ impl Sender {
         }
     }
 
-    fn run(mut self) {
+    /// [`Sender::run`]; should it panic (the hook has logged it), nothing drives the link
+    /// any more: the vehicle is stopped and disarmed, and the loss latched as fatal, so the
+    /// control loop stops the rover too.
+    fn run_or_stop(mut self) {
+        if std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| self.run())).is_err() {
+            self.stop(FaultKind::LinkLost, Instant::now());
+        }
+    }
+
+    fn run(&mut self) {
         let keepalive = Duration::from_secs_f64(1.0 / self.s.keepalive_hz);
         let spacing =
             self.s.max_setpoint_hz.map_or(Duration::ZERO, |hz| Duration::from_secs_f64(1.0 / hz));
         while !self.shared.stop.load(Ordering::Acquire) {
+            ugv_backend::inject_panic("mavlink-tx");
             let now = Instant::now();
             if self.last_heartbeat.is_none_or(|t| now - t >= Duration::from_secs(1))
                 && self.heartbeat()

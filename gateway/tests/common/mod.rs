@@ -251,6 +251,13 @@ pub async fn refused(gw: &Gateway, door: &str) -> f64 {
     ugv_gateway::service::telemetry::metric(&text, &name)
 }
 
+/// How often `part` failed (`ugv_part_failures_total`), if it is a part at all.
+pub async fn failures(gw: &Gateway, part: &str) -> Option<u64> {
+    let metrics = client().get(gw.url("/metrics")).send().await.unwrap().text().await.unwrap();
+    let line = format!("ugv_part_failures_total{{part=\"{part}\"}} ");
+    metrics.lines().find_map(|l| l.strip_prefix(&line)).map(|n| n.parse().unwrap())
+}
+
 /// A process's resident memory, KiB.
 pub fn rss_kib(pid: u32) -> u64 {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
