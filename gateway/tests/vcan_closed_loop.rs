@@ -323,6 +323,25 @@ async fn the_loop_at_one_kilohertz_over_vcan() {
     // One pair per tick is 40 in 20 ms at 1 kHz; replaying the 100 ms of failed commands
     // would add 200 more.
     assert!(burst <= 60, "{burst} torque frames in 20 ms after the outage: a backlog");
+
+    // An e-stop while the queue refuses everything for 100 ms: the control thread writes
+    // what it can and waits for nothing; the receive task sends both Estops (0x002, 0x022)
+    // once the queue takes them again (within its 1 s retry window; tc itself takes a few
+    // hundred milliseconds under TCG).
+    let before = capture.lock().len();
+    sends_fail(&iface, true);
+    assert_eq!(post(&gw, "/v1/estop").await.0, 200);
+    std::thread::sleep(Duration::from_millis(100));
+    sends_fail(&iface, false);
+    let lines = caught_up(&capture, Duration::from_millis(300)).await;
+    let estops: Vec<u16> = lines[before..]
+        .iter()
+        .filter_map(|l| parse(l))
+        .map(|(_, id, _)| id)
+        .filter(|id| *id == 0x002 || *id == 0x022)
+        .collect();
+    println!("vcan: e-stop into a full queue: {estops:03X?} on the bus once it drained");
+    assert!(estops.contains(&0x002) && estops.contains(&0x022), "the Estops were lost");
     drop((dump, plant));
 }
 

@@ -12,8 +12,11 @@
 //! before the next setpoint, however late the receive task runs — then writes the tick's
 //! setpoint frames straight to a non-blocking socket: when the kernel queue is full
 //! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
-//! backlog. Both threads share the drives behind one mutex, held only to compute frames,
-//! never across a write or a wait.
+//! backlog. Stop frames are written once by whoever stops the drives; those a full queue
+//! refuses are handed to the receive task, which writes them again every millisecond for up
+//! to [`STOP_RETRY_WINDOW`] (the control thread never waits on the queue). Both threads
+//! share the drives behind one mutex, held only to compute frames, never across a write or a
+//! wait; the counters the control thread reads are atomics the receive task keeps.
 
 pub mod canopen_drives;
 pub mod drives;
@@ -63,6 +66,24 @@ struct Shared {
     stop: AtomicBool,
     /// Commands dropped because the kernel queue was full.
     dropped_commands: AtomicU64,
+    /// The drives' counters, as the receive task last read them.
+    malformed: AtomicU64,
+    bad_values: AtomicU64,
+    /// Stop frames the kernel queue refused, for the receive task to send again.
+    unsent_stop: Lock<Frames>,
+    stop_unsent: AtomicBool,
+}
+
+impl Shared {
+    /// Writes the stop `frames` once; the rest, from the first the queue refused, go to the
+    /// receive task (only this path takes the hand-over's lock).
+    fn stop_with(&self, socket: &CanSocket, frames: &Frames) {
+        let rest = unsent(socket, frames);
+        if !rest.is_empty() {
+            *self.unsent_stop.lock() = rest;
+            self.stop_unsent.store(true, Ordering::Release);
+        }
+    }
 }
 
 /// The back end over drives `D`.
@@ -106,6 +127,7 @@ impl<D: Drives> CanBackend<D> {
             drives.estop_filters().into_iter().map(|(id, mask)| CanFilter::new(id, mask)).collect();
         estops.set_filters(&filters)?;
         let stop = CanSocket::open(&settings.iface)?;
+        stop.set_nonblocking(true)?;
         let name = drives.name();
         let opening = drives.open(Instant::now());
         let drives = Arc::new(Lock::new(drives));
@@ -129,7 +151,7 @@ impl<D: Drives> CanBackend<D> {
             if let Some(stop) = stop
                 && self.shared.fault.latch(ugv_backend::FaultKind::DriveError)
             {
-                send_all(&self.socket, &stop);
+                self.shared.stop_with(&self.socket, &stop);
             }
         }
     }
@@ -143,21 +165,23 @@ impl<D: Drives> CanBackend<D> {
     }
 }
 
-/// Frames that must not be lost to a full kernel queue (`ENOBUFS`): each is tried again
-/// every millisecond, for up to [`STOP_ATTEMPTS`] ms, while the queue drains.
-fn send_all(socket: &CanSocket, frames: &Frames) {
-    for frame in frames.iter() {
-        for _ in 0..STOP_ATTEMPTS {
-            if socket.write_frame(frame).is_ok() {
-                break;
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-    }
+/// Writes `frames` in order until the kernel queue refuses one (`ENOBUFS`): that one and
+/// those after it are returned unsent.
+fn unsent(socket: &CanSocket, frames: &Frames) -> Frames {
+    let mut refused = false;
+    frames
+        .iter()
+        .filter(|f| {
+            refused = refused || socket.write_frame(*f).is_err();
+            refused
+        })
+        .copied()
+        .collect()
 }
 
-/// How often [`send_all`] tries each frame.
-const STOP_ATTEMPTS: usize = 20;
+/// How long the receive task keeps sending stop frames a full queue refused, every
+/// millisecond, before it gives them up (the torque setpoints are zero by then anyway).
+pub const STOP_RETRY_WINDOW: Duration = Duration::from_secs(1);
 
 /// The kernel's receive time of a frame as an `Instant`: its age on the wall clock taken
 /// from `now` (a stepped wall clock or a missing timestamp falls back to `now`).
@@ -178,9 +202,20 @@ async fn receive<D: Drives>(
     shared: Arc<Shared>,
     tap: WireTap,
 ) {
+    // Stop frames still to send, and until when.
+    let mut retry: Option<(Frames, Instant)> = None;
     while !shared.stop.load(Ordering::Acquire) {
         ugv_backend::inject_panic("can-receive");
-        let read = tokio::time::timeout(Duration::from_millis(5), rx.read_frame_with_timestamp());
+        if shared.stop_unsent.swap(false, Ordering::AcqRel) {
+            let frames = std::mem::take(&mut *shared.unsent_stop.lock());
+            retry = Some((frames, Instant::now() + STOP_RETRY_WINDOW));
+        }
+        if let Some((frames, until)) = retry {
+            let rest = unsent(&socket, &frames);
+            retry = (!rest.is_empty() && Instant::now() < until).then_some((rest, until));
+        }
+        let wait = Duration::from_millis(if retry.is_some() { 1 } else { 5 });
+        let read = tokio::time::timeout(wait, rx.read_frame_with_timestamp());
         let frame = read.await.ok().and_then(Result::ok);
         let now = Instant::now();
         if let (true, Some((frame, received))) = (tap.is_on(), &frame)
@@ -199,6 +234,9 @@ async fn receive<D: Drives>(
             let faults = [heard.fault, polled.fault].into_iter().flatten();
             let latched =
                 faults.filter(|f| f.fatal).fold(false, |l, f| shared.fault.latch(f.kind) | l);
+            let counters = d.counters();
+            shared.malformed.store(counters.malformed, Ordering::Relaxed);
+            shared.bad_values.store(counters.bad_values, Ordering::Relaxed);
             (heard, polled, latched.then(|| d.stop()))
         };
         if let Some(state) = heard.state {
@@ -208,7 +246,10 @@ async fn receive<D: Drives>(
             shared.fault.raise(f);
         }
         if let Some(stop) = &stop {
-            send_all(&socket, stop);
+            let rest = unsent(&socket, stop);
+            if !rest.is_empty() {
+                retry = Some((rest, now + STOP_RETRY_WINDOW));
+            }
         }
         if polled.fault.is_none() && heard.fault.is_none() {
             shared.fault.clear_transient();
@@ -286,6 +327,10 @@ impl<D: Drives> Backend for CanBackend<D> {
     }
 
     fn reset(&mut self) {
+        // Stop frames still waiting for the queue are news no more: the hand-over of none
+        // ends their retry (sent after the reset, they would read as someone's new stop).
+        *self.shared.unsent_stop.lock() = Frames::none();
+        self.shared.stop_unsent.store(true, Ordering::Release);
         let frames = self.drives.lock().reset(Instant::now());
         self.send(&frames);
         // Our own stop frames from the fault being cleared are still queued: not news.
@@ -295,13 +340,15 @@ impl<D: Drives> Backend for CanBackend<D> {
 
     fn estop(&mut self) {
         let frames = self.drives.lock().stop();
-        send_all(&self.socket, &frames);
+        self.shared.stop_with(&self.socket, &frames);
     }
 
     fn counters(&self) -> LinkCounters {
+        let s = &self.shared;
         LinkCounters {
-            dropped_commands: self.shared.dropped_commands.load(Ordering::Relaxed),
-            ..self.drives.lock().counters()
+            malformed: s.malformed.load(Ordering::Relaxed),
+            bad_values: s.bad_values.load(Ordering::Relaxed),
+            dropped_commands: s.dropped_commands.load(Ordering::Relaxed),
         }
     }
 }

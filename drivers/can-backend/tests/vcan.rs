@@ -1,5 +1,6 @@
 //! The CAN back end on real kernel SocketCAN (vcan0): its tick path — `latest_state`,
-//! `command` (two torque frames written to the socket) and `fault` — allocates nothing, and
+//! `command` (two torque frames written to the socket), `fault` and `counters` — allocates
+//! nothing and takes one lock (the drives', to compute the setpoint frames), and
 //! neither does its receive task while our own frames stream past it (counting global
 //! allocator over every thread), with its wire tap on and full. Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
 //! `cargo test` skips it as ignored.
@@ -41,6 +42,7 @@ fn the_tick_path_and_the_receive_task_do_not_allocate() {
         let _ = b.latest_state();
         b.command(Command::torque(WheelTorques { right: f64::from(i % 7), left: -1.0 }));
         let _ = b.fault();
+        let _ = b.counters();
     };
     // Warm up: the runtime's workers, timers and the socket reach their steady state.
     for i in 0..500 {
@@ -48,11 +50,13 @@ fn the_tick_path_and_the_receive_task_do_not_allocate() {
         std::thread::sleep(Duration::from_millis(1));
     }
     let region = Region::new(GLOBAL);
+    let locks = ugv_backend::locks_taken();
     for i in 0..2000 {
         tick(&mut backend, i);
         std::thread::sleep(Duration::from_millis(1));
     }
     let stats = region.change();
+    assert_eq!(ugv_backend::locks_taken() - locks, 2000, "locks taken by 2000 ticks");
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
     assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
     // The tap saw our torque frames (node 1's Set_Input_Torque, 0x2E) and turned the rest
