@@ -286,8 +286,10 @@ async fn a_sigkilled_gateway_leaves_cia402_drives_to_their_heartbeat_consumer() 
             "vcan: cia402: SIGKILL: node {node} stopped {:.1} ms after our last heartbeat (consumer 200 ms)",
             late_s * 1e3
         );
+        // The plant stamps every frame of one read pass with the pass's start, which under TCG
+        // can be a few ms before a frame came: its consumer once fired 199.0 ms after ours.
         assert!(
-            (0.2..0.2 + 0.3).contains(&late_s),
+            (0.2 - 0.005..0.2 + 0.3).contains(&late_s),
             "node {node} stopped {late_s} s after our last heartbeat"
         );
     }

@@ -12,7 +12,7 @@
 //!   0x1016:1; NMT start. An SDO abort is a fatal drive error naming the object and the
 //!   abort code ([`ConfigError`]); a drive that boots again (its boot-up message) is
 //!   brought up again.
-//! - **Every control tick** ([`Drives::setpoints`]): RPDO1 to each drive (controlword
+//! - **Every control tick** ([`CanopenEncoder`]): RPDO1 to each drive (controlword
 //!   0x6040, target torque 0x6071, zero unless both drives are in Operation enabled and we
 //!   are armed), then SYNC; our own heartbeat (as NMT node `master_node`) every
 //!   `heartbeat_ms`, from the tick too — if the control thread or the process dies, the
@@ -43,8 +43,9 @@ use ugv_cia402::{FrameError, cob};
 use ugv_odrive_can::AxisFeedback;
 
 use crate::CanSettings;
-use crate::drives::{Drives, Frames, Outcome};
+use crate::drives::{Drives, Frames, Outcome, SetpointEncoder};
 use crate::monitor::{Monitor, bus_fault};
+use crate::plan::Plan;
 
 /// An SDO not answered within this is sent again.
 pub const SDO_TIMEOUT: Duration = Duration::from_millis(50);
@@ -163,7 +164,6 @@ struct Drive {
     increments_per_rev: u32,
     power: PowerState,
     heartbeat: Option<(Instant, NmtState)>,
-    fault_reset: bool,
 }
 
 impl Drive {
@@ -174,15 +174,47 @@ impl Drive {
     fn restart(&mut self) {
         (self.next, self.waiting, self.power) = (0, None, PowerState::SwitchOnDisabled);
     }
+}
 
-    /// Target torque 0x6071 for `nm`, per mille of the rated torque.
-    fn per_mille(&self, nm: f32) -> i16 {
-        if self.rated_torque_mnm == 0 {
-            return 0;
+/// Target torque 0x6071 for `nm`, per mille of the rated torque `rated_mnm` (0: not read yet).
+fn per_mille(nm: f32, rated_mnm: u32) -> i16 {
+    if rated_mnm == 0 {
+        return 0;
+    }
+    (f64::from(nm) * 1e6 / f64::from(rated_mnm))
+        .round()
+        .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+}
+
+/// The tick's RPDO1 to each drive, SYNC, and our heartbeat when due.
+#[derive(Debug, Clone)]
+pub struct CanopenEncoder {
+    nodes: [u8; 2],
+    master_node: u8,
+    heartbeat: Duration,
+    next_heartbeat: Instant,
+    /// The plan's fault resets this encoder has sent.
+    resets_sent: u8,
+}
+
+impl SetpointEncoder for CanopenEncoder {
+    fn frames(&mut self, now: Instant, plan: Plan, motor_torques_nm: [f32; 2]) -> Frames {
+        // A reset asked for since the last tick: one fault-reset controlword (bit 7's edge).
+        let reset = std::mem::replace(&mut self.resets_sent, plan.resets) != plan.resets;
+        let mut frames = Frames::none();
+        for (i, torque) in motor_torques_nm.into_iter().enumerate() {
+            let controlword =
+                if reset { ControlCommand::FaultReset.controlword() } else { plan.controlwords[i] };
+            let rated = plan.rated_torque_mnm[i];
+            let target_torque = if plan.driving { per_mille(torque, rated) } else { 0 };
+            frames.push(Rpdo1 { controlword, target_torque }.frame(self.nodes[i]));
         }
-        (f64::from(nm) * 1e6 / f64::from(self.rated_torque_mnm))
-            .round()
-            .clamp(f64::from(i16::MIN), f64::from(i16::MAX)) as i16
+        frames.push(pdo::sync());
+        if now >= self.next_heartbeat {
+            frames.push(NmtState::Operational.heartbeat(self.master_node));
+            self.next_heartbeat = now + self.heartbeat;
+        }
+        frames
     }
 }
 
@@ -196,7 +228,8 @@ pub struct CanopenDrives {
     start: Instant,
     armed: bool,
     quick_stop: bool,
-    next_heartbeat: Instant,
+    /// Fault resets asked for (wrapping; see [`Plan::resets`]).
+    resets: u8,
     config_error: Option<ConfigError>,
     foreign: u64,
 }
@@ -214,7 +247,6 @@ impl CanopenDrives {
             increments_per_rev: 0,
             power: PowerState::SwitchOnDisabled,
             heartbeat: None,
-            fault_reset: false,
         };
         CanopenDrives {
             monitor: Monitor::new((), settings.nodes, settings.geometry, timeout, now),
@@ -224,7 +256,7 @@ impl CanopenDrives {
             start: now,
             armed: false,
             quick_stop: false,
-            next_heartbeat: now,
+            resets: 0,
             config_error: None,
             foreign: 0,
         }
@@ -340,20 +372,20 @@ impl CanopenDrives {
         }
     }
 
-    fn controlword(&mut self, i: usize) -> u16 {
-        let d = &mut self.drives[i];
-        let command = if std::mem::take(&mut d.fault_reset) {
-            ControlCommand::FaultReset
-        } else if self.quick_stop {
+    /// Drive `i`'s controlword (a fault reset is the encoder's, see [`Plan::resets`]).
+    fn controlword(&self, i: usize) -> u16 {
+        let command = if self.quick_stop {
             ControlCommand::QuickStop
         } else {
-            d.power.towards(self.armed)
+            self.drives[i].power.towards(self.armed)
         };
         command.controlword()
     }
 }
 
 impl Drives for CanopenDrives {
+    type Encoder = CanopenEncoder;
+
     fn name(&self) -> &'static str {
         "cia402"
     }
@@ -436,21 +468,23 @@ impl Drives for CanopenDrives {
         Outcome { state: None, fault, send }
     }
 
-    fn setpoints(&mut self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
-        let driving = self.driving();
-        let mut frames = Frames::none();
-        for (i, torque) in motor_torques_nm.into_iter().enumerate() {
-            let controlword = self.controlword(i);
-            let d = &self.drives[i];
-            let target_torque = if driving { d.per_mille(torque) } else { 0 };
-            frames.push(Rpdo1 { controlword, target_torque }.frame(d.node));
+    fn encoder(&self, now: Instant) -> CanopenEncoder {
+        CanopenEncoder {
+            nodes: self.drives.each_ref().map(|d| d.node),
+            master_node: self.settings.master_node,
+            heartbeat: Duration::from_millis(self.settings.heartbeat_ms.into()),
+            next_heartbeat: now,
+            resets_sent: self.resets,
         }
-        frames.push(pdo::sync());
-        if now >= self.next_heartbeat {
-            frames.push(NmtState::Operational.heartbeat(self.settings.master_node));
-            self.next_heartbeat = now + Duration::from_millis(self.settings.heartbeat_ms.into());
+    }
+
+    fn plan(&self) -> Plan {
+        Plan {
+            driving: self.driving(),
+            controlwords: [0, 1].map(|i| self.controlword(i)),
+            resets: self.resets,
+            rated_torque_mnm: self.drives.each_ref().map(|d| d.rated_torque_mnm),
         }
-        frames
     }
 
     fn arm(&mut self, now: Instant) -> Frames {
@@ -468,9 +502,7 @@ impl Drives for CanopenDrives {
     fn reset(&mut self, now: Instant) -> Frames {
         self.monitor.reset(now);
         self.quick_stop = false;
-        for d in &mut self.drives {
-            d.fault_reset = true;
-        }
+        self.resets = self.resets.wrapping_add(1);
         // A drive that refused its configuration, or is no longer operational (stopped or
         // pre-operational by someone's NMT command), is brought up again from NMT
         // pre-operational.
@@ -552,6 +584,7 @@ mod tests {
     /// The master and two emulated drives on one synthetic bus, at 500 Hz ticks.
     struct Bus {
         master: CanopenDrives,
+        encoder: CanopenEncoder,
         drives: [EmulatedDrive; 2],
         t0: Instant,
         ms: u64,
@@ -584,8 +617,10 @@ mod tests {
                 drive_consumer_ms: 200,
                 drive_heartbeat_ms: 50,
             };
+            let master = CanopenDrives::new(&settings, canopen, t0);
             Bus {
-                master: CanopenDrives::new(&settings, canopen, t0),
+                encoder: master.encoder(t0),
+                master,
                 drives: [EmulatedDrive::new(RIGHT), EmulatedDrive::new(LEFT)],
                 t0,
                 ms: 0,
@@ -639,7 +674,8 @@ mod tests {
                         .extend(o.fault.filter(|f| f.fatal || f.kind != FaultKind::LinkLost));
                     out.extend(o.send.iter().copied());
                     if self.ms.is_multiple_of(2) {
-                        out.extend(self.master.setpoints(now, torques).iter().copied());
+                        let plan = self.master.plan();
+                        out.extend(self.encoder.frames(now, plan, torques).iter().copied());
                     }
                 }
                 self.deliver(out);

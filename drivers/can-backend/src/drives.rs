@@ -9,6 +9,8 @@ use std::time::Instant;
 use socketcan::CanFrame;
 use ugv_backend::{Fault, FaultKind, LinkCounters, StateSample};
 
+use crate::plan::Plan;
+
 /// The most frames one call asks to send.
 pub const MAX_FRAMES: usize = 8;
 
@@ -72,8 +74,19 @@ pub struct Outcome {
     pub send: Frames,
 }
 
+/// The control thread's half of a protocol: one tick's frames from the newest [`Plan`].
+pub trait SetpointEncoder: Send + 'static {
+    /// The frames of one control tick carrying `motor_torques_nm` (right, left) at `now`:
+    /// they are what keeps the drives' own watchdogs fed, so they go out every tick, armed or
+    /// not, with zero torque unless `plan.driving`.
+    fn frames(&mut self, now: Instant, plan: Plan, motor_torques_nm: [f32; 2]) -> Frames;
+}
+
 /// Two drives (right, left wheel) behind one protocol, sans-IO.
 pub trait Drives: Send + 'static {
+    /// The control thread's half (see [`SetpointEncoder`]).
+    type Encoder: SetpointEncoder;
+
     /// A short name for logs (`odrive-can`, `cia402`).
     fn name(&self) -> &'static str;
 
@@ -86,10 +99,12 @@ pub trait Drives: Send + 'static {
     /// Time passed: the link's health (None when healthy) and anything periodic to send.
     fn poll(&mut self, now: Instant) -> Outcome;
 
-    /// The frames of one control tick carrying `motor_torques_nm` (right, left): they are
-    /// what keeps the drives' own watchdogs fed, so they go out every tick, armed or not,
-    /// with zero torque unless [`Drives::driving`].
-    fn setpoints(&mut self, now: Instant, motor_torques_nm: [f32; 2]) -> Frames;
+    /// The encoder of this protocol's setpoint frames, starting at `now`.
+    fn encoder(&self, now: Instant) -> Self::Encoder;
+
+    /// What the next setpoint frames need from the protocol state, as it is now (published
+    /// after every change: see [`crate::plan`]).
+    fn plan(&self) -> Plan;
 
     /// The gateway arms: frames that enable both drives.
     fn arm(&mut self, now: Instant) -> Frames;

@@ -14,15 +14,20 @@
 //! (`ENOBUFS`) the command is dropped and the next tick's newest one goes instead — never a
 //! backlog. Stop frames are written once by whoever stops the drives; those a full queue
 //! refuses are handed to the receive task, which writes them again every millisecond for up
-//! to [`STOP_RETRY_WINDOW`] (the control thread never waits on the queue). Both threads
-//! share the drives behind one mutex, held only to compute frames, never across a write or a
-//! wait; the counters the control thread reads are atomics the receive task keeps.
+//! to [`STOP_RETRY_WINDOW`] (the control thread never waits on the queue). The tick takes no
+//! lock: its setpoint frames come from the drives' [`SetpointEncoder`], which the control
+//! thread owns, and the newest [`plan::Plan`], which the receive task publishes after every
+//! frame (and arm, disarm, reset and the e-stop after theirs); the counters it reads are
+//! atomics the receive task keeps. The drives' protocol state sits behind one mutex, taken by
+//! the receive task and by the rare requests (arm, disarm, reset, e-stop), never across a
+//! write or a wait.
 
 pub mod canopen_drives;
 pub mod drives;
 pub mod monitor;
 pub mod odometry;
 pub mod odrive_drives;
+pub mod plan;
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -31,13 +36,15 @@ use std::time::{Duration, Instant, SystemTime};
 use socketcan::tokio::CanSocket as AsyncCanSocket;
 use socketcan::{CanFilter, CanFrame, CanSocket, EmbeddedFrame, Frame, Socket, SocketOptions};
 use triple_buffer::{Input, Output, triple_buffer};
+
+use crate::plan::PlanSlot;
 use ugv_backend::{
     Backend, Command as BackendCommand, Fault, FaultSlot, LinkCounters, Lock, StateSample,
     WireFrame, WireTap,
 };
 
 pub use canopen_drives::{CanopenDrives, CanopenSettings};
-pub use drives::{Drives, Frames, Outcome};
+pub use drives::{Drives, Frames, Outcome, SetpointEncoder};
 pub use odometry::Geometry;
 pub use odrive_drives::OdriveDrives;
 
@@ -72,6 +79,8 @@ struct Shared {
     /// Stop frames the kernel queue refused, for the receive task to send again.
     unsent_stop: Lock<Frames>,
     stop_unsent: AtomicBool,
+    /// What the tick's setpoint frames need from the drives' state.
+    plan: PlanSlot,
 }
 
 impl Shared {
@@ -94,6 +103,7 @@ pub struct CanBackend<D: Drives> {
     settings: CanSettings,
     name: &'static str,
     drives: Arc<Lock<D>>,
+    encoder: D::Encoder,
     state: Output<Option<StateSample>>,
     shared: Arc<Shared>,
     task: tokio::task::JoinHandle<()>,
@@ -129,13 +139,17 @@ impl<D: Drives> CanBackend<D> {
         let stop = CanSocket::open(&settings.iface)?;
         stop.set_nonblocking(true)?;
         let name = drives.name();
-        let opening = drives.open(Instant::now());
+        let now = Instant::now();
+        let opening = drives.open(now);
+        let encoder = drives.encoder(now);
+        let shared = Arc::new(Shared::default());
+        shared.plan.store(drives.plan());
         let drives = Arc::new(Lock::new(drives));
         let (state_in, state_out) = triple_buffer(&None);
-        let shared = Arc::new(Shared::default());
         let task = runtime.spawn(receive(rx, stop, drives.clone(), state_in, shared.clone(), tap));
+        let state = state_out;
         let backend =
-            CanBackend { socket, estops, settings, name, drives, state: state_out, shared, task };
+            CanBackend { socket, estops, settings, name, drives, encoder, state, shared, task };
         backend.send(&opening);
         Ok(backend)
     }
@@ -144,16 +158,21 @@ impl<D: Drives> CanBackend<D> {
     /// last call.
     fn take_estops(&self) {
         while let Ok(frame) = self.estops.read_frame() {
-            let stop = {
-                let mut d = self.drives.lock();
-                d.is_estop(&frame).then(|| d.stop())
-            };
+            let stop = self.with_drives(|d| d.is_estop(&frame).then(|| d.stop()));
             if let Some(stop) = stop
                 && self.shared.fault.latch(ugv_backend::FaultKind::DriveError)
             {
                 self.shared.stop_with(&self.socket, &stop);
             }
         }
+    }
+
+    /// `change` on the drives' state, and its plan published for the tick.
+    fn with_drives<T>(&self, change: impl FnOnce(&mut D) -> T) -> T {
+        let mut d = self.drives.lock();
+        let out = change(&mut d);
+        self.shared.plan.store(d.plan());
+        out
     }
 
     fn send(&self, frames: &Frames) {
@@ -237,7 +256,9 @@ async fn receive<D: Drives>(
             let counters = d.counters();
             shared.malformed.store(counters.malformed, Ordering::Relaxed);
             shared.bad_values.store(counters.bad_values, Ordering::Relaxed);
-            (heard, polled, latched.then(|| d.stop()))
+            let stop = latched.then(|| d.stop());
+            shared.plan.store(d.plan());
+            (heard, polled, stop)
         };
         if let Some(state) = heard.state {
             out.write(Some(state));
@@ -296,10 +317,8 @@ impl<D: Drives> Backend for CanBackend<D> {
             }
         };
         let max = self.settings.max_motor_torque_nm;
-        let frames = self
-            .drives
-            .lock()
-            .setpoints(Instant::now(), torques.map(|t| t.clamp(-max, max) as f32));
+        let torques = torques.map(|t| t.clamp(-max, max) as f32);
+        let frames = self.encoder.frames(Instant::now(), self.shared.plan.load(), torques);
         self.send(&frames);
     }
 
@@ -307,18 +326,17 @@ impl<D: Drives> Backend for CanBackend<D> {
         if let Some(f) = self.fault().filter(|f| f.fatal) {
             return Err(f);
         }
-        let frames = {
-            let mut d = self.drives.lock();
+        let frames = self.with_drives(|d| {
             let now = Instant::now();
             d.readiness(now).map_err(|kind| Fault { kind, fatal: false })?;
-            d.arm(now)
-        };
+            Ok(d.arm(now))
+        })?;
         self.send(&frames);
         Ok(())
     }
 
     fn disarm(&mut self) {
-        let frames = self.drives.lock().disarm(Instant::now());
+        let frames = self.with_drives(|d| d.disarm(Instant::now()));
         self.send(&frames);
     }
 
@@ -331,7 +349,7 @@ impl<D: Drives> Backend for CanBackend<D> {
         // ends their retry (sent after the reset, they would read as someone's new stop).
         *self.shared.unsent_stop.lock() = Frames::none();
         self.shared.stop_unsent.store(true, Ordering::Release);
-        let frames = self.drives.lock().reset(Instant::now());
+        let frames = self.with_drives(|d| d.reset(Instant::now()));
         self.send(&frames);
         // Our own stop frames from the fault being cleared are still queued: not news.
         while self.estops.read_frame().is_ok() {}
@@ -339,7 +357,7 @@ impl<D: Drives> Backend for CanBackend<D> {
     }
 
     fn estop(&mut self) {
-        let frames = self.drives.lock().stop();
+        let frames = self.with_drives(|d| d.stop());
         self.shared.stop_with(&self.socket, &frames);
     }
 

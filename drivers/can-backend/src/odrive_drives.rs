@@ -1,7 +1,7 @@
 //! ODrive CAN Simple as [`Drives`]: the feedback rules of [`Monitor`] and the frames we send.
 //!
 //! The drives' watchdogs (`axis.config.enable_watchdog`, `watchdog_timeout`) are fed only by
-//! [`Drives::setpoints`]: one Set_Input_Torque per axis per control tick, armed or not (zero
+//! [`OdriveEncoder`]: one Set_Input_Torque per axis per control tick, armed or not (zero
 //! until both axes report closed loop), and nothing else we send is periodic. If the gateway
 //! dies, the frames stop and the drives go idle on their own within their timeout. Arming
 //! clears errors and asks for torque control in closed loop; the e-stop is ODrive's Estop.
@@ -13,8 +13,9 @@ use ugv_backend::{FaultKind, LinkCounters};
 use ugv_odrive_can::DriveProtocol;
 use ugv_odrive_can::odrive::{Command, ODrive, decode_command};
 
-use crate::drives::{Drives, Frames, Outcome};
+use crate::drives::{Drives, Frames, Outcome, SetpointEncoder};
 use crate::monitor::Monitor;
+use crate::plan::Plan;
 use crate::{CanSettings, Geometry};
 
 /// Two ODrive axes.
@@ -40,7 +41,22 @@ impl OdriveDrives {
     }
 }
 
+/// The tick's Set_Input_Torque to each axis.
+#[derive(Debug, Clone)]
+pub struct OdriveEncoder {
+    nodes: [u8; 2],
+}
+
+impl SetpointEncoder for OdriveEncoder {
+    fn frames(&mut self, _now: Instant, plan: Plan, motor_torques_nm: [f32; 2]) -> Frames {
+        let t = if plan.driving { motor_torques_nm } else { [0.0; 2] };
+        self.nodes.into_iter().zip(t).map(|(n, t)| ODrive.torque(n, t)).collect()
+    }
+}
+
 impl Drives for OdriveDrives {
+    type Encoder = OdriveEncoder;
+
     fn name(&self) -> &'static str {
         "odrive-can"
     }
@@ -63,9 +79,12 @@ impl Drives for OdriveDrives {
         Outcome { fault: self.monitor.poll(now), ..Outcome::default() }
     }
 
-    fn setpoints(&mut self, _now: Instant, motor_torques_nm: [f32; 2]) -> Frames {
-        let t = if self.monitor.driving() { motor_torques_nm } else { [0.0; 2] };
-        self.nodes.into_iter().zip(t).map(|(n, t)| ODrive.torque(n, t)).collect()
+    fn encoder(&self, _now: Instant) -> OdriveEncoder {
+        OdriveEncoder { nodes: self.nodes }
+    }
+
+    fn plan(&self) -> Plan {
+        Plan { driving: self.monitor.driving(), ..Plan::default() }
     }
 
     fn arm(&mut self, now: Instant) -> Frames {
@@ -161,12 +180,14 @@ mod tests {
     fn every_tick_feeds_both_watchdogs_with_zero_torque_until_both_axes_are_closed_loop() {
         let t0 = Instant::now();
         let mut d = OdriveDrives::with([RIGHT, LEFT], G, 0.35, t0);
+        let mut encoder = d.encoder(t0);
+        let mut tick = |d: &OdriveDrives, at, t| encoder.frames(at, d.plan(), t);
         // Disarmed: a torque frame per axis, zero whatever the loop asks.
         let zero = vec![
             (RIGHT, cmd::SET_INPUT_TORQUE, Some(0.0)),
             (LEFT, cmd::SET_INPUT_TORQUE, Some(0.0)),
         ];
-        assert_eq!(decoded(&d.setpoints(t0, [1.5, -2.0])), zero);
+        assert_eq!(decoded(&tick(&d, t0, [1.5, -2.0])), zero);
         let arm = decoded(&d.arm(ms(t0, 1)));
         let c: Vec<u8> = arm.iter().map(|f| f.1).collect();
         assert_eq!(
@@ -176,16 +197,16 @@ mod tests {
         );
         // Armed, the heartbeats still say idle: still zero.
         feedback(&mut d, ms(t0, 2), axis_state::IDLE);
-        assert_eq!(decoded(&d.setpoints(ms(t0, 2), [1.5, -2.0])), zero);
+        assert_eq!(decoded(&tick(&d, ms(t0, 2), [1.5, -2.0])), zero);
         feedback(&mut d, ms(t0, 3), axis_state::CLOSED_LOOP_CONTROL);
         assert_eq!(
-            decoded(&d.setpoints(ms(t0, 3), [1.5, -2.0])),
+            decoded(&tick(&d, ms(t0, 3), [1.5, -2.0])),
             [(RIGHT, cmd::SET_INPUT_TORQUE, Some(1.5)), (LEFT, cmd::SET_INPUT_TORQUE, Some(-2.0))]
         );
         // Disarm: zero torque and idle to both; the next tick's frames are zero again.
         let off: Vec<u8> = decoded(&d.disarm(ms(t0, 4))).iter().map(|f| f.1).collect();
         assert_eq!(off, [cmd::SET_INPUT_TORQUE, cmd::SET_AXIS_STATE].repeat(2));
-        assert_eq!(decoded(&d.setpoints(ms(t0, 4), [1.5, -2.0])), zero);
+        assert_eq!(decoded(&tick(&d, ms(t0, 4), [1.5, -2.0])), zero);
     }
 
     #[test]

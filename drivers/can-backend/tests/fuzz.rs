@@ -15,7 +15,7 @@ use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
 use socketcan::CanFrame;
 use ugv_can_backend::{
-    CanSettings, CanopenDrives, CanopenSettings, Drives, Geometry, OdriveDrives,
+    CanSettings, CanopenDrives, CanopenSettings, Drives, Geometry, OdriveDrives, SetpointEncoder,
 };
 use ugv_cia402::emulated::EmulatedDrive;
 use ugv_cia402::pdo::Rpdo1;
@@ -139,6 +139,7 @@ fn run<D: Drives>(
     let t0 = Instant::now();
     let mut now = t0;
     let mut found = Found::default();
+    let mut encoder = d.encoder(now);
     let opened = d.open(now).iter().copied().collect();
     bus.deliver(&mut d, now, 0.0, opened);
     for (k, (ms, frame)) in steps.iter().enumerate() {
@@ -152,7 +153,8 @@ fn run<D: Drives>(
         frames.extend(d.poll(now).send.iter().copied());
         bus.deliver(&mut d, now, secs, frames);
         let driving = d.driving();
-        let out: Vec<CanFrame> = d.setpoints(now, [5.0, -5.0]).iter().copied().collect();
+        let out: Vec<CanFrame> =
+            encoder.frames(now, d.plan(), [5.0, -5.0]).iter().copied().collect();
         for f in &out {
             match torque_of(f) {
                 Some(t) if t != 0.0 && !driving => found.unsanctioned.push(t),

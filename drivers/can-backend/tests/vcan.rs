@@ -1,9 +1,9 @@
 //! The CAN back end on real kernel SocketCAN (vcan0): its tick path — `latest_state`,
-//! `command` (two torque frames written to the socket), `fault` and `counters` — allocates
-//! nothing and takes one lock (the drives', to compute the setpoint frames), and
-//! neither does its receive task while our own frames stream past it (counting global
-//! allocator over every thread), with its wire tap on and full. Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain
-//! `cargo test` skips it as ignored.
+//! `command` (two torque frames written to the socket), `fault` and `counters` — takes no
+//! lock and allocates nothing, and its receive task allocates nothing either while our own
+//! frames stream past it (a counting global allocator over every thread), with its wire tap
+//! on and full. Run by `tests/vcan/run.sh`, which sets `UGV_VCAN`; plain `cargo test` skips
+//! it as ignored.
 
 #![allow(clippy::unwrap_used)] // tests fail loudly
 
@@ -56,7 +56,7 @@ fn the_tick_path_and_the_receive_task_do_not_allocate() {
         std::thread::sleep(Duration::from_millis(1));
     }
     let stats = region.change();
-    assert_eq!(ugv_backend::locks_taken() - locks, 2000, "locks taken by 2000 ticks");
+    assert_eq!(ugv_backend::locks_taken() - locks, 0, "locks taken by 2000 ticks");
     assert_eq!(stats.allocations + stats.reallocations, 0, "{stats:?}");
     assert!(backend.fault().is_none_or(|f| !f.fatal), "{:?}", backend.fault());
     // The tap saw our torque frames (node 1's Set_Input_Torque, 0x2E) and turned the rest
