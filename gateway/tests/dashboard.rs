@@ -104,6 +104,9 @@ async fn with_a_token_the_page_asks_refuses_a_wrong_one_and_works_with_the_right
     );
     assert_eq!(r["stored_for_the_tab"], true);
     assert_eq!(r["foreign_requests"], serde_json::json!([]), "{r}");
+    // Teleop with the token drives, and the token was in no URL (a subprotocol carried it).
+    assert!(f(&r, "teleop_speed_mps") > 0.1, "{r}");
+    assert_eq!((&r["websockets"], &r["token_in_a_url"]), (&1.into(), &false.into()), "{r}");
 }
 
 /// The dashboard over HTTPS (`http.tls`, a CA made by the test): Chromium trusts the

@@ -485,3 +485,34 @@ async fn behind_one_address_the_token_holder_is_not_drained_by_a_flood() {
     assert_eq!(plan(Some("a-made-up-token-of-some-length")).await, 429, "a wrong token");
     assert_eq!(plan(Some("correct-horse-battery-staple")).await, 200, "the operator plans");
 }
+
+/// A browser's teleop WebSocket carries the token as a subprotocol (`ugv.bearer.<hex>`), not
+/// in its URL: the right one opens the session with `ugv.teleop.v1` selected, a wrong one
+/// or none is refused at the handshake.
+#[tokio::test(flavor = "multi_thread")]
+async fn a_websocket_token_travels_as_a_subprotocol() {
+    use tokio_tungstenite::tungstenite::client::IntoClientRequest;
+    let token = "correct-horse-battery-staple";
+    let with_token =
+        ("# token = \"at-least-16-characters\"", "token = \"correct-horse-battery-staple\"");
+    let gw = Gateway::start("doors-ws-token", &[NO_ZENOH, with_token]);
+    let hex = |t: &str| t.bytes().map(|b| format!("{b:02x}")).collect::<String>();
+    let open = |protocols: String| {
+        let mut request =
+            gw.url("/v1/teleop").replace("http://", "ws://").into_client_request().unwrap();
+        request.headers_mut().insert("sec-websocket-protocol", protocols.parse().unwrap());
+        tokio_tungstenite::connect_async(request)
+    };
+    let (_, response) = open(format!("ugv.teleop.v1, ugv.bearer.{}", hex(token))).await.unwrap();
+    assert_eq!(response.headers()["sec-websocket-protocol"], "ugv.teleop.v1");
+    for offered in
+        [format!("ugv.teleop.v1, ugv.bearer.{}", hex("not-the-token")), "ugv.teleop.v1".into()]
+    {
+        let refused = open(offered.clone()).await;
+        let status = match refused {
+            Err(tokio_tungstenite::tungstenite::Error::Http(r)) => r.status().as_u16(),
+            other => panic!("{offered}: {other:?}"),
+        };
+        assert_eq!(status, 401, "{offered}");
+    }
+}

@@ -234,8 +234,10 @@ async function loadParams() {
 
 const joystick = createJoystick($('joystick'), () => {
   const scheme = location.protocol === 'https:' ? 'wss' : 'ws';
-  const q = token ? `?token=${encodeURIComponent(token)}` : '';
-  const ws = new WebSocket(`${scheme}://${location.host}/v1/teleop${q}`);
+  // The token as a subprotocol (hex of its UTF-8), never in the URL that proxies log.
+  const hex = (text) => [...new TextEncoder().encode(text)].map(b => b.toString(16).padStart(2, '0')).join('');
+  const protocols = token ? ['ugv.teleop.v1', `ugv.bearer.${hex(token)}`] : ['ugv.teleop.v1'];
+  const ws = new WebSocket(`${scheme}://${location.host}/v1/teleop`, protocols);
   ws.onmessage = (e) => {
     const error = JSON.parse(e.data);
     $('answer').textContent = `Teleop — ${error.detail}`;

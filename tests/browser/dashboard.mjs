@@ -226,6 +226,18 @@ async function token() {
   await page.waitForFunction(() => document.querySelector('#answer').textContent.startsWith('Arm'));
   out.arm_answer = await page.textContent('#answer');
   out.mode = (await state()).mode;
+  // Teleop with the token: it travels as a WebSocket subprotocol, in no URL.
+  const sockets = [];
+  page.on('websocket', (ws) => sockets.push(ws.url()));
+  const stick = await page.locator('#joystick').boundingBox();
+  const [cx, cy] = [stick.x + stick.width / 2, stick.y + stick.height / 2];
+  await page.mouse.move(cx, cy);
+  await page.mouse.down();
+  await page.mouse.move(cx, cy - stick.height * 0.4, { steps: 5 });
+  out.teleop_speed_mps = (await until('teleop motion', 5000, async () => { const s = await state(); return s.v_mps > 0.1 && s; })).v_mps;
+  await page.mouse.up();
+  out.websockets = sockets.length;
+  out.token_in_a_url = sockets.some((u) => u.includes(args.token) || u.includes('token='));
   out.stored_for_the_tab = await page.evaluate(() => sessionStorage.getItem('ugv-token') !== null && localStorage.length === 0);
   out.console_errors = errors.filter(e => !e.includes('status of 401'));
   out.foreign_requests = foreign;

@@ -10,6 +10,7 @@ pub mod openapi;
 pub mod rate_limit;
 pub mod server;
 pub mod tls;
+pub mod ws_bearer;
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -90,12 +91,15 @@ pub struct TelemetryQuery {
     pub rate_hz: Option<f64>,
 }
 
-/// `GET /v1/teleop` options (browsers cannot set headers on a WebSocket).
+/// `GET /v1/teleop` options. A browser, which cannot set headers on a WebSocket, should offer
+/// the token as a subprotocol instead (`crate::http::ws_bearer`): a URL is kept by proxies
+/// and logs.
 #[derive(Debug, Clone, Deserialize, utoipa::IntoParams)]
 #[serde(deny_unknown_fields)]
 #[into_params(parameter_in = Query)]
 pub struct TeleopQuery {
-    /// The bearer token, when not sent as a header.
+    /// The bearer token, when sent neither as a header nor as a subprotocol (kept for
+    /// scripts; it leaves the token in the URL).
     pub token: Option<String>,
 }
 
@@ -474,8 +478,10 @@ async fn teleop(
 ) -> Result<Response, ApiError> {
     let Query(q) =
         query.map_err(|e| ApiError::new(StatusCode::BAD_REQUEST, "bad_query", e.body_text()))?;
-    authorize(&app, &headers, q.token.as_deref())?;
+    let offered = crate::http::ws_bearer::offered_token(&headers);
+    authorize(&app, &headers, offered.as_deref().or(q.token.as_deref()))?;
     let ws = ws.map_err(|e| ApiError::new(e.status(), "not_a_websocket", e.body_text()))?;
+    let ws = ws.protocols([crate::http::ws_bearer::TELEOP_PROTOCOL]);
     let ws = ws.max_frame_size(MAX_TELEOP_FRAME_BYTES).max_message_size(MAX_TELEOP_FRAME_BYTES);
     Ok(ws.on_upgrade(move |socket| teleop_session(app, socket)))
 }
