@@ -1,6 +1,6 @@
 //! The vehicle envelope and the tracking limits on the gateway binary over its embedded
 //! simulator: requests above the platform's limits are 422 naming the field and the cap, a
-//! queued path that starts far away never becomes active, and a rover pushed past its top
+//! queued path that does not start where the one before it ends is refused, and a rover pushed past its top
 //! speed ends in a controlled stop and a latched `envelope` fault. (The tracking limits are
 //! tested where a vehicle can be held back: a blocked wheel on vcan, an autopilot that
 //! ignores its setpoints over MAVLink.)
@@ -42,29 +42,35 @@ async fn request_limits_above_the_envelope_are_refused_naming_field_and_cap() {
     assert_eq!(status, 201, "{body}");
 }
 
+/// A queued path starts where the one before it ends: one that starts elsewhere is refused
+/// when it is queued, naming that point (not accepted, then dropped when its turn comes), and
+/// one that starts "from the current pose" is planned from there, whatever the rover's pose
+/// when it was queued.
 #[tokio::test(flavor = "multi_thread")]
-async fn a_queued_path_that_starts_far_away_is_dropped_not_sprinted_to() {
+async fn a_queued_path_starts_where_the_one_before_it_ends() {
     let gw = Gateway::start("envelope-queue", &[NO_ZENOH]);
     let first =
         r#"{"kind": "waypoints", "points": [{"x_m": 0, "y_m": 0}, {"x_m": 1.5, "y_m": 0}]}"#;
     let far = r#"{"kind": "waypoints", "points": [{"x_m": 6.5, "y_m": 0}, {"x_m": 8, "y_m": 0}]}"#;
+    let on = r#"{"kind": "waypoints", "points": [{"x_m": 2.5, "y_m": 1}], "start_from_current_pose": true}"#;
     submit(&gw, first).await;
-    assert_eq!(post_json(&gw, "/v1/trajectories?mode=queue", far).await.0, 201);
+    let (status, body) = post_json(&gw, "/v1/trajectories?mode=queue", far).await;
+    assert_eq!((status, &body["error"]), (409, &"start_too_far".into()), "{body}");
+    let detail = body["detail"].as_str().unwrap();
+    assert!(detail.contains("where the trajectory before it ends (1.500, 0.000)"), "{detail}");
+    let (status, body) = post_json(&gw, "/v1/trajectories?mode=queue", on).await;
+    assert_eq!((status, body["queued"].as_bool()), (201, Some(true)), "{body}");
     arm_when_ready(&gw, Duration::from_secs(5)).await;
     let mut fastest = 0.0f64;
-    let s = wait_for(&gw, Duration::from_secs(20), "the end of the first path", |s| {
+    let s = wait_for(&gw, Duration::from_secs(30), "the end of the queue", |s| {
         fastest = fastest.max(s["v_mps"].as_f64().unwrap_or(0.0).abs());
         s["mode"] == "finished"
     })
     .await;
-    // Two more seconds: it holds where the first path ended.
-    tokio::time::sleep(Duration::from_secs(2)).await;
-    let later = state(&gw).await;
-    assert_eq!(later["mode"], "finished", "{later}");
-    assert_eq!((s["queued"].as_u64(), later["trajectory_id"].as_u64()), (Some(0), Some(0)));
-    assert!((f(&later, "x_m") - 1.5).abs() < 0.05, "{later}");
+    let miss = (f(&s, "x_m") - 2.5).hypot(f(&s, "y_m") - 1.0);
+    assert!(miss < 0.02, "{miss} m from the end of the queued path: {s}");
     assert!(fastest < 1.05, "fastest {fastest} m/s on a 1 m/s path");
-    assert!(gw.logged("reason=StartTooFar"), "the drop is logged as a transition");
+    assert!(!gw.logged("reason=StartTooFar"), "nothing was dropped");
 }
 
 /// A line at 0.8 m/s on the embedded simulator whose true τd steps to `tau_d` per wheel

@@ -221,6 +221,8 @@ pub struct Service {
     records: Mutex<BTreeMap<u64, TrajectoryInfo>>,
     /// Their paths, for maps.
     paths: Mutex<BTreeMap<u64, Arc<PlanPath>>>,
+    /// Where each ends (pose and speed): where a trajectory queued behind it starts.
+    ends: Mutex<BTreeMap<u64, ugv_control::State>>,
     /// One parameter change at a time (each is made on top of the last).
     retuning: Mutex<()>,
     /// The HTTP/Zenoh operator's failsafe and its action, when configured.
@@ -291,6 +293,7 @@ impl Service {
             planners: Arc::new(Semaphore::new(PLANNERS)),
             records: Mutex::new(BTreeMap::new()),
             paths: Mutex::new(BTreeMap::new()),
+            ends: Mutex::new(BTreeMap::new()),
             retuning: Mutex::new(()),
             operator: operator_failsafe.map(|f| (Lock::new(Failsafe::new(f.timeout())), f.action)),
         })
@@ -372,16 +375,30 @@ impl Service {
         })
     }
 
-    /// The rover's state a trajectory starts from: a replacing path takes over at the
-    /// rover's speed, a queued one starts later, at rest.
-    async fn rover(&self, mode: SubmitMode) -> Option<ugv_control::State> {
+    /// Where a trajectory starts from: a replacing one takes over the rover at its speed; a
+    /// queued one starts where the last one in line ends (at its end speed), or, with none
+    /// in line, from the rover at rest. The second value says which (true: a trajectory's
+    /// end).
+    async fn origin(&self, mode: SubmitMode) -> Option<(ugv_control::State, bool)> {
         // Just after start the first tick may not be published yet: wait for it (bounded).
         let mut first = self.hub.latest.clone();
         let _ = tokio::time::timeout(ANSWER_WITHIN, first.wait_for(Option::is_some)).await;
-        let latest = *self.hub.latest.borrow();
-        latest.filter(|t| t.stats.ticks > 0 && t.state.is_finite()).map(|t| match mode {
-            SubmitMode::Replace => t.state,
-            SubmitMode::Queue => ugv_control::State { v: 0.0, omega: 0.0, ..t.state },
+        let latest = (*self.hub.latest.borrow()).filter(|t| t.stats.ticks > 0);
+        let t = latest.filter(|t| t.state.is_finite())?;
+        if mode == SubmitMode::Replace {
+            return Some((t.state, false));
+        }
+        // A trajectory is loaded or driving (id 0 is none): the newest one in line is the
+        // newest submitted when some wait behind it, else the loaded one.
+        let ends = self.ends.lock().await;
+        let last = match (t.trajectory_id, t.queued) {
+            (0, _) => None,
+            (_, 0) => ends.get(&t.trajectory_id),
+            _ => ends.last_key_value().map(|(_, end)| end),
+        };
+        Some(match last {
+            Some(end) => (*end, true),
+            None => (ugv_control::State { v: 0.0, omega: 0.0, ..t.state }, false),
         })
     }
 
@@ -402,23 +419,27 @@ impl Service {
         self.paths.lock().await.get(&id).map(|p| (**p).clone()).ok_or(ServiceError::NoTrajectory)
     }
 
-    /// `request` planned from the rover's state, and checked to start near it.
+    /// `request` planned from where it starts ([`Service::origin`]), and checked to start
+    /// near it: a queued one is refused now, not dropped when its turn comes.
     async fn prepare(
         &self,
         request: &TrajectoryRequest,
         mode: SubmitMode,
     ) -> Result<Plan, ServiceError> {
-        let rover = self.rover(mode).await;
-        let plan = self.plan(request, rover).await?;
+        let origin = self.origin(mode).await;
+        let plan = self.plan(request, origin.map(|(o, _)| o)).await?;
         let start = plan.start_pose();
-        if let Some(r) = rover
-            && mode == SubmitMode::Replace
-        {
-            let offset = (start.x - r.x).hypot(start.y - r.y);
+        if let Some((o, after_another)) = origin {
+            let offset = (start.x - o.x).hypot(start.y - o.y);
             if offset > self.max_start_offset_m {
+                let from = if after_another {
+                    format!("where the trajectory before it ends ({:.3}, {:.3})", o.x, o.y)
+                } else {
+                    "the rover".into()
+                };
                 return Err(ServiceError::StartTooFar(format!(
-                    "the trajectory starts {offset:.3} m from the rover, more than limits.max_start_offset_m = {} m: \
-                     start it at the rover or use \"start_from_current_pose\": true",
+                    "the trajectory starts {offset:.3} m from {from}, more than limits.max_start_offset_m = {} m: \
+                     start it there or use \"start_from_current_pose\": true",
                     self.max_start_offset_m
                 )));
             }
@@ -435,6 +456,15 @@ impl Service {
     ) -> Result<TrajectoryInfo, ServiceError> {
         let plan = self.prepare(request, mode).await?;
         let path = Arc::new(PlanPath::of(&plan, request));
+        let last = plan.sample(plan.duration());
+        let (pose, inputs) = (last.pose, last.inputs);
+        let end = ugv_control::State {
+            x: pose.x,
+            y: pose.y,
+            theta: pose.theta,
+            v: inputs.v,
+            omega: inputs.omega,
+        };
         let id = self.next_id.fetch_add(1, Ordering::Relaxed);
         let info = TrajectoryInfo {
             id,
@@ -459,6 +489,11 @@ impl Service {
             paths.insert(id, path);
             while paths.len() > QUEUE_CAPACITY + 2 {
                 paths.pop_first();
+            }
+            let mut ends = self.ends.lock().await;
+            ends.insert(id, end);
+            while ends.len() > QUEUE_CAPACITY + 2 {
+                ends.pop_first();
             }
             // Only the active one, the queue and one in flight can still be asked for.
             while records.len() > QUEUE_CAPACITY + 2 {
