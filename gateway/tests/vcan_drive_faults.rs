@@ -36,6 +36,18 @@ fn f32_at(d: &[u8], i: usize) -> f64 {
     f64::from(f32::from_le_bytes([d[i], d[i + 1], d[i + 2], d[i + 3]]))
 }
 
+/// The torques of our Set_Input_Torque frames (nodes 0 and 1) among `frames`.
+fn our_torques(frames: &[(f64, u16, Vec<u8>)]) -> Vec<f32> {
+    let ours = frames.iter().filter(|(_, id, _)| *id == 0x00E || *id == 0x02E);
+    ours.map(|(_, _, d)| torque(d)).collect()
+}
+
+/// The motor torques the plant applied (its ground truth, 0x7F2) among `frames`.
+fn applied_torques(frames: &[(f64, u16, Vec<u8>)]) -> Vec<[f64; 2]> {
+    let applied = frames.iter().filter(|(_, id, _)| *id == 0x7F2);
+    applied.map(|(_, _, d)| [f32_at(d, 0), f32_at(d, 4)]).collect()
+}
+
 /// A line at 0.8 m/s, armed; returns once the rover drives.
 async fn drive(gw: &Gateway) {
     let line = r#"{"kind": "primitive", "shape": "line", "speed_mps": 0.8, "duration_s": 120}"#;
@@ -232,15 +244,11 @@ async fn a_drive_that_drops_out_faults_and_gets_no_torque_until_reset_and_arm() 
     }
     let before = rig.captured();
     let frames = rig.frames_since(before, Duration::from_millis(1000)).await;
-    let ours: Vec<f32> = frames
-        .iter()
-        .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
-        .map(|(_, _, d)| torque(d))
-        .collect();
+    let ours = our_torques(&frames);
     assert!(ours.len() > 100 && ours.iter().all(|t| *t == 0.0), "our torques: {ours:?}");
-    let applied = frames.iter().filter(|(_, id, _)| *id == 0x7F2);
-    assert!(applied.clone().count() > 10);
-    assert!(applied.clone().all(|(_, _, d)| f32_at(d, 0) == 0.0 && f32_at(d, 4) == 0.0));
+    let applied = applied_torques(&frames);
+    assert!(applied.len() > 10);
+    assert!(applied.iter().all(|t| *t == [0.0, 0.0]), "{applied:?}");
     let speed = frames.iter().filter(|(_, id, _)| *id == 0x7F1).map(|(_, _, d)| f32_at(d, 4).abs());
     assert!(speed.fold(0.0, f64::max) < 0.05, "the rover moved while faulted");
     assert_eq!(state(gw).await["mode"], "fault", "still latched");
@@ -363,17 +371,10 @@ async fn a_can_receive_task_that_panics_stops_the_rover_and_stays_degraded() {
     assert!(gw.logged("panic in thread 'can-receive'"));
     let before = rig.captured();
     let frames = rig.frames_since(before, Duration::from_millis(1000)).await;
-    let ours: Vec<f32> = frames
-        .iter()
-        .filter(|(_, id, _)| *id == 0x00E || *id == 0x02E)
-        .map(|(_, _, d)| torque(d))
-        .collect();
+    let ours = our_torques(&frames);
     assert!(ours.iter().all(|t| *t == 0.0), "our torques after the fault: {ours:?}");
-    let applied: Vec<_> = frames.iter().filter(|(_, id, _)| *id == 0x7F2).collect();
-    assert!(
-        !applied.is_empty()
-            && applied.iter().all(|(_, _, d)| f32_at(d, 0) == 0.0 && f32_at(d, 4) == 0.0)
-    );
+    let applied = applied_torques(&frames);
+    assert!(!applied.is_empty() && applied.iter().all(|t| *t == [0.0, 0.0]), "{applied:?}");
     let health = get_json(gw, "/healthz").await;
     assert_eq!(
         (&health["status"], &health["degraded"]),

@@ -399,21 +399,10 @@ async fn a_burst_of_the_largest_zenoh_and_ros2_inputs_leaves_memory_where_it_was
     let port = free_port();
     let listen = format!("listen = [\"tcp/127.0.0.1:{port}\"]");
     let gw = Gateway::start("zenoh-burst", &[("listen = [\"tcp/127.0.0.1:7447\"]", &listen)]);
-    let burst = |rounds: u32| {
-        let out = Command::new(python())
-            .arg(workspace().join("tests/zenoh/burst_peer.py"))
-            .arg(format!("tcp/127.0.0.1:{port}"))
-            .args(["rover1", "1048576", &rounds.to_string()])
-            .output()
-            .unwrap();
-        let stderr = String::from_utf8_lossy(&out.stderr);
-        assert!(out.status.success(), "burst_peer.py failed:\n{stderr}");
-        serde_json::from_slice::<serde_json::Value>(&out.stdout).unwrap()
-    };
-    burst(1); // the buffers a door always has
+    burst_peer(port, 1, None); // the buffers a door always has
     tokio::time::sleep(std::time::Duration::from_secs(1)).await;
     let start = rss_kib(gw.pid());
-    let r = burst(10);
+    let r = burst_peer(port, 10, None);
     tokio::time::sleep(std::time::Duration::from_secs(2)).await;
     let end = rss_kib(gw.pid());
     println!(
@@ -444,18 +433,7 @@ async fn an_input_handler_that_panics_loses_only_that_input() {
     let handlers = ["zenoh-reference", "zenoh-cmd", "zenoh-teleop", "ros2-plan"];
     let gw =
         Gateway::start_with("zenoh-panics", &text, &["--inject-panic", &handlers.join(",")], &[]);
-    let out = Command::new(python())
-        .arg(workspace().join("tests/zenoh/burst_peer.py"))
-        .arg(format!("tcp/127.0.0.1:{port}"))
-        .args(["rover1", "1048576", "2", "4"])
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "burst_peer.py failed:\n{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = burst_peer(port, 2, Some(4));
     assert_eq!(r["errors"].as_array().unwrap().len(), 4, "the second round answered: {r}");
     assert_eq!(r["heartbeat"]["accepted"], true, "{r}");
     for part in handlers {
@@ -466,4 +444,19 @@ async fn an_input_handler_that_panics_loses_only_that_input() {
     assert_eq!(health["status"], "ok", "a guarded handler is never down: {health}");
     let counted = [refused(&gw, "zenoh").await, refused(&gw, "ros2").await];
     assert_eq!(counted, [3.0, 1.0], "the second round's refusals");
+}
+
+/// `tests/zenoh/burst_peer.py` against rover1 on `port`: `rounds` rounds of the largest
+/// inputs, waiting for `answers` errors (all of them without).
+fn burst_peer(port: u16, rounds: u32, answers: Option<u32>) -> serde_json::Value {
+    let out = Command::new(python())
+        .arg(workspace().join("tests/zenoh/burst_peer.py"))
+        .arg(format!("tcp/127.0.0.1:{port}"))
+        .args(["rover1", "1048576", &rounds.to_string()])
+        .args(answers.map(|n| n.to_string()))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "burst_peer.py failed:\n{stderr}");
+    serde_json::from_slice(&out.stdout).unwrap()
 }

@@ -14,7 +14,7 @@ import json
 import sys
 import time
 
-import zenoh
+from client import open_client
 
 LINE = {"kind": "primitive", "shape": "line", "speed_mps": 0.3, "duration_s": 30}
 PUTS = [
@@ -32,11 +32,7 @@ PUTS = [
 
 def main():
     endpoint, robot = sys.argv[1], sys.argv[2]
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(endpoint)
     acks, telemetry = [], []
     session.declare_subscriber(f"ugv/{robot}/ack", lambda s: acks.append(json.loads(s.payload.to_bytes())))
     session.declare_subscriber(f"ugv/{robot}/telemetry", lambda s: telemetry.append(json.loads(s.payload.to_bytes())))

@@ -19,6 +19,7 @@ import time
 
 import zenoh
 
+from client import open_client
 from ros2_peer import Publisher
 
 HUGE = 16 << 20
@@ -33,11 +34,7 @@ def wait_for(items, n, seconds):
 def main():
     endpoint, robot, body_limit, rounds = sys.argv[1], sys.argv[2], int(sys.argv[3]), int(sys.argv[4])
     answers = int(sys.argv[5]) if len(sys.argv) > 5 else 4 * rounds
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(endpoint)
     errors, acks = [], []
     session.declare_subscriber(f"ugv/{robot}/errors", lambda s: errors.append(json.loads(s.payload.to_bytes())))
     session.declare_subscriber(f"ugv/{robot}/ack", lambda s: acks.append(json.loads(s.payload.to_bytes())))

@@ -12,7 +12,7 @@ import struct
 import sys
 import time
 
-import zenoh
+from client import open_client
 from rosbags.typesys import Stores, get_typestore
 
 TYPES = get_typestore(Stores.ROS2_JAZZY)
@@ -21,11 +21,7 @@ ODOM = "nav_msgs/msg/Odometry"
 
 def main():
     endpoint, seconds = sys.argv[1], float(sys.argv[2])
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(endpoint)
     latencies = []
     counting = [False]
 

@@ -15,7 +15,7 @@ import time
 import urllib.request
 
 import xxhash
-import zenoh
+from client import open_client
 from rosbags.typesys import Stores, get_typestore
 
 TYPES = get_typestore(Stores.ROS2_JAZZY)
@@ -84,11 +84,7 @@ class Publisher:
 
 def main():
     endpoint, base = sys.argv[1], sys.argv[2]
-    conf = zenoh.Config()
-    conf.insert_json5("mode", '"client"')
-    conf.insert_json5("connect/endpoints", json.dumps([endpoint]))
-    conf.insert_json5("scouting/multicast/enabled", "false")
-    session = zenoh.open(conf)
+    session = open_client(endpoint)
     out = {"errors": []}
     session.declare_subscriber("ugv/rover1/errors",
                                lambda s: out["errors"].append(json.loads(s.payload.to_bytes())))
