@@ -55,6 +55,9 @@ if ! cmp -s tests/browser/package-lock.json tests/browser/node_modules/.installe
     cp package-lock.json node_modules/.installed-lock)
 fi
 
+# A one-off CI build gains nothing from incremental caches, which take gigabytes of disk.
+if [ -n "${CI:-}" ]; then export CARGO_INCREMENTAL="${CARGO_INCREMENTAL:-0}"; fi
+
 echo "== format"
 cargo fmt --all -- --check
 echo "== the control core builds as no_std"
