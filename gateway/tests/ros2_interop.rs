@@ -66,9 +66,10 @@ fn ros2_tools_list_echo_and_drive_the_gateway() {
     assert!(odom["max_stamp_age_s"].as_f64().unwrap() < 0.5, "{odom}");
     assert!(odom["header_vs_attachment_s"].as_f64().unwrap() < 1e-6, "{odom}");
     assert_eq!(odom["frames"], json!([["odom", "base_link"]]));
-    let labels = "xe_m,ye_m,thetae_rad,ve_mps,omegae_radps,estimate_right_nm,estimate_left_nm,\
-                  torque_right_nm,torque_left_nm";
-    assert_eq!(r["tracking"], json!({"labels": [labels], "len": 9}));
+    let labels = "xe_m,ye_m,thetae_rad,ve_mps,omegae_radps,estimate_tau_d1_nm,estimate_tau_d2_nm,\
+                  torque_right_nm,torque_left_nm,coulomb_right_nm,coulomb_left_nm,\
+                  viscous_right_nm_s_per_rad,viscous_left_nm_s_per_rad";
+    assert_eq!(r["tracking"], json!({"labels": [labels], "len": 13}));
 
     // ros2 topic pub while disarmed, and a payload that is no Twist: both said on errors.
     let errors = r["errors"].as_array().unwrap();

@@ -125,7 +125,8 @@ async fn telemetry_keeps_the_rate_tick_for_tick_up_to_the_loop_rate() {
 
 /// Inputs at each door's size limit and past it — 50 HTTP bodies of 1 MiB (the body limit)
 /// and 20 teleop frames of 1 MiB (the frame limit is 1 KiB: the session ends) — are refused,
-/// and leave the gateway's memory within 10 MB of where it was.
+/// and, once one such burst has sized the allocator's arenas, two more leave the gateway's
+/// memory within 10 MB of where it was (a leak of what they sent would be 140 MB).
 #[tokio::test(flavor = "multi_thread")]
 async fn a_burst_of_the_largest_inputs_is_refused_and_leaves_memory_where_it_was() {
     let gw = Gateway::start("burst", &[]);
@@ -142,35 +143,40 @@ async fn a_burst_of_the_largest_inputs_is_refused_and_leaves_memory_where_it_was
             .send()
     };
     post(body.clone()).await.unwrap();
-    tokio::time::sleep(Duration::from_secs(1)).await;
-    let start = rss_kib(gw.pid());
-    for _ in 0..5 {
-        let answers = futures::future::join_all((0..10).map(|_| post(body.clone()))).await;
-        for a in answers {
-            let status = a.unwrap().status().as_u16();
-            assert!(matches!(status, 400 | 413), "a 1 MiB body of spaces: {status}");
+    let (post, body, url) = (&post, &body, &url);
+    let burst = || async move {
+        for _ in 0..5 {
+            let answers = futures::future::join_all((0..10).map(|_| post(body.clone()))).await;
+            for a in answers {
+                let status = a.unwrap().status().as_u16();
+                assert!(matches!(status, 400 | 413), "a 1 MiB body of spaces: {status}");
+            }
         }
-    }
-    for _ in 0..20 {
-        let (mut ws, _) = tokio_tungstenite::connect_async(&url).await.unwrap();
-        let _ = ws.send(Message::Text("x".repeat(1 << 20).into())).await;
-        let end = tokio::time::timeout(Duration::from_secs(5), ws.next()).await.unwrap();
-        assert!(
-            !matches!(end, Some(Ok(Message::Text(_)))),
-            "a 1 MiB teleop frame was read and answered: {end:?}"
-        );
-    }
-    tokio::time::sleep(Duration::from_secs(2)).await;
+        for _ in 0..20 {
+            let (mut ws, _) = tokio_tungstenite::connect_async(url).await.unwrap();
+            let _ = ws.send(Message::Text("x".repeat(1 << 20).into())).await;
+            let end = tokio::time::timeout(Duration::from_secs(5), ws.next()).await.unwrap();
+            assert!(
+                !matches!(end, Some(Ok(Message::Text(_)))),
+                "a 1 MiB teleop frame was read and answered: {end:?}"
+            );
+        }
+        tokio::time::sleep(Duration::from_secs(1)).await;
+    };
+    burst().await;
+    let start = rss_kib(gw.pid());
+    burst().await;
+    burst().await;
     let end = rss_kib(gw.pid());
     println!(
-        "burst: RSS {start} KiB before, {end} KiB after ({:+} KiB)",
+        "burst: RSS {start} KiB after the first burst, {end} KiB after two more ({:+} KiB)",
         end as i64 - start as i64
     );
     assert!(end < start + 10 * 1024, "RSS {start} → {end} KiB");
     assert_eq!(state(&gw).await["mode"], "disarmed", "nothing moved");
-    // Each refusal counted once at its door: the 51 bodies, the 20 frames and the warm-up
+    // Each refusal counted once at its door: the 151 bodies, the 60 frames and the warm-up
     // setpoint (teleop while disarmed).
     let counts = [refused(&gw, "http").await, refused(&gw, "teleop").await];
-    assert_eq!(counts, [51.0, 21.0], "refusals counted at http and teleop");
+    assert_eq!(counts, [151.0, 61.0], "refusals counted at http and teleop");
     assert_eq!(refused(&gw, "zenoh").await, 0.0, "no Zenoh input came");
 }

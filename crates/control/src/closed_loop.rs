@@ -1,7 +1,8 @@
 //! The whole closed loop as one ODE, for simulation: plant (eq. 1), reference system
 //! (eq. 3) and the law's two adaptive states, so that one integrator (RK4) advances them
 //! together. State layout: [x, y, θ, v, ω, xr, yr, θr, ẑ1, ẑ2], where ẑ is τ̂d (laws A, D)
-//! or τ̂n (laws B, C).
+//! or τ̂n (laws B, C). Law E's estimates learn only from measured increments
+//! ([`crate::sampled`]): here they stay where they start.
 //!
 //! Each evaluation costs two sin/cos pairs (θ and θr); sin θe and cos θe follow from them
 //! by the angle-difference identities.
@@ -11,6 +12,7 @@ use crate::demand::DemandLimits;
 use crate::integrate::Ode;
 use crate::plant::{self, Disturbance, State};
 use crate::reference::{self, Pose, ReferenceInputs, Sample};
+use crate::wheel_friction::WheelFriction;
 use libm::sincos as sin_cos;
 
 /// Dimension of the closed-loop state.
@@ -78,6 +80,7 @@ impl<R: ReferenceInputs> ClosedLoop<R> {
             &r,
             trig_r,
             s.adaptive,
+            &WheelFriction::NONE,
             &DemandLimits::NONE,
         );
         let p = plant::rate_with_trig(

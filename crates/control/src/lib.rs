@@ -33,10 +33,12 @@ pub mod simulate;
 pub mod stability;
 pub mod tuning;
 pub mod vehicle;
+pub mod wheel_friction;
 
-pub use adaptive::{ControlLaw, Gains, Law, Output};
+pub use adaptive::{ControlLaw, FrictionGains, Gains, Law, Output};
 pub use demand::DemandLimits;
 pub use plant::{Disturbance, State};
 pub use sampled::Controller;
 pub use tuning::Tuning;
 pub use vehicle::{ParamError, Vehicle, WheelTorques};
+pub use wheel_friction::WheelFriction;

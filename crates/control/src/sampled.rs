@@ -18,6 +18,11 @@
 //!
 //! **Gradient laws (A, D).** τ̂̇d = −γ ve φ (eq. 13) integrated by Euler over T.
 //!
+//! **Wheel friction (E).** The resistive torque over the interval is measured as
+//! y = u − (Δv/(aT), Δω/(bT)) and the estimate of θ = [τd, friction] takes the backward-Euler
+//! step of ξ̇ = −Γ Mᵀ W M ξ on it, a contraction at every T, with M at the interval's mean
+//! state, plus the cross term over T.
+//!
 //! The gradient terms stop while the applied torque differs from the law's (saturation or
 //! slew limit: their Lyapunov argument assumes the law's torque acted), and every estimate
 //! is projected onto |τ̂i| ≤ bound i. `crates/control/docs/discrete-control.md` derives the stability bound
@@ -25,10 +30,13 @@
 
 use libm::{cos, expm1};
 
-use crate::adaptive::{ControlLaw, Law, Output};
+use crate::adaptive::{
+    ControlLaw, Interval, Law, Output, learn_wheel_friction, parameters, regressor, split,
+};
 use crate::demand::DemandLimits;
 use crate::plant::State;
 use crate::reference::Sample;
+use crate::wheel_friction::WheelFriction;
 
 /// What the controller keeps of the previous state sample.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -50,6 +58,8 @@ pub struct Controller {
     /// The estimate of (τd1, τd2); None until the first sample (an I&I estimate starts at
     /// τ̂n(0) + σ α of that sample).
     estimate: Option<[f64; 2]>,
+    /// Law E's estimate of the wheels' friction (none for the paper's laws).
+    wheels: WheelFriction,
     bounds: [f64; 2],
     demand: DemandLimits,
     previous: Option<Previous>,
@@ -68,6 +78,7 @@ impl Controller {
             law,
             initial,
             estimate: None,
+            wheels: WheelFriction::NONE,
             bounds: [f64::INFINITY; 2],
             demand: DemandLimits::NONE,
             previous: None,
@@ -101,6 +112,11 @@ impl Controller {
         self.estimate.unwrap_or(self.initial)
     }
 
+    /// Law E's current estimate of the wheels' friction (none for the paper's laws).
+    pub fn wheel_friction(&self) -> WheelFriction {
+        self.wheels
+    }
+
     /// Whether an estimate sits on its bound (a sign that the loop is diverging).
     pub fn at_bound(&self) -> bool {
         self.estimate().iter().zip(&self.bounds).any(|(e, b)| e.abs() >= *b)
@@ -120,15 +136,16 @@ impl Controller {
     /// [`Output::is_finite`].
     pub fn tick(&mut self, state: &State, r: &Sample, dt: f64) -> Output {
         let tuning = self.law.tuning_terms(state);
-        let estimate = match (self.estimate, self.previous) {
+        let (estimate, wheels) = match (self.estimate, self.previous) {
             (Some(e), Some(p)) if dt.is_finite() && dt > 0.0 => self.learn(e, &p, state, dt),
-            (Some(e), _) => e,
-            (None, _) => [self.initial[0] + tuning[0], self.initial[1] + tuning[1]],
+            (Some(e), _) => (e, self.wheels),
+            (None, _) => ([self.initial[0] + tuning[0], self.initial[1] + tuning[1]], self.wheels),
         };
         let adaptive = [estimate[0] - tuning[0], estimate[1] - tuning[1]];
-        let out = self.law.evaluate_within(state, r, adaptive, &self.demand);
+        let out = self.law.evaluate_within(state, r, adaptive, &wheels, &self.demand);
         if out.is_finite() && estimate.iter().all(|e| e.is_finite()) {
             self.estimate = Some(estimate);
+            self.wheels = wheels;
             self.previous = Some(Previous {
                 state: *state,
                 velocity_errors: [out.ve, out.omega_e],
@@ -141,15 +158,64 @@ impl Controller {
         out
     }
 
-    /// The estimate after the interval from `p` to `now`, T = `dt` s.
-    fn learn(&self, estimate: [f64; 2], p: &Previous, now: &State, dt: f64) -> [f64; 2] {
-        let (g, d) = (self.law.gains(), self.law.dynamics());
+    /// The estimates after the interval from `p` to `now`, T = `dt` s.
+    fn learn(
+        &self,
+        estimate: [f64; 2],
+        p: &Previous,
+        now: &State,
+        dt: f64,
+    ) -> ([f64; 2], WheelFriction) {
         let limited = p.applied.iter().zip(&p.computed).any(|(a, c)| (a - c).abs() > 1e-9);
+        if self.law.law() == Law::WheelFriction {
+            return self.learn_wheel_friction(estimate, p, now, dt, limited);
+        }
+        (self.learn_lumped(estimate, p, now, dt, limited), self.wheels)
+    }
+
+    /// Law E's step over the interval.
+    fn learn_wheel_friction(
+        &self,
+        estimate: [f64; 2],
+        p: &Previous,
+        now: &State,
+        dt: f64,
+        limited: bool,
+    ) -> ([f64; 2], WheelFriction) {
+        let (g, d, vehicle) = (self.law.gains(), self.law.dynamics(), self.law.vehicle());
+        let mean = State::from_array(core::array::from_fn(|i| {
+            0.5 * (p.state.to_array()[i] + now.to_array()[i])
+        }));
+        let measured = [
+            p.applied[0] - (now.v - p.state.v) / dt * d.inv_a,
+            p.applied[1] - (now.omega - p.state.omega) / dt * d.inv_b,
+        ];
+        let interval = Interval {
+            regressor: regressor(vehicle, &mean, cos(mean.theta), g.friction.sign_smoothing_radps),
+            measured,
+            errors: (!limited).then_some(p.velocity_errors),
+            dt,
+        };
+        let next = learn_wheel_friction(&self.law, &interval, &parameters(estimate, &self.wheels));
+        let (lumped, wheels) = split(&next);
+        (core::array::from_fn(|i| lumped[i].clamp(-self.bounds[i], self.bounds[i])), wheels)
+    }
+
+    /// The paper's laws' step over the interval.
+    fn learn_lumped(
+        &self,
+        estimate: [f64; 2],
+        p: &Previous,
+        now: &State,
+        dt: f64,
+        limited: bool,
+    ) -> [f64; 2] {
+        let (g, d) = (self.law.gains(), self.law.dynamics());
         let mean_cos = cos(0.5 * (p.state.theta + now.theta));
         let phi = [d.phi1(mean_cos), d.phi2()];
         let gamma = match self.law.law() {
             Law::Ii | Law::ImprovedIi => [g.sigma1 * g.rho1, g.sigma2 * g.rho2],
-            Law::Lyapunov | Law::Sontag => [g.gamma1, g.gamma2],
+            Law::Lyapunov | Law::Sontag | Law::WheelFriction => [g.gamma1, g.gamma2],
         };
         let measured = [
             (now.v - p.state.v) / dt - d.a * p.applied[0],
@@ -168,8 +234,8 @@ impl Controller {
                     let cross = if improved { mu * effective * error * phi[i] } else { 0.0 };
                     estimate[i] + observed - cross
                 }
-                Law::Lyapunov | Law::Sontag if limited => estimate[i],
-                Law::Lyapunov | Law::Sontag => {
+                Law::Lyapunov | Law::Sontag | Law::WheelFriction if limited => estimate[i],
+                Law::Lyapunov | Law::Sontag | Law::WheelFriction => {
                     // φ1 at the start of the interval, where the law evaluated it.
                     let phi_k = if i == 0 { d.phi1(cos(p.state.theta)) } else { phi[1] };
                     estimate[i] - dt * gamma[i] * error * phi_k

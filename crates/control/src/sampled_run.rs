@@ -1,7 +1,8 @@
 //! A sampled-data run, as on a vehicle: the [`Controller`] sees the state once per state
 //! period and its torque is held in between (zero-order hold), clipped to the motors' limit
 //! and delayed by their current lag (first order), while eq. (1) with the true uncertainty
-//! is integrated by RK4 in steps of at most 1 ms. What the continuous closed loop of
+//! and the wheels' friction ([`crate::wheel_friction`]) is integrated by RK4 in steps of at
+//! most 1 ms. What the continuous closed loop of
 //! [`crate::closed_loop`] cannot show: the effect of the state rate, saturation and lag.
 
 use libm::ceil;
@@ -12,6 +13,10 @@ use crate::plant::{self, Disturbance, State};
 use crate::reference::{Generator, ReferenceInputs};
 use crate::sampled::Controller;
 use crate::vehicle::{Vehicle, WheelTorques};
+use crate::wheel_friction::WheelFriction;
+
+/// The wheel speed over which the plant's Coulomb friction changes sign, rad/s.
+const PLANT_SIGN_SMOOTHING_RADPS: f64 = 0.01;
 
 /// The vehicle a sampled run drives.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -24,6 +29,20 @@ pub struct Rover {
     pub max_wheel_torque_nm: f64,
     /// Time constant of the motors' torque response, s (0: immediate).
     pub motor_lag_s: f64,
+    /// The wheels' friction.
+    pub wheel_friction: WheelFriction,
+    /// A step of the wheels' friction: its time, s, and the friction after it.
+    pub wheel_friction_step: Option<(f64, WheelFriction)>,
+}
+
+impl Rover {
+    /// The wheels' friction at time `t`, s.
+    pub fn wheel_friction_at(&self, t: f64) -> WheelFriction {
+        match self.wheel_friction_step {
+            Some((t_step, after)) if t > t_step => after,
+            _ => self.wheel_friction,
+        }
+    }
 }
 
 /// One state sample of a run.
@@ -44,6 +63,7 @@ struct Lagged<'a> {
     rover: &'a Rover,
     command: WheelTorques,
     tau_d: [f64; 2],
+    friction: WheelFriction,
 }
 
 impl Ode<7> for Lagged<'_> {
@@ -51,8 +71,13 @@ impl Ode<7> for Lagged<'_> {
         let lag = self.rover.motor_lag_s;
         let (right, left) =
             if lag > 0.0 { (y[5], y[6]) } else { (self.command.right, self.command.left) };
-        let tau = Vehicle::generalised_inputs(WheelTorques { right, left });
         let state = State::from_array([y[0], y[1], y[2], y[3], y[4]]);
+        let vehicle = &self.rover.vehicle;
+        let lost = self.friction.wheel_torques(vehicle, &state, PLANT_SIGN_SMOOTHING_RADPS);
+        let tau = Vehicle::generalised_inputs(WheelTorques {
+            right: right - lost[0],
+            left: left - lost[1],
+        });
         let p = plant::rate(&self.rover.vehicle, &state, tau, self.tau_d);
         let (dr, dl) = if lag > 0.0 {
             ((self.command.right - y[5]) / lag, (self.command.left - y[6]) / lag)
@@ -95,7 +120,12 @@ pub fn run<R: ReferenceInputs>(
         if !output.is_finite() {
             return;
         }
-        let ode = Lagged { rover, command, tau_d: rover.disturbance.at(t) };
+        let ode = Lagged {
+            rover,
+            command,
+            tau_d: rover.disturbance.at(t),
+            friction: rover.wheel_friction_at(t),
+        };
         for i in 0..substeps as usize {
             y = rk4_step(&ode, t + i as f64 * h, &y, h);
         }

@@ -10,10 +10,14 @@
 //!   for Sontag's formula the −β part's gain a² or b²):
 //!   e⁺ = e − T w₋₁; I&I ξ⁺ = ξ + gφ (w₋₁ − w − φ ξ) − c (g/Γ) φ e with
 //!   g = (1 − e^(−Γφ²T))/φ², c = μ for the improved law; gradient ξ⁺ = ξ − T γ φ e.
+//! - Law E's loops in the same form, on the error of the resistive torque M_i ξ (φ = a or b):
+//!   its backward-Euler estimator decays that error at g_i = w_i M_i Γ M_iᵀ, taken at the
+//!   fastest wheel speed of the envelope (straight for the velocity loop, on the spot for
+//!   the yaw-rate loop), and ignores the coupling between the two rows.
 
 use libm::{exp, expm1, log};
 
-use crate::adaptive::{ControlLaw, Law};
+use crate::adaptive::{ControlLaw, Law, yaw_weight};
 
 /// The least damping ratio a gradient law's velocity loop may have (see [`LoopMargin`]).
 pub const MIN_DAMPING: f64 = 0.3;
@@ -70,29 +74,60 @@ fn delayed_gain(k: f64, t: f64) -> f64 {
     spectral_radius(&[[1.0, -t * k], [1.0, 0.0]])
 }
 
+/// How a velocity loop's estimator updates ξ each period.
+enum Update {
+    /// ξ⁺ = ξ − T γ φ e (laws A, D).
+    Gradient { gain: f64 },
+    /// ξ⁺ = ξ + gφ (w₋₁ − w − φ ξ) − c e (laws B, C, E).
+    Observer { g_phi: f64, cross: f64 },
+}
+
 /// The velocity loop with its estimator, on the state [e, ξ, w₋₁].
-fn velocity_loop(law: Law, k: f64, phi: f64, gain: f64, mu: f64, t: f64) -> f64 {
+fn velocity_loop(k: f64, phi: f64, update: Update, t: f64) -> f64 {
     let w = [k, -phi, 0.0];
-    let xi = match law {
-        Law::Ii | Law::ImprovedIi => {
-            let x = gain * phi * phi * t;
-            // g φ and g/Γ with g = (1 − e^(−x))/φ².
-            let effective = if x > 1e-12 { -expm1(-x) / (gain * phi * phi) } else { t };
-            let g_phi = gain * effective * phi;
-            let c = if law == Law::ImprovedIi { mu * effective * phi } else { 0.0 };
-            [-g_phi * w[0] - c, 1.0 - g_phi * (w[1] + phi), g_phi]
+    let xi = match update {
+        Update::Observer { g_phi, cross } => {
+            [-g_phi * w[0] - cross, 1.0 - g_phi * (w[1] + phi), g_phi]
         }
-        Law::Lyapunov | Law::Sontag => [-t * gain * phi, 1.0, 0.0],
+        Update::Gradient { gain } => [-t * gain * phi, 1.0, 0.0],
     };
     spectral_radius(&[[1.0, 0.0, -t], xi, w])
 }
 
-/// The margins of every loop of `law` sampled every `state_period_s`.
-pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
+/// The I&I laws' exact update with gain Γ = `gain` (the improved law's cross term μ).
+fn exact_update(gain: f64, phi: f64, mu: Option<f64>, t: f64) -> Update {
+    let x = gain * phi * phi * t;
+    // g φ and g/Γ with g = (1 − e^(−x))/φ².
+    let effective = if x > 1e-12 { -expm1(-x) / (gain * phi * phi) } else { t };
+    Update::Observer {
+        g_phi: gain * effective * phi,
+        cross: mu.map_or(0.0, |m| m * effective * phi),
+    }
+}
+
+/// Law E's update in channel `i` (0: velocity, 1: yaw rate) at wheel speeds up to
+/// `max_speed_mps` / r.
+fn wheel_friction_update(law: &ControlLaw, i: usize, max_speed_mps: f64, t: f64) -> Update {
+    let (v, d, f) = (law.vehicle(), law.dynamics(), &law.gains().friction);
+    let (r, big_r) = (v.wheel_radius_m, v.half_wheelbase_m);
+    // Both wheels at the fastest speed, their signs saturated: M_i Γ M_iᵀ's wheel part.
+    let wheel_speed = max_speed_mps / r;
+    let wheels = 2.0 * (f.gamma_coulomb + f.gamma_viscous * wheel_speed * wheel_speed);
+    let (g, phi) = if i == 0 {
+        (f.gamma_lumped[0] * r * r + wheels, d.a)
+    } else {
+        (yaw_weight(v) * (f.gamma_lumped[1] * r * r / (big_r * big_r) + wheels), d.b)
+    };
+    Update::Observer { g_phi: g * t / (phi * (1.0 + g * t)), cross: f.mu * g * phi * t }
+}
+
+/// The margins of every loop of `law` sampled every `state_period_s` at speeds up to
+/// `max_speed_mps` (only law E's loops depend on it).
+pub fn margins(law: &ControlLaw, state_period_s: f64, max_speed_mps: f64) -> [LoopMargin; 4] {
     let (g, d, t) = (law.gains(), law.dynamics(), state_period_s);
     let (gain1, gain2) = match law.law() {
         Law::Ii | Law::ImprovedIi => (g.sigma1 * g.rho1, g.sigma2 * g.rho2),
-        Law::Lyapunov | Law::Sontag => (g.gamma1, g.gamma2),
+        Law::Lyapunov | Law::Sontag | Law::WheelFriction => (g.gamma1, g.gamma2),
     };
     let (k4, k5) = match law.law() {
         Law::Sontag => (d.a * d.a, d.b * d.b),
@@ -104,10 +139,25 @@ pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
         Law::Ii | Law::ImprovedIi => {
             ("velocity loop (k4, sigma1·rho1)", "yaw-rate loop (k5, sigma2·rho2)")
         }
+        Law::WheelFriction => {
+            ("velocity loop (k4, friction gains)", "yaw-rate loop (k5, friction gains)")
+        }
     };
     let damping = |k: f64, gain: f64, phi: f64| match law.law() {
         Law::Lyapunov | Law::Sontag => k / (2.0 * libm::sqrt(gain * phi * phi)),
-        Law::Ii | Law::ImprovedIi => f64::INFINITY,
+        Law::Ii | Law::ImprovedIi | Law::WheelFriction => f64::INFINITY,
+    };
+    // The acceleration per unit of estimation error: φ for the paper's laws, a or b for E's
+    // error of the resistive torque.
+    let (p1, p2) = match law.law() {
+        Law::WheelFriction => (d.a, d.b),
+        _ => (d.inv_mass, d.phi2()),
+    };
+    let update = |i: usize, gain: f64, phi: f64, mu: f64| match law.law() {
+        Law::Lyapunov | Law::Sontag => Update::Gradient { gain },
+        Law::Ii => exact_update(gain, phi, None, t),
+        Law::ImprovedIi => exact_update(gain, phi, Some(mu), t),
+        Law::WheelFriction => wheel_friction_update(law, i, max_speed_mps, t),
     };
     let kinematic =
         |name, k| LoopMargin { name, radius: delayed_gain(k, t), damping: f64::INFINITY };
@@ -116,13 +166,13 @@ pub fn margins(law: &ControlLaw, state_period_s: f64) -> [LoopMargin; 4] {
         kinematic("heading loop (k2)", g.k2),
         LoopMargin {
             name: n1,
-            radius: velocity_loop(law.law(), k4, d.inv_mass, gain1, g.mu1, t),
-            damping: damping(k4, gain1, d.inv_mass),
+            radius: velocity_loop(k4, p1, update(0, gain1, p1, g.mu1), t),
+            damping: damping(k4, gain1, p1),
         },
         LoopMargin {
             name: n2,
-            radius: velocity_loop(law.law(), k5, d.phi2(), gain2, g.mu2, t),
-            damping: damping(k5, gain2, d.phi2()),
+            radius: velocity_loop(k5, p2, update(1, gain2, p2, g.mu2), t),
+            damping: damping(k5, gain2, p2),
         },
     ]
 }
@@ -156,15 +206,15 @@ pub fn continuous_stiffness(law: &ControlLaw) -> (&'static str, f64) {
             rates[2] = ("a²", d.a * d.a);
             rates[3] = ("b²", d.b * d.b);
         }
-        Law::Lyapunov => {}
+        Law::Lyapunov | Law::WheelFriction => {}
     }
     rates.into_iter().fold(("", 0.0), |a, b| if b.1 > a.1 { b } else { a })
 }
 
 /// The loop with the least margin: a failing one first, then the largest radius.
-pub fn worst(law: &ControlLaw, state_period_s: f64) -> LoopMargin {
+pub fn worst(law: &ControlLaw, state_period_s: f64, max_speed_mps: f64) -> LoopMargin {
     let key = |m: &LoopMargin| (!m.stable(), m.radius);
-    let all = margins(law, state_period_s);
+    let all = margins(law, state_period_s, max_speed_mps);
     all.into_iter().fold(all[0], |a, b| if key(&b) > key(&a) { b } else { a })
 }
 
@@ -210,15 +260,15 @@ mod tests {
             estimator_time_constant_s: 0.25,
         };
         let d = ControlLaw::new(small, tuning.gains(&small), Law::Sontag).unwrap();
-        let velocity = margins(&d, 0.01)[2];
+        let velocity = margins(&d, 0.01, 1.0)[2];
         assert!(velocity.radius < 1.0, "{velocity:?}");
         let a2 = d.dynamics().a * d.dynamics().a;
         assert!((velocity.damping - a2 / (2.0 * libm::sqrt(80.0))).abs() < 1e-9, "{velocity:?}");
-        assert!(!velocity.stable() && !worst(&d, 0.01).stable());
+        assert!(!velocity.stable() && !worst(&d, 0.01, 1.0).stable());
         // Law A with the same tuning: ζ = k4 / (2 √(k4/τe)) = 1.12 on any vehicle.
         let a = ControlLaw::new(small, tuning.gains(&small), Law::Lyapunov).unwrap();
-        assert!((margins(&a, 0.01)[2].damping - 20.0 / (2.0 * libm::sqrt(80.0))).abs() < 1e-9);
-        assert!(worst(&a, 0.01).stable(), "{:?}", margins(&a, 0.01));
+        assert!((margins(&a, 0.01, 1.0)[2].damping - 20.0 / (2.0 * libm::sqrt(80.0))).abs() < 1e-9);
+        assert!(worst(&a, 0.01, 1.0).stable(), "{:?}", margins(&a, 0.01, 1.0));
     }
 
     #[test]
@@ -235,7 +285,7 @@ mod tests {
         // delay makes oscillate (radius 1): refused. Tuned to a 0.2 s estimator it passes.
         let small = Vehicle { inertia_kg_m2: 0.05, mass_kg: 2.0, ..Vehicle::PAPER };
         let paper = ControlLaw::new(small, Gains::FITTED, Law::ImprovedIi).unwrap();
-        assert!(!worst(&paper, 0.02).stable(), "{:?}", margins(&paper, 0.02));
+        assert!(!worst(&paper, 0.02, 1.0).stable(), "{:?}", margins(&paper, 0.02, 1.0));
         let tuning = crate::Tuning {
             kinematic_bandwidth_radps: 2.0,
             design_speed_mps: 1.0,
@@ -244,14 +294,14 @@ mod tests {
         };
         let law = ControlLaw::new(small, tuning.gains(&small), Law::ImprovedIi).unwrap();
         for t in [1e-3, 0.01, 0.02] {
-            assert!(worst(&law, t).stable(), "{t}: {:?}", margins(&law, t));
+            assert!(worst(&law, t, 1.0).stable(), "{t}: {:?}", margins(&law, t, 1.0));
         }
         // The gradient law with the paper's γ = 10 is not: γ φ2² T = 80 > k5 = 30.
         let a = ControlLaw::new(small, Gains::FITTED, Law::Lyapunov).unwrap();
-        assert_eq!(worst(&a, 0.02).name, "yaw-rate loop (k5, gamma2)");
-        assert!(!worst(&a, 0.02).stable());
+        assert_eq!(worst(&a, 0.02, 1.0).name, "yaw-rate loop (k5, gamma2)");
+        assert!(!worst(&a, 0.02, 1.0).stable());
         // Sontag's formula has a yaw-rate gain of b² ≈ 1550 s⁻¹ there.
         let d = ControlLaw::new(small, Gains::FITTED, Law::Sontag).unwrap();
-        assert!(!worst(&d, 1e-3).stable());
+        assert!(!worst(&d, 1e-3, 1.0).stable());
     }
 }

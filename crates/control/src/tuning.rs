@@ -10,11 +10,19 @@
 //!   **σ1 ρ1 = m² / τe, σ2 ρ2 = J² / τe** (σ = ρ = √(σρ));
 //! - gradient estimators (laws A, D): the slow root of s² + k s + γ φ² is ≈ γ φ² / k, so
 //!   **γ1 = m² k4 / τe, γ2 = J² k5 / τe**; the improved law's cross terms couple e and ξ
-//!   the same way (s² + k s + μ φ²), so **μ = γ**.
+//!   the same way (s² + k s + μ φ²), so **μ = γ**;
+//! - law E's estimator, ξ̇ = −Γ Mᵀ W M ξ: each wheel parameter decays at 1/τe at the
+//!   design wheel speed ωd = v/r with the signs saturated, **γc = 1/(τe (1 + w))**,
+//!   **γb = γc/ωd²** (w = m R²/J), the lumped terms ten times slower,
+//!   **γd1 = 1/(10 τe r²), γd2 = R²/(10 τe w r²)**, and the cross term's slow root at 1/τe or
+//!   slower in both loops (s² + k s + μ a² g1, s² + k s + μ b² g2, one μ for both),
+//!   **μ = min(k4 / (a² g1 τe), k5 / (b² g2 τe))** with g1 τe = M1 Γ M1ᵀ τe = 0.1 + 4/(1 + w)
+//!   and g2 τe = w M2 Γ M2ᵀ τe = 0.1 + 4w/(1 + w) at ωd; the Coulomb sign is smoothed over
+//!   **ε = ωd / 10**.
 
 use libm::sqrt;
 
-use crate::adaptive::Gains;
+use crate::adaptive::{FrictionGains, Gains};
 use crate::vehicle::{ParamError, Vehicle, require_positive};
 
 /// Loop speeds in physical units (`[control.tuning]`).
@@ -65,6 +73,26 @@ impl Tuning {
             mu1: m * m * wv / te,
             mu2: j * j * wv / te,
             paper_literal: false,
+            friction: self.friction_gains(vehicle),
+        }
+    }
+
+    /// Law E's estimator gains for `vehicle`.
+    fn friction_gains(&self, vehicle: &Vehicle) -> FrictionGains {
+        let te = self.estimator_time_constant_s;
+        let (r, big_r) = (vehicle.wheel_radius_m, vehicle.half_wheelbase_m);
+        let w = vehicle.mass_kg * big_r * big_r / vehicle.inertia_kg_m2;
+        let design_wheel_speed = self.design_speed_mps / r;
+        let gamma_coulomb = 1.0 / (te * (1.0 + w));
+        let d = vehicle.dynamics();
+        let (g1, g2) = ((0.1 + 4.0 / (1.0 + w)) / te, (0.1 + 4.0 * w / (1.0 + w)) / te);
+        let wv = self.velocity_bandwidth_radps;
+        FrictionGains {
+            gamma_coulomb,
+            gamma_viscous: gamma_coulomb / (design_wheel_speed * design_wheel_speed),
+            gamma_lumped: [1.0 / (100.0 * te * r * r), big_r * big_r / (100.0 * te * w * r * r)],
+            mu: (wv / (d.a * d.a * g1 * te)).min(wv / (d.b * d.b * g2 * te)),
+            sign_smoothing_radps: design_wheel_speed / 50.0,
         }
     }
 }

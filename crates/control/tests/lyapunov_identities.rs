@@ -128,7 +128,7 @@ fn v_along_loop(sys: &ClosedLoop<PaperReference>, t: f64, y: &[f64; 10]) -> Term
             parts.push((0.5 / g.mu1) * (est1 - D::c(tau_d[0])).sq());
             parts.push((0.5 / g.mu2) * (est2 - D::c(tau_d[1])).sq());
         }
-        Law::Sontag => {}
+        Law::Sontag | Law::WheelFriction => {}
     }
     Terms { parts }
 }
@@ -154,7 +154,9 @@ fn closed_form(sys: &ClosedLoop<PaperReference>, t: f64, y: &[f64; 10]) -> f64 {
         Law::Ii | Law::ImprovedIi => {
             lyapunov::vd_rate(&out, g, sys.law.vehicle(), y[2].cos(), sys.disturbance.at(t))
         }
-        Law::Sontag => unreachable!("Sontag's law has no closed form here"),
+        Law::Sontag | Law::WheelFriction => {
+            unreachable!("no closed form here (law E's is checked in its module)")
+        }
     }
 }
 

@@ -15,7 +15,7 @@ static GLOBAL: &StatsAlloc<System> = &INSTRUMENTED_SYSTEM;
 #[test]
 fn a_tick_does_not_allocate() {
     let init = LoopState::TABLE3;
-    for law in Law::ALL {
+    for law in Law::EVERY {
         let mut c = Controller::new(
             ControlLaw::new(Vehicle::PAPER, Gains::FITTED, law).unwrap(),
             [10.0; 2],

@@ -1,13 +1,15 @@
 //! Every law on realistic vehicles, sampled as on a vehicle (state at 50–1000 Hz, torque
 //! held, clipped and lagging): either the stability check of `ugv_control::stability`
-//! refuses the combination, or the run tracks without diverging. The default law with
-//! gains derived from loop bandwidths is refused nowhere.
+//! refuses the combination, or the run tracks without diverging. The default law and law E
+//! with gains derived from loop bandwidths are refused nowhere. The rovers' wheels have
+//! Coulomb and viscous friction beside the lumped uncertainty.
 #![allow(clippy::unwrap_used)] // tests fail loudly on a broken invariant
 
 use ugv_control::reference::{Generator, PaperReference, Pose};
 use ugv_control::sampled_run::{self, Rover};
 use ugv_control::{
-    ControlLaw, Controller, Disturbance, Gains, Law, State, Tuning, Vehicle, stability,
+    ControlLaw, Controller, Disturbance, Gains, Law, State, Tuning, Vehicle, WheelFriction,
+    stability,
 };
 
 /// Small to heavy: (m kg, J kg·m², per-wheel torque N·m).
@@ -22,6 +24,17 @@ const TUNING: Tuning = Tuning {
     velocity_bandwidth_radps: 20.0,
     estimator_time_constant_s: 0.25,
 };
+
+/// The highest speed of the runs, m/s (the sine path's 1 m/s and its catch-up).
+const MAX_SPEED_MPS: f64 = 1.5;
+
+/// Gearbox-like friction for a motor of `torque` N·m, uneven between the wheels.
+fn friction(torque: f64) -> WheelFriction {
+    WheelFriction {
+        coulomb_nm: [0.03 * torque, 0.045 * torque],
+        viscous_nm_s_per_rad: [0.002 * torque, 0.003 * torque],
+    }
+}
 
 fn vehicle(m: f64, j: f64) -> Vehicle {
     Vehicle { mass_kg: m, inertia_kg_m2: j, ..Vehicle::PAPER }
@@ -41,6 +54,8 @@ fn drive(truth: Vehicle, torque: f64, law: ControlLaw, rate_hz: f64) -> Outcome 
         disturbance: Disturbance::constant([-0.3 * truth.mass_kg, -0.05 * truth.inertia_kg_m2]),
         max_wheel_torque_nm: torque,
         motor_lag_s: 0.003,
+        wheel_friction: friction(torque),
+        wheel_friction_step: None,
     };
     let mut controller = Controller::new(law, [0.0, 0.0]);
     let mut reference = Generator::new(PaperReference::Sine, 0.0, Pose::default());
@@ -71,14 +86,13 @@ fn every_law_is_refused_or_tracks_across_vehicles_and_state_rates() {
     for (m, j, torque) in ROVERS {
         let v = vehicle(m, j);
         for rate in RATES_HZ {
-            for law in Law::ALL {
+            for law in Law::EVERY {
                 let control = ControlLaw::new(v, TUNING.gains(&v), law).unwrap();
-                let worst = stability::worst(&control, 1.0 / rate);
+                let worst = stability::worst(&control, 1.0 / rate, MAX_SPEED_MPS);
                 if !worst.stable() {
-                    assert_ne!(
-                        law,
-                        Law::ImprovedIi,
-                        "the default law refused at {m} kg, {j} kg·m², {rate} Hz: {worst:?}"
+                    assert!(
+                        law != Law::ImprovedIi && law != Law::WheelFriction,
+                        "{law:?} refused at {m} kg, {j} kg·m², {rate} Hz: {worst:?}"
                     );
                     refused.push((law, m, rate));
                     continue;
@@ -126,7 +140,7 @@ fn the_paper_gains_on_a_light_rover_are_refused_where_their_loop_would_ring() {
     // deadbeat; with a period of delay that rings, so the check refuses it.
     let v = vehicle(16.0, 0.7);
     let paper = ControlLaw::new(v, Gains::FITTED, Law::ImprovedIi).unwrap();
-    let worst = stability::worst(&paper, 0.01);
+    let worst = stability::worst(&paper, 0.01, MAX_SPEED_MPS);
     assert!(!worst.stable() && worst.name.starts_with("yaw-rate"), "{worst:?}");
     // It no longer diverges without that delay, though: the exact update is a contraction.
     let o = drive(v, 8.0, paper, 100.0);

@@ -22,9 +22,10 @@ pub struct PaperRow {
     pub final_error: [f64; 2],
 }
 
-/// The paper's Table 4 row for a law.
-pub fn paper_row(law: Law) -> PaperRow {
-    match law {
+/// The paper's Table 4 row for a law (none for law E, which is ours).
+pub fn paper_row(law: Law) -> Option<PaperRow> {
+    Some(match law {
+        Law::WheelFriction => return None,
         Law::Ii | Law::ImprovedIi => PaperRow {
             rms: [5.85e-5, 1.54e-4, 1.77e-4, 7.30e-4, 3.44e-4],
             max: [3.77e-4, 1.67e-3, 2.2e-3],
@@ -40,7 +41,7 @@ pub fn paper_row(law: Law) -> PaperRow {
             max: [3.13e-3, 9.07e-3, 1.34e-2],
             final_error: [4.90, 6.07],
         },
-    }
+    })
 }
 
 /// One preset's runs: its name, its scenario and the metrics per law in [`Law::ALL`] order.
@@ -125,7 +126,7 @@ pub fn print_metrics(
 
 /// (metric name, ours, paper) for every cell of a row.
 fn cells(law: Law, m: &Metrics) -> Vec<(String, f64, f64)> {
-    let p = paper_row(law);
+    let Some(p) = paper_row(law) else { return Vec::new() };
     let mut cells = Vec::new();
     for (i, name) in ERROR_NAMES.iter().enumerate() {
         cells.push((format!("rms_{name}"), m.rms[i], p.rms[i]));

@@ -780,7 +780,7 @@ impl Config {
                 allowed: e.allowed.into(),
             })?;
         let period = self.state_period_s();
-        let worst = ugv_control::stability::worst(&law, period);
+        let worst = ugv_control::stability::worst(&law, period, self.limits.envelope.max_speed_mps);
         if worst.stable() {
             return Ok(());
         }

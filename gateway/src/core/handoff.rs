@@ -38,6 +38,8 @@ pub enum Rejection {
 }
 
 /// A request to the control thread.
+// Retune carries the gains by value: boxed, the control thread would free the box.
+#[allow(clippy::large_enum_variant)]
 pub enum Request {
     /// Enable the drives.
     Arm(Reply),

@@ -27,6 +27,15 @@ pub struct LinkReport {
     pub dropped_commands: u64,
 }
 
+/// Law E's estimates of the wheels' friction, at the wheel.
+#[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
+pub struct WheelFrictionReport {
+    /// Coulomb friction of the [right, left] wheel, N·m.
+    pub coulomb_nm: [f64; 2],
+    /// Viscous friction of the [right, left] wheel, N·m per rad/s of wheel speed.
+    pub viscous_nm_s_per_rad: [f64; 2],
+}
+
 /// The state of the rover as the API reports it (`GET /v1/state`, the SSE stream).
 #[derive(Debug, Clone, Copy, Serialize, utoipa::ToSchema)]
 pub struct StateReport {
@@ -80,8 +89,10 @@ pub struct StateReport {
     pub ve_mps: f64,
     /// Yaw-rate error ωe, rad/s.
     pub omegae_radps: f64,
-    /// Estimates of (τd1, τd2), N·m.
+    /// Estimates of the lumped uncertainty (τd1, τd2), N·m.
     pub estimate_nm: [f64; 2],
+    /// Estimates of each wheel's friction (law `wheel-friction`; null with the paper's laws).
+    pub wheel_friction: Option<WheelFrictionReport>,
     /// Right and left wheel torque sent, N·m.
     pub torque_nm: [f64; 2],
     /// Active trajectory id (0: none).
@@ -150,6 +161,10 @@ impl From<&Telemetry> for StateReport {
             ve_mps: o.ve,
             omegae_radps: o.omega_e,
             estimate_nm: o.estimate,
+            wheel_friction: o.wheel_friction.map(|w| WheelFrictionReport {
+                coulomb_nm: w.coulomb_nm,
+                viscous_nm_s_per_rad: w.viscous_nm_s_per_rad,
+            }),
             torque_nm: [t.torque.right, t.torque.left],
             trajectory_id: t.trajectory_id,
             trajectory_elapsed_s: t.trajectory_elapsed_s,
@@ -311,6 +326,20 @@ pub fn metrics_text(t: Option<&Telemetry>, hub: &Hub) -> String {
         gauge("ugv_tracking_error_thetae_radians", "Heading error", k.theta_e);
         gauge("ugv_estimate_tau_d1_newton_meters", "Estimate of tau_d1", t.output.estimate[0]);
         gauge("ugv_estimate_tau_d2_newton_meters", "Estimate of tau_d2", t.output.estimate[1]);
+        if let Some(w) = t.output.wheel_friction {
+            for (i, wheel) in ["right", "left"].iter().enumerate() {
+                gauge(
+                    &format!("ugv_estimate_coulomb_{wheel}_newton_meters"),
+                    &format!("Estimate of the {wheel} wheel's Coulomb friction"),
+                    w.coulomb_nm[i],
+                );
+                gauge(
+                    &format!("ugv_estimate_viscous_{wheel}_newton_meter_seconds_per_radian"),
+                    &format!("Estimate of the {wheel} wheel's viscous friction"),
+                    w.viscous_nm_s_per_rad[i],
+                );
+            }
+        }
     }
     let mut counter = |name: &str, help: &str, labels: &str, v: u64| {
         let _ = writeln!(s, "# HELP {name} {help}\n# TYPE {name} counter\n{name}{labels} {v}");

@@ -3,8 +3,9 @@
 //! - publishes `nav_msgs/msg/Odometry` on `<ns>/odom` (pose x, y, θ as a yaw quaternion and
 //!   twist v, ω of the plant state eq. (1) measures; `odom_frame` → `base_frame`; stamped
 //!   with the system clock) and `std_msgs/msg/Float64MultiArray` on `<ns>/tracking`: the
-//!   errors of eq. (5) and the velocity errors of eq. (12), the friction estimates and the
-//!   torques sent, in the order of [`TRACKING_FIELDS`] (also the array's dimension label);
+//!   errors of eq. (5) and the velocity errors of eq. (12), the lumped estimates, the
+//!   torques sent and law E's wheel-friction estimates (NaN with the paper's laws), in the
+//!   order of [`TRACKING_FIELDS`] (also the array's dimension label);
 //!   both decimated by tick to `rate_hz`;
 //! - subscribes `geometry_msgs/msg/Twist` and `TwistStamped` on `<ns>/cmd_vel` as teleop
 //!   (linear.x, angular.z; the teleop deadline and limits apply, and refusals are answered on
@@ -32,20 +33,24 @@ use crate::ros2_wire::messages::*;
 use crate::ros2_wire::odometry;
 use crate::service::error_body::ErrorBody;
 use crate::service::parts;
-use crate::service::telemetry::StateReport;
+use crate::service::telemetry::{StateReport, WheelFrictionReport};
 use crate::service::{Service, SubmitMode};
 
 /// The values on the tracking topic, in order.
-pub const TRACKING_FIELDS: [&str; 9] = [
+pub const TRACKING_FIELDS: [&str; 13] = [
     "xe_m",
     "ye_m",
     "thetae_rad",
     "ve_mps",
     "omegae_radps",
-    "estimate_right_nm",
-    "estimate_left_nm",
+    "estimate_tau_d1_nm",
+    "estimate_tau_d2_nm",
     "torque_right_nm",
     "torque_left_nm",
+    "coulomb_right_nm",
+    "coulomb_left_nm",
+    "viscous_right_nm_s_per_rad",
+    "viscous_left_nm_s_per_rad",
 ];
 
 /// History depth announced for every endpoint (KEEP_LAST, as rclcpp's default 10).
@@ -243,6 +248,11 @@ fn waypoints(
 
 /// The tracking values of one tick, in the order of [`TRACKING_FIELDS`].
 fn tracking_array(s: &StateReport) -> Float64MultiArray {
+    // NaN where the law estimates no friction (the paper's laws).
+    let friction = s.wheel_friction.unwrap_or(WheelFrictionReport {
+        coulomb_nm: [f64::NAN; 2],
+        viscous_nm_s_per_rad: [f64::NAN; 2],
+    });
     let data = vec![
         s.xe_m,
         s.ye_m,
@@ -253,6 +263,10 @@ fn tracking_array(s: &StateReport) -> Float64MultiArray {
         s.estimate_nm[1],
         s.torque_nm[0],
         s.torque_nm[1],
+        friction.coulomb_nm[0],
+        friction.coulomb_nm[1],
+        friction.viscous_nm_s_per_rad[0],
+        friction.viscous_nm_s_per_rad[1],
     ];
     let dim = MultiArrayDimension {
         label: TRACKING_FIELDS.join(","),

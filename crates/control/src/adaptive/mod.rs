@@ -6,21 +6,31 @@
 //! - [`Law::Ii`]: Immersion and Invariance, eqs. (15)–(19), (28).
 //! - [`Law::ImprovedIi`]: improved I&I of Theorem 4, eq. (31) — the default.
 //! - [`Law::Sontag`]: Sontag's universal formula with law-A estimates (our instantiation).
+//! - [`Law::WheelFriction`]: beyond the paper, I&I estimates of each wheel's Coulomb and
+//!   viscous friction with the lumped uncertainty kept (law E, `docs/control.md`).
 //!
 //! A [`ControlLaw`] is pure: it evaluates the torques and the rate of its two adaptive states
 //! for given states. The closed-loop simulator integrates those rates together with the
 //! plant (see [`crate::closed_loop`]); a real vehicle's controller updates them once per
-//! state sample from the measured increments instead (see [`crate::sampled`]).
+//! state sample from the measured increments instead (see [`crate::sampled`]). Law E
+//! learns only that way: its continuous form is derived in `docs/control.md` and checked by
+//! its module's tests.
 
 mod immersion_invariance;
 mod sontag;
 mod traditional;
+mod wheel_friction;
+
+pub(crate) use wheel_friction::{
+    Interval, learn as learn_wheel_friction, parameters, regressor, split, yaw_weight,
+};
 
 use crate::demand::DemandLimits;
 use crate::kinematic::{Kinematic, KinematicGains};
 use crate::plant::State;
 use crate::reference::Sample;
 use crate::vehicle::{Dynamics, ParamError, Vehicle, require_positive};
+use crate::wheel_friction::WheelFriction;
 use libm::sincos as sin_cos;
 
 /// Which dynamic loop to run.
@@ -37,11 +47,17 @@ pub enum Law {
     ImprovedIi,
     /// (D) Sontag's universal formula with law-A estimates.
     Sontag,
+    /// (E) I&I estimates of each wheel's Coulomb and viscous friction (beyond the paper).
+    WheelFriction,
 }
 
 impl Law {
-    /// All four laws, in the order the paper discusses them.
+    /// The paper's four laws, in the order it discusses them.
     pub const ALL: [Law; 4] = [Law::Lyapunov, Law::Sontag, Law::Ii, Law::ImprovedIi];
+
+    /// Every law: the paper's four and law E.
+    pub const EVERY: [Law; 5] =
+        [Law::Lyapunov, Law::Sontag, Law::Ii, Law::ImprovedIi, Law::WheelFriction];
 
     /// The name used on the command line and in configs.
     pub fn name(self) -> &'static str {
@@ -50,6 +66,7 @@ impl Law {
             Law::Ii => "ii",
             Law::ImprovedIi => "improved-ii",
             Law::Sontag => "sontag",
+            Law::WheelFriction => "wheel-friction",
         }
     }
 }
@@ -94,6 +111,54 @@ pub struct Gains {
     /// Lyapunov identities (14), (29), (33). Off by default; not used by law D.
     #[cfg_attr(feature = "serde", serde(default))]
     pub paper_literal: bool,
+    /// The gains of law E's estimator.
+    #[cfg_attr(feature = "serde", serde(default))]
+    pub friction: FrictionGains,
+}
+
+/// The gains of law E: Γ = diag(γd1, γd2, γc, γb, γc, γb) over [τd1, τd2, cR, bR, cL, bL],
+/// the cross-term weight μ and the Coulomb sign's smoothing ε.
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
+#[cfg_attr(feature = "serde", serde(deny_unknown_fields, default))]
+pub struct FrictionGains {
+    /// γc of the Coulomb estimates, 1/s.
+    pub gamma_coulomb: f64,
+    /// γb of the viscous estimates, 1/s per (rad/s)².
+    pub gamma_viscous: f64,
+    /// (γd1, γd2) of the lumped estimates, 1/(s·m²).
+    pub gamma_lumped: [f64; 2],
+    /// μ, weight of the cross term that couples estimate and velocity errors, kg²·m².
+    pub mu: f64,
+    /// ε of s(ω) = tanh(ω/ε), rad/s of wheel speed.
+    pub sign_smoothing_radps: f64,
+}
+
+impl FrictionGains {
+    /// For Table 1's vehicle at 1 m/s with a 0.5 s estimator (what [`crate::Tuning`] gives).
+    pub const DEFAULT: FrictionGains = FrictionGains {
+        gamma_coulomb: 1.0,
+        gamma_viscous: 0.016,
+        gamma_lumped: [12.4, 3.1],
+        mu: 0.82,
+        sign_smoothing_radps: 0.5,
+    };
+
+    /// Checks every gain is finite and positive.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        require_positive("friction.gamma_coulomb", self.gamma_coulomb)?;
+        require_positive("friction.gamma_viscous", self.gamma_viscous)?;
+        require_positive("friction.gamma_lumped[0]", self.gamma_lumped[0])?;
+        require_positive("friction.gamma_lumped[1]", self.gamma_lumped[1])?;
+        require_positive("friction.mu", self.mu)?;
+        require_positive("friction.sign_smoothing_radps", self.sign_smoothing_radps)
+    }
+}
+
+impl Default for FrictionGains {
+    fn default() -> Self {
+        FrictionGains::DEFAULT
+    }
 }
 
 impl Gains {
@@ -113,6 +178,7 @@ impl Gains {
         mu1: 1.0,
         mu2: 1.0,
         paper_literal: false,
+        friction: FrictionGains::DEFAULT,
     };
 
     /// Table 2 with k1 = k2 = k3 = 10, the gains that reproduce Table 4 (`docs/reproduction.md`).
@@ -135,7 +201,8 @@ impl Gains {
             ("mu1", self.mu1),
             ("mu2", self.mu2),
         ];
-        all.into_iter().try_for_each(|(name, value)| require_positive(name, value))
+        all.into_iter().try_for_each(|(name, value)| require_positive(name, value))?;
+        self.friction.validate()
     }
 
     /// The gains of the kinematic loop.
@@ -160,8 +227,10 @@ pub struct Output {
     pub ve: f64,
     /// ωe = ωd − ω, rad/s (eq. 11).
     pub omega_e: f64,
-    /// The law's current estimate of (τd1, τd2), N·m: τ̂d for A and D, τ̂est for B and C.
+    /// The law's current estimate of (τd1, τd2), N·m: τ̂d for A and D, τ̂est for B, C, E.
     pub estimate: [f64; 2],
+    /// Law E's estimate of each wheel's friction (None for the paper's laws).
+    pub wheel_friction: Option<WheelFriction>,
     /// Time derivative of the law's two adaptive states (τ̂d or τ̂n), N·m/s.
     pub adaptive_rate: [f64; 2],
 }
@@ -176,6 +245,7 @@ impl Output {
     /// True when the torques and adaptive rates are finite.
     pub fn is_finite(&self) -> bool {
         self.tau.iter().chain(&self.adaptive_rate).all(|c| c.is_finite())
+            && self.wheel_friction.is_none_or(|w| w.is_finite())
     }
 }
 
@@ -265,31 +335,34 @@ impl ControlLaw {
                 state,
                 libm::cos(state.theta),
             ),
-            Law::Lyapunov | Law::Sontag => [0.0, 0.0],
+            Law::Lyapunov | Law::Sontag | Law::WheelFriction => [0.0, 0.0],
         }
     }
 
     /// Evaluates the dual loop for the measured `state`, the reference `r` and the law's two
-    /// adaptive states `adaptive` (τ̂d for A and D, τ̂n for B and C).
+    /// adaptive states `adaptive` (τ̂d for A, D and E, τ̂n for B and C); law E with no
+    /// friction estimated.
     pub fn evaluate(&self, state: &State, r: &Sample, adaptive: [f64; 2]) -> Output {
-        self.evaluate_within(state, r, adaptive, &DemandLimits::NONE)
+        self.evaluate_within(state, r, adaptive, &WheelFriction::NONE, &DemandLimits::NONE)
     }
 
-    /// [`ControlLaw::evaluate`] with the kinematic loop's demands shaped to `limits`
-    /// ([`crate::demand`]).
+    /// [`ControlLaw::evaluate`] with law E's estimate `wheels` of the wheels' friction and the
+    /// kinematic loop's demands shaped to `limits` ([`crate::demand`]).
     pub fn evaluate_within(
         &self,
         state: &State,
         r: &Sample,
         adaptive: [f64; 2],
+        wheels: &WheelFriction,
         limits: &DemandLimits,
     ) -> Output {
         let trig = (sin_cos(state.theta), sin_cos(r.pose.theta));
-        self.evaluate_with_trig(state, trig.0, r, trig.1, adaptive, limits)
+        self.evaluate_with_trig(state, trig.0, r, trig.1, adaptive, wheels, limits)
     }
 
-    /// [`ControlLaw::evaluate`] given (sin θ, cos θ) and (sin θr, cos θr).
+    /// [`ControlLaw::evaluate_within`] given (sin θ, cos θ) and (sin θr, cos θr).
     #[inline]
+    #[allow(clippy::too_many_arguments)] // the hot path's inputs, each named
     pub(crate) fn evaluate_with_trig(
         &self,
         state: &State,
@@ -297,6 +370,7 @@ impl ControlLaw {
         r: &Sample,
         trig_r: (f64, f64),
         adaptive: [f64; 2],
+        wheels: &WheelFriction,
         limits: &DemandLimits,
     ) -> Output {
         let kin = limits.shape(self.gains.kinematic().evaluate_with_trig(state, trig, r, trig_r));
@@ -315,13 +389,20 @@ impl ControlLaw {
             Law::Ii => immersion_invariance::evaluate(&terms, adaptive, false),
             Law::ImprovedIi => immersion_invariance::evaluate(&terms, adaptive, true),
             Law::Sontag => sontag::evaluate(&terms, adaptive),
+            Law::WheelFriction => LawOutput {
+                tau: wheel_friction::evaluate(&terms, &self.vehicle, &parameters(adaptive, wheels)),
+                estimate: adaptive,
+                adaptive_rate: [0.0, 0.0],
+            },
         };
+        let wheel_friction = (self.law == Law::WheelFriction).then_some(*wheels);
         Output {
             tau: out.tau,
             kinematic: kin,
             ve: terms.ve,
             omega_e: terms.omega_e,
             estimate: out.estimate,
+            wheel_friction,
             adaptive_rate: out.adaptive_rate,
         }
     }
