@@ -4,7 +4,7 @@
 //!
 //! ```sh
 //! cargo bench -p ugv-gateway --bench physics_rover   # after tests/run.sh made target/pyenv
-//! cargo bench -p ugv-gateway --bench physics_rover -- matrix   # one part: targets | matrix
+//! cargo bench -p ugv-gateway --bench physics_rover -- matrix   # one part: targets | matrix | friction
 //! ```
 //!
 //! 1. The default law on the real-sized rover (16 kg, J 0.7 kg·m², 8 N·m, 100 Hz odometry,
@@ -12,6 +12,9 @@
 //!    error, low-friction patch.
 //! 2. The vehicle × rate matrix: small, real-sized and heavy rovers at 50, 100 and 500 Hz
 //!    with the default law, each law at 100 Hz, Sontag's formula through the config check.
+//! 3. Issue 23's targets for law E (`wheel-friction`): the slalom at 0.8 m/s and a friction
+//!    step against `lyapunov` and the default law, its estimates 10 s in against MuJoCo's
+//!    joint friction (0.3 N·m Coulomb, 0.1 N·m·s/rad viscous per wheel), J from 0.2 to 10.
 #![allow(clippy::unwrap_used)] // a failed run is a loud one
 
 #[path = "../tests/common/mod.rs"]
@@ -20,6 +23,7 @@ mod common;
 mod physics_rig;
 
 use physics_rig::{Case, OFFSET_START, Run, drive};
+use ugv_control::{Vehicle, WheelFriction};
 
 /// The friction step: wheel friction ×3, this long after the arm (≈ into the path).
 const STEP_S: f64 = 10.0;
@@ -75,6 +79,84 @@ async fn main() {
     }
     if runs("matrix") {
         matrix().await;
+    }
+    if runs("friction") {
+        friction().await;
+    }
+}
+
+/// Law E's estimates over the samples from `t0` s on, averaged, against MuJoCo's friction
+/// times `factor`, in words.
+fn estimates_against_mujoco(run: &Run, t0: f64, t1: f64, factor: f64) -> String {
+    let inside: Vec<WheelFriction> = run
+        .samples
+        .iter()
+        .filter(|s| s.t >= t0 && s.t < t1)
+        .filter_map(|s| s.wheel_friction)
+        .collect();
+    let n = inside.len().max(1) as f64;
+    let mean = |f: &dyn Fn(&WheelFriction) -> f64| inside.iter().map(f).sum::<f64>() / n;
+    let wheel_speed = 0.8 / Vehicle::PAPER.wheel_radius_m;
+    let (c, b) = (0.3 * factor, 0.1 * factor);
+    let percent = |ours: f64, truth: f64| 100.0 * (ours / truth - 1.0);
+    let torque = mean(&|f| {
+        (0..2).map(|w| f.coulomb_nm[w] + f.viscous_nm_s_per_rad[w] * wheel_speed).sum::<f64>()
+    });
+    format!(
+        "{t0}–{t1} s: Coulomb R {:+.0} % L {:+.0} %, viscous R {:+.0} % L {:+.0} %, \
+         both wheels' torque at 0.8 m/s {:+.1} %",
+        percent(mean(&|f| f.coulomb_nm[0]), c),
+        percent(mean(&|f| f.coulomb_nm[1]), c),
+        percent(mean(&|f| f.viscous_nm_s_per_rad[0]), b),
+        percent(mean(&|f| f.viscous_nm_s_per_rad[1]), b),
+        percent(torque, 2.0 * (c + b * wheel_speed)),
+    )
+}
+
+async fn friction() {
+    println!("== law E (wheel-friction) against the paper's laws, real-sized rover, 100 Hz");
+    for law in ["wheel-friction", "improved-ii", "lyapunov"] {
+        let slalom = drive(&Case { law, ..Case::real_sized("bench-e", "slalom.json") }).await;
+        line(&format!("slalom 0.8 m/s, {law}"), &slalom, 0.0);
+        if law == "wheel-friction" {
+            println!("  estimates {}", estimates_against_mujoco(&slalom, 10.0, 20.0, 1.0));
+        }
+        let step = Case {
+            law,
+            rover_args: &["--friction-step", "10", "2"],
+            ..Case::real_sized("bench-e-step", "slalom.json")
+        };
+        let run = drive(&step).await;
+        line(&format!("slalom, friction ×2 at 10 s, {law}"), &run, 0.0);
+        let (before, recovery) = recovery_s(&run);
+        println!(
+            "  RMS {:.1} mm from the step on; pre-step {:.1} mm, back within 2× it {recovery:.1} s after",
+            run.rms_between(STEP_S, 30.0) * 1e3,
+            before * 1e3
+        );
+        if law == "wheel-friction" {
+            for (t0, t1) in [(11.0, 13.0), (13.0, 25.0)] {
+                println!("  estimates {}", estimates_against_mujoco(&run, t0, t1, 2.0));
+            }
+        }
+    }
+    for (rover, m, j, torque) in [ROVERS[0], ("J 10", 60.0, 10.0, 40.0)] {
+        let case = Case {
+            mass_kg: m,
+            inertia_kg_m2: j,
+            torque_nm: torque,
+            law: "wheel-friction",
+            ..Case::real_sized("bench-e-rovers", "slalom.json")
+        };
+        let label = format!("{rover} J {j}, wheel-friction");
+        match refused_by_check(&case) {
+            verdict if verdict != "accepted" => println!("{label:<34} {verdict}"),
+            _ => {
+                let run = drive(&case).await;
+                line(&label, &run, 0.0);
+                println!("  estimates {}", estimates_against_mujoco(&run, 10.0, 20.0, 1.0));
+            }
+        }
     }
 }
 

@@ -17,7 +17,8 @@ mod physics_rig;
 use std::process::Command;
 
 use common::*;
-use physics_rig::{Case, OFFSET_START, drive};
+use physics_rig::{Case, OFFSET_START, Run, drive};
+use ugv_control::{Vehicle, WheelFriction};
 
 /// A MuJoCo rover stepping in real time and its gateway need the two cores: one pair at a
 /// time.
@@ -101,18 +102,59 @@ async fn every_law_tracks_the_real_sized_rover_across_a_low_friction_patch_or_is
 /// Drives `case` and checks it against its bounds (RMS and largest position error from 5 s
 /// into the path on, m: an offset start must have converged by then).
 async fn check(case: &Case, bounds: (f64, f64)) {
-    let run = drive(case).await;
+    check_run(case, &drive(case).await, bounds);
+}
+
+/// Checks `run` of `case` against its bounds, as [`check`].
+fn check_run(case: &Case, run: &Run, bounds: (f64, f64)) {
     let (rms, max, heading) = run.errors_from(5.0);
     println!(
-        "{} ({}), from 5 s on: {}; estimates {}",
+        "{} ({}), from 5 s on: {}; estimates {}, wheel friction {}",
         case.name,
         case.law,
         run.summary(5.0),
         run.last["estimate_nm"],
+        run.last["wheel_friction"],
     );
     assert_eq!(run.end_mode, "finished", "{}: {}", case.name, run.last);
     assert!(rms < bounds.0 && max < bounds.1, "{}: RMS {rms} m, max {max} m", case.name);
     assert!(heading < 0.05, "{}: RMS heading {heading}", case.name);
     assert!(run.saturated_share() < 0.05, "{}: {}", case.name, run.rover);
     assert!(run.rover["odometry"].as_u64().unwrap() > 100, "{}: {}", case.name, run.rover);
+}
+
+/// Law E (`wheel-friction`) on the real-sized rover, its wheels' joint friction (MuJoCo's
+/// `frictionloss` 0.3 N·m and `damping` 0.1 N·m·s/rad per wheel) doubled 8 s after the arm:
+/// it tracks within the targets, and the friction torque its estimates add up to at
+/// the slalom's wheel speed, both wheels together, is MuJoCo's within 15 %, before the step
+/// and from 3 s after it. (How it splits between the wheels swings with the turns: the
+/// model's J is 15 % off and the casters scrub, and both look like a friction imbalance.)
+#[tokio::test(flavor = "multi_thread")]
+async fn the_wheel_friction_law_learns_mujocos_friction_and_tracks_through_its_step() {
+    let _one = ONE_AT_A_TIME.lock().await;
+    let case = Case {
+        law: "wheel-friction",
+        rover_args: &["--friction-step", "8", "2"],
+        ..Case::real_sized("physics-wheel-friction", "slalom.json")
+    };
+    let run = drive(&case).await;
+    // Both wheels' friction torque at the slalom's wheel speed (0.8 m/s), N·m.
+    let wheel_speed = 0.8 / Vehicle::PAPER.wheel_radius_m;
+    let both = |f: &WheelFriction| {
+        (0..2).map(|w| f.coulomb_nm[w] + f.viscous_nm_s_per_rad[w] * wheel_speed).sum::<f64>()
+    };
+    // The path starts within a second of the arm, so the step is at 7–8 s into it.
+    for (t0, t1, factor) in [(4.0, 7.0, 1.0), (11.0, 25.0, 2.0)] {
+        let inside: Vec<f64> = run
+            .samples
+            .iter()
+            .filter(|s| s.t >= t0 && s.t < t1)
+            .map(|s| both(&s.wheel_friction.unwrap()))
+            .collect();
+        let ours = inside.iter().sum::<f64>() / inside.len() as f64;
+        let mujoco = 2.0 * factor * (0.3 + 0.1 * wheel_speed);
+        println!("{t0}–{t1} s: {ours:.3} N·m at 0.8 m/s on both wheels, MuJoCo {mujoco:.3}");
+        assert!((ours / mujoco - 1.0).abs() < 0.15, "{t0}–{t1} s: {ours} against {mujoco}");
+    }
+    check_run(&case, &run, TARGET);
 }

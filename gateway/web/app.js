@@ -76,9 +76,17 @@ const plots = createPlots($('plots'), [
   { title: 'wheel torques (N·m) and their limit', series: [
     { label: 'right', get: s => s.torque_nm[0] }, { label: 'left', get: s => s.torque_nm[1] }],
     limits: () => (maxTorque ? [maxTorque, -maxTorque] : []) },
-  { title: 'friction estimates τ̂d (N·m)', series: [
+  { title: 'lumped estimates τ̂d1, τ̂d2 (N·m)', series: [
     { label: 'τ̂d1', get: s => s.estimate_nm[0] }, { label: 'τ̂d2', get: s => s.estimate_nm[1] }] },
+  // Law wheel-friction only: empty with the paper's laws.
+  { title: 'wheel friction estimates: Coulomb (N·m)', series: [
+    { label: 'right', get: s => (s.wheel_friction ? s.wheel_friction.coulomb_nm[0] : NaN) },
+    { label: 'left', get: s => (s.wheel_friction ? s.wheel_friction.coulomb_nm[1] : NaN) }] },
 ]);
+
+// A wheel's friction as its estimates say: Coulomb plus viscous per rad/s.
+const wheelFriction = (f, k) =>
+  `${f.coulomb_nm[k].toFixed(2)} N·m + ${f.viscous_nm_s_per_rad[k].toFixed(3)} N·m·s/rad`;
 
 function showState(s) {
   map.setRover({ x: s.x_m, y: s.y_m, theta: s.theta_rad });
@@ -104,6 +112,10 @@ function showState(s) {
     ['overruns', `${s.overruns} of ${s.ticks}`],
     ['compute', `${(s.compute_s * 1e6).toFixed(0)} µs`],
   ];
+  if (s.wheel_friction) {
+    rows.push(['friction, right', wheelFriction(s.wheel_friction, 0)],
+      ['friction, left', wheelFriction(s.wheel_friction, 1)]);
+  }
   $('progress').replaceChildren(...rows.flatMap(([k, v]) => {
     const dt = document.createElement('dt'); dt.textContent = k;
     const dd = document.createElement('dd'); dd.textContent = v;

@@ -26,6 +26,9 @@
 //! two values are averaged by the inverse of their variances. A manoeuvre that does not
 //! excite a parameter (no turning leaves J free) is refused, naming it.
 
+pub mod manoeuvre;
+pub mod recording;
+
 use nalgebra::{DMatrix, DVector};
 use ugv_control::{Vehicle, WheelTorques};
 

@@ -74,6 +74,8 @@ pub struct Sample {
     pub t: f64,
     pub position_m: f64,
     pub heading_rad: f64,
+    /// The wheel-friction law's estimates (None with the paper's laws).
+    pub wheel_friction: Option<ugv_control::WheelFriction>,
 }
 
 /// What a run looked like from the gateway's state, sampled every 50 ms, and the rover's
@@ -179,6 +181,7 @@ pub async fn drive(case: &Case) -> Run {
                 t: f(s, "trajectory_elapsed_s"),
                 position_m: f(s, "xe_m").hypot(f(s, "ye_m")),
                 heading_rad: wrapped.abs(),
+                wheel_friction: serde_json::from_value(s["wheel_friction"].clone()).ok(),
             });
         }
         let mode = s["mode"].as_str().unwrap_or("").to_string();
