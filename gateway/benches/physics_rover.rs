@@ -4,7 +4,7 @@
 //!
 //! ```sh
 //! cargo bench -p ugv-gateway --bench physics_rover   # after tests/run.sh made target/pyenv
-//! cargo bench -p ugv-gateway --bench physics_rover -- matrix   # one part: targets | matrix | friction
+//! cargo bench -p ugv-gateway --bench physics_rover -- matrix   # one part: targets | matrix | friction | identify
 //! ```
 //!
 //! 1. The default law on the real-sized rover (16 kg, J 0.7 kg·m², 8 N·m, 100 Hz odometry,
@@ -15,6 +15,8 @@
 //! 3. Issue 23's targets for law E (`wheel-friction`): the slalom at 0.8 m/s and a friction
 //!    step against `lyapunov` and the default law, its estimates 10 s in against MuJoCo's
 //!    joint friction (0.3 N·m Coulomb, 0.1 N·m·s/rad viscous per wheel), J from 0.2 to 10.
+//! 4. `POST /v1/identify` on the small, real-sized and heavy rovers, against the rover eq. (1)
+//!    sees there: the chassis with its wheels' mass and spin inertia.
 #![allow(clippy::unwrap_used)] // a failed run is a loud one
 
 #[path = "../tests/common/mod.rs"]
@@ -82,6 +84,63 @@ async fn main() {
     }
     if runs("friction") {
         friction().await;
+    }
+    if runs("identify") {
+        identify().await;
+    }
+}
+
+/// The (m, J) eq. (1) sees on the MuJoCo rover of `case`: `tests/physics/mujoco_rover.py`'s
+/// wheels (0.3 kg, r = 0.127 m, 0.04 m wide, armature 0.002 kg·m², R = 0.25 m) add their mass,
+/// their spin inertia J_w/r² each to m, and m_w R², their inertia across and J_w R²/r² to J.
+fn mujoco_truth(case: &Case) -> (f64, f64) {
+    let (m_w, r_w, width, armature, big_r) = (0.3, 0.127, 0.04, 0.002, 0.25);
+    let spin = 0.5 * m_w * r_w * r_w + armature;
+    let across = m_w * (3.0 * r_w * r_w + width * width) / 12.0;
+    let m = case.mass_kg + 2.0 * m_w + 2.0 * spin / (r_w * r_w);
+    let j = case.inertia_kg_m2
+        + 2.0 * (m_w * big_r * big_r + across + spin * big_r * big_r / (r_w * r_w));
+    (m, j)
+}
+
+async fn identify() {
+    println!("== POST /v1/identify on MuJoCo (room 1.5 m), against the rover eq. (1) sees there");
+    for (rover, m, j, torque) in ROVERS {
+        let case = Case {
+            mass_kg: m,
+            inertia_kg_m2: j,
+            torque_nm: torque,
+            ..Case::real_sized("bench-identify", "slalom.json")
+        };
+        let port = common::free_udp_port();
+        let sim = physics_rig::mujoco_rover(&case, port, (0.0, 0.0, 0.0), 60.0);
+        let mut gw = common::Gateway::start_with_text(case.name, &physics_rig::config(&case, port));
+        common::arm_when_ready(&gw, std::time::Duration::from_secs(10)).await;
+        let body = r#"{"room_m": 1.5}"#;
+        let wait = std::time::Duration::from_secs(90);
+        let (status, r) = common::post_json_within(&gw, "/v1/identify", body, wait).await;
+        gw.kill();
+        let _ = sim.wait_with_output();
+        if status != 200 {
+            println!("{rover:<12} {status}: {}", r["detail"]);
+            continue;
+        }
+        let (m_true, j_true) = mujoco_truth(&case);
+        let value = |v: &serde_json::Value| v["value"].as_f64().unwrap();
+        let percent = |ours: f64, truth: f64| 100.0 * (ours / truth - 1.0);
+        println!(
+            "{rover:<12} m {:.2} kg ({:+.0} % of {m_true:.2}), J {:.3} kg·m² ({:+.0} % of {j_true:.3}), \
+             Coulomb R {:.3} L {:.3} N·m (joint 0.3), viscous R {:.3} L {:.3} N·m·s/rad (joint 0.1), {} intervals",
+            value(&r["mass_kg"]),
+            percent(value(&r["mass_kg"]), m_true),
+            value(&r["inertia_kg_m2"]),
+            percent(value(&r["inertia_kg_m2"]), j_true),
+            value(&r["coulomb_nm"][0]),
+            value(&r["coulomb_nm"][1]),
+            value(&r["viscous_nm_s_per_rad"][0]),
+            value(&r["viscous_nm_s_per_rad"][1]),
+            r["samples"],
+        );
     }
 }
 

@@ -3,6 +3,7 @@
 //! configuration file.
 
 use std::path::PathBuf;
+use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::Duration;
 
@@ -17,6 +18,7 @@ use ugv_embedded_sim::{EmbeddedSim, SimSettings};
 use ugv_gateway::config::{BackendConfig, Config};
 use ugv_gateway::core::handoff::Shared;
 use ugv_gateway::service::Service;
+use ugv_gateway::service::identify::{IdentifyReport, parse_request};
 use ugv_gateway::service::params::{self, Params};
 use ugv_gateway::service::parts::{self, Parts};
 use ugv_gateway::sinks::log_budget;
@@ -31,8 +33,11 @@ use ugv_planner::Bounds;
 )]
 struct Cli {
     /// Configuration file.
-    #[arg(long, default_value = "configs/sim.toml")]
+    #[arg(long, default_value = "configs/sim.toml", global = true)]
     config: PathBuf,
+    /// Instead of serving until stopped: a one-off job, then exit.
+    #[command(subcommand)]
+    job: Option<Job>,
     /// Validate this configuration file and exit (0 when valid).
     #[arg(long, value_name = "FILE", conflicts_with = "config")]
     check_config: Option<PathBuf>,
@@ -50,6 +55,25 @@ struct Cli {
     /// supervision of parts).
     #[arg(long, value_name = "PART[:S],…", hide = true, value_delimiter = ',')]
     inject_panic: Vec<String>,
+}
+
+/// A one-off job of a gateway that otherwise runs as configured (HTTP and all).
+#[derive(clap::Subcommand, Clone)]
+enum Job {
+    /// Identify the rover: once it is armed and at rest, drive the bounded excitation
+    /// manoeuvre (about 30 s within `--room-m` of where it stands), fit its mass, yaw inertia
+    /// and wheel friction, print them and the `[vehicle]` section, then exit (1 on an abort).
+    Identify {
+        /// Free room around the rover, m: it stays within this distance of its start.
+        #[arg(long, default_value_t = 1.5)]
+        room_m: f64,
+        /// Arm the rover first (else wait up to a minute for an operator to arm it).
+        #[arg(long)]
+        arm: bool,
+        /// Also write the `[vehicle]` section to this file.
+        #[arg(long, value_name = "FILE")]
+        out: Option<PathBuf>,
+    },
 }
 
 fn injection(s: &str) -> Result<runtime::Injection, String> {
@@ -88,13 +112,46 @@ fn main() -> anyhow::Result<()> {
         config,
         cli.params_file,
         cli.inject,
+        cli.job,
     ))
+}
+
+/// Runs `job` on the started gateway's `service`.
+async fn run_job(job: Job, service: Arc<Service>) -> anyhow::Result<()> {
+    let Job::Identify { room_m, arm, out } = job;
+    let armed = |s: &Arc<Service>| {
+        (*s.hub.latest.borrow())
+            .is_some_and(|t| t.mode == ugv_gateway::core::supervisor::Mode::Armed)
+    };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    while !armed(&service) {
+        if tokio::time::Instant::now() > deadline {
+            anyhow::bail!("identify: the rover was not armed within 60 s (pass --arm to arm it)");
+        }
+        if arm {
+            // Refused until the vehicle has reported a state: retried.
+            let _ = service.command(ugv_gateway::service::ModeCommand::Arm).await;
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    let request = parse_request(serde_json::json!({ "room_m": room_m }))?;
+    let geometry = service.params.vehicle();
+    let fitted = service.identify(&request, &geometry).await?;
+    let report = IdentifyReport::new(&fitted, &geometry);
+    println!("{}", serde_json::to_string_pretty(&report)?);
+    println!("{}", report.vehicle_toml);
+    if let Some(path) = out {
+        std::fs::write(&path, &report.vehicle_toml)
+            .with_context(|| format!("writing {}", path.display()))?;
+    }
+    Ok(())
 }
 
 async fn serve(
     config: Config,
     params_file: Option<PathBuf>,
     inject: Option<runtime::Injection>,
+    job: Option<Job>,
 ) -> anyhow::Result<()> {
     let recording = config.recording.as_ref().filter(|r| r.enabled);
     let (tap, wire) = match recording {
@@ -261,10 +318,25 @@ async fn serve(
         let _ = ended_tx.send(Some(result));
     });
     let mut ended_early = ended.clone();
+    let (job_done, job_result) = tokio::sync::oneshot::channel();
+    let job = job.map(|job| {
+        let service = service.clone();
+        tokio::spawn(async move {
+            let _ = job_done.send(run_job(job, service).await);
+        })
+    });
+    let job_result = async move {
+        match job {
+            Some(_) => job_result.await.unwrap_or_else(|_| Err(anyhow::anyhow!("the job ended"))),
+            None => std::future::pending().await,
+        }
+    };
+    let (job_tx, job_rx) = tokio::sync::oneshot::channel();
     let shutdown = async move {
         tokio::select! {
             () = shutdown_signal() => {},
             _ = ended_early.wait_for(Option::is_some) => {},
+            result = job_result => { let _ = job_tx.send(result); },
         }
     };
     ugv_gateway::http::server::serve(listener, api, reserve, limits, tls, shutdown).await;
@@ -281,6 +353,9 @@ async fn serve(
     }
     drop(recorder); // finishes the open file
     drop(foxglove);
+    if let Ok(result) = job_rx.await {
+        result?;
+    }
     match joined {
         Some(Ok(())) if !died => {
             tracing::info!("stopped");
@@ -373,11 +448,12 @@ fn open_backend(config: &Config, tap: WireTap) -> anyhow::Result<Box<dyn ugv_bac
             let disturbance =
                 Disturbance { before: sim.tau_d_nm, step: sim.step_time_s.zip(sim.step_tau_d_nm) };
             let (backend, _handle) = EmbeddedSim::start(SimSettings {
-                vehicle: config.vehicle,
+                vehicle: sim.vehicle.unwrap_or(config.vehicle),
                 disturbance,
                 initial: State { x: sim.x_m, y: sim.y_m, theta: sim.theta_rad, v: 0.0, omega: 0.0 },
                 rate_hz: sim.rate_hz,
                 brake_time_constant_s: sim.brake_time_constant_s,
+                wheel_friction: sim.wheel_friction,
             });
             Box::new(backend)
         }

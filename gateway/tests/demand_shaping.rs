@@ -91,6 +91,7 @@ fn drive_sideways() -> Run {
             vehicle: ROVER,
             tau: Vehicle::generalised_inputs(torques),
             tau_d: [0.0, 0.0],
+            wheel_friction: ugv_control::WheelFriction::NONE,
         };
         let mut y = state.to_array();
         for _ in 0..10 {

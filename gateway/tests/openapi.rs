@@ -18,8 +18,9 @@ const WITH_TOKEN: (&str, &str) =
     ("# token = \"at-least-16-characters\"", "token = \"correct-horse-battery-staple\"");
 
 /// The operations that ask for the token, as `METHOD path`.
-const SECURED: [&str; 9] = [
+const SECURED: [&str; 10] = [
     "post /v1/trajectories",
+    "post /v1/identify",
     "delete /v1/trajectories/current",
     "post /v1/arm",
     "post /v1/disarm",

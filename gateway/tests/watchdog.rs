@@ -120,9 +120,10 @@ fn a_nan_in_the_state_faults_with_zero_torque() {
             let mut report =
                 serde_json::to_value(ugv_gateway::service::telemetry::StateReport::from(&t))
                     .unwrap();
-            // Null only where the schema says so: no latch yet, no autopilot mode.
+            // Null only where the schema says so: no latch yet, no autopilot mode, no
+            // wheel-friction law.
             let fields = report.as_object_mut().unwrap();
-            for optional in ["latched", "vehicle_mode"] {
+            for optional in ["latched", "vehicle_mode", "wheel_friction"] {
                 fields.remove(optional);
             }
             let text = report.to_string();

@@ -155,6 +155,13 @@ $('disarm').onclick = command('Disarm', '/v1/disarm');
 $('reset').onclick = command('Reset', '/v1/reset');
 $('estop').onclick = command('E-stop', '/v1/estop');
 $('stop').onclick = async () => say('Stop', await api('DELETE', '/v1/trajectories/current'));
+$('identify').onclick = async () => {
+  $('answer').textContent = 'Identify — driving the manoeuvre (about 30 s)…';
+  $('answer').className = '';
+  const r = await api('POST', '/v1/identify', { room_m: Number($('identify-room').value) });
+  say('Identify', r);
+  if (r.ok) $('identified').textContent = r.data.vehicle_toml;
+};
 window.addEventListener('keydown', (e) => {
   if (e.code === 'Space' && !e.target.closest('input, textarea, dialog')) {
     e.preventDefault();

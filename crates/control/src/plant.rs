@@ -1,8 +1,10 @@
 //! The plant, eq. (1): unicycle kinematics driven by second-order dynamics with lumped
 //! uncertainty,
-//! ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, v̇ = a τ1 + φ1 τd1, ω̇ = b τ2 + φ2 τd2.
+//! ẋ = v cos θ, ẏ = v sin θ, θ̇ = ω, v̇ = a τ1 + φ1 τd1, ω̇ = b τ2 + φ2 τd2; and the same with
+//! each wheel's friction taken off its torque ([`crate::wheel_friction`]).
 
 use crate::vehicle::{Dynamics, Vehicle};
+use crate::wheel_friction::{PLANT_SIGN_SMOOTHING_RADPS, WheelFriction};
 use libm::sincos as sin_cos;
 
 use crate::integrate::Ode;
@@ -87,6 +89,18 @@ pub fn rate(vehicle: &Vehicle, state: &State, tau: [f64; 2], tau_d: [f64; 2]) ->
     rate_with_trig(&vehicle.dynamics(), state, sin_cos(state.theta), tau, tau_d)
 }
 
+/// [`rate`] with the wheels also losing `friction` of their torque.
+pub fn rate_with_friction(
+    vehicle: &Vehicle,
+    state: &State,
+    tau: [f64; 2],
+    tau_d: [f64; 2],
+    friction: &WheelFriction,
+) -> [f64; 5] {
+    let lost = friction.generalised(vehicle, state, PLANT_SIGN_SMOOTHING_RADPS);
+    rate(vehicle, state, [tau[0] - lost[0], tau[1] - lost[1]], tau_d)
+}
+
 /// Eq. (1) under generalised inputs held over a step (zero-order hold), as an ODE for RK4:
 /// what a real vehicle does between two torque commands.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -97,10 +111,13 @@ pub struct HeldInputs {
     pub tau: [f64; 2],
     /// (τd1, τd2) over the step, N·m.
     pub tau_d: [f64; 2],
+    /// The wheels' friction.
+    pub wheel_friction: WheelFriction,
 }
 
 impl Ode<5> for HeldInputs {
     fn rate(&self, _t: f64, y: &[f64; 5]) -> [f64; 5] {
-        rate(&self.vehicle, &State::from_array(*y), self.tau, self.tau_d)
+        let state = State::from_array(*y);
+        rate_with_friction(&self.vehicle, &state, self.tau, self.tau_d, &self.wheel_friction)
     }
 }

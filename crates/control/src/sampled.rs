@@ -278,7 +278,12 @@ mod tests {
             for _ in 0..5 {
                 let out = c.tick(&state, &at_rest(&state), dt);
                 xi.push(out.estimate[1] - tau_d[1]);
-                let held = HeldInputs { vehicle, tau: out.tau, tau_d };
+                let held = HeldInputs {
+                    vehicle,
+                    tau: out.tau,
+                    tau_d,
+                    wheel_friction: WheelFriction::NONE,
+                };
                 state = State::from_array(rk4_step(&held, 0.0, &state.to_array(), dt));
             }
             let expected = libm::exp(-150.0 / (0.05 * 0.05) * dt);
@@ -305,7 +310,7 @@ mod tests {
                 before = c.estimate();
                 let tau = [out.tau[0].clamp(-1.0, 1.0), out.tau[1].clamp(-1.0, 1.0)];
                 c.applied(tau);
-                let held = HeldInputs { vehicle, tau, tau_d };
+                let held = HeldInputs { vehicle, tau, tau_d, wheel_friction: WheelFriction::NONE };
                 state = State::from_array(rk4_step(&held, 0.0, &state.to_array(), 1e-2));
             }
             if law == Law::ImprovedIi {

@@ -15,9 +15,6 @@ use crate::sampled::Controller;
 use crate::vehicle::{Vehicle, WheelTorques};
 use crate::wheel_friction::WheelFriction;
 
-/// The wheel speed over which the plant's Coulomb friction changes sign, rad/s.
-const PLANT_SIGN_SMOOTHING_RADPS: f64 = 0.01;
-
 /// The vehicle a sampled run drives.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rover {
@@ -72,13 +69,9 @@ impl Ode<7> for Lagged<'_> {
         let (right, left) =
             if lag > 0.0 { (y[5], y[6]) } else { (self.command.right, self.command.left) };
         let state = State::from_array([y[0], y[1], y[2], y[3], y[4]]);
-        let vehicle = &self.rover.vehicle;
-        let lost = self.friction.wheel_torques(vehicle, &state, PLANT_SIGN_SMOOTHING_RADPS);
-        let tau = Vehicle::generalised_inputs(WheelTorques {
-            right: right - lost[0],
-            left: left - lost[1],
-        });
-        let p = plant::rate(&self.rover.vehicle, &state, tau, self.tau_d);
+        let tau = Vehicle::generalised_inputs(WheelTorques { right, left });
+        let p =
+            plant::rate_with_friction(&self.rover.vehicle, &state, tau, self.tau_d, &self.friction);
         let (dr, dl) = if lag > 0.0 {
             ((self.command.right - y[5]) / lag, (self.command.left - y[6]) / lag)
         } else {

@@ -9,6 +9,10 @@ use libm::tanh;
 use crate::plant::State;
 use crate::vehicle::Vehicle;
 
+/// The wheel speed over which the simulated plants' Coulomb friction changes sign, rad/s
+/// (sharp, as real friction is; an estimator smooths its own sign more).
+pub const PLANT_SIGN_SMOOTHING_RADPS: f64 = 0.01;
+
 /// Coulomb and viscous friction of the right and left wheels, at the wheel.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 #[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]

@@ -106,7 +106,12 @@ fn real_time_ticks_track_the_spiral_at_500_hz() {
             let k = &out.kinematic;
             worst_late = worst_late.max(k.xe.abs().max(k.ye.abs()));
         }
-        let held = plant::HeldInputs { vehicle: Vehicle::PAPER, tau: out.tau, tau_d: TAU_D };
+        let held = plant::HeldInputs {
+            vehicle: Vehicle::PAPER,
+            tau: out.tau,
+            tau_d: TAU_D,
+            wheel_friction: ugv_control::WheelFriction::NONE,
+        };
         state = State::from_array(rk4_step(&held, t, &state.to_array(), dt));
         reference.advance(dt);
     }

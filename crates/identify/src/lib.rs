@@ -20,8 +20,11 @@
 //! ω̇ = β T − R (β cR sR + β bR wR − β cL sL − β bL wL)/r          β = 1/J, T = R (τR − τL)/r
 //! ```
 //!
-//! with sᵢ = tanh(wᵢ/w_ε). Each is solved in the least-squares sense; the residual's variance
-//! σ² = |y − Aθ|²/(n − 5) gives the covariance σ² (AᵀA)⁻¹, and m = 1/α, cᵢ = (α cᵢ)/α and
+//! with sᵢ = tanh(wᵢ/w_ε), and what is not friction kept as the paper keeps its lumped τd:
+//! a slope (a force fixed in the world: g_E cos θ + g_N sin θ along the heading, θ the
+//! heading) in the first, a constant yaw acceleration in the second. Each is solved in the
+//! least-squares sense; the residual's variance σ² = |y − Aθ|²/(n − p) gives the covariance
+//! σ² (AᵀA)⁻¹, and m = 1/α, cᵢ = (α cᵢ)/α and
 //! so on carry it over to first order. Each wheel's friction is seen by both equations: the
 //! two values are averaged by the inverse of their variances. A manoeuvre that does not
 //! excite a parameter (no turning leaves J free) is refused, naming it.
@@ -42,6 +45,8 @@ pub struct Sample {
     pub v_mps: f64,
     /// Yaw rate ω, rad/s.
     pub omega_radps: f64,
+    /// Heading θ, rad (where a slope pulls along it).
+    pub heading_rad: f64,
     /// Forward acceleration v̇, m/s².
     pub accel_mps2: f64,
     /// Yaw acceleration ω̇, rad/s².
@@ -122,12 +127,14 @@ fn hint(name: &str) -> &'static str {
     match name {
         "J" => "turn on the spot, speeding up and slowing down",
         "m" => "accelerate and brake in a straight line",
+        "slope" => "turn to several headings, at rest and driving",
         _ => "drive each wheel both ways at several speeds",
     }
 }
 
 /// What each equation's parameters are called in errors, in θ's order.
-const NAMES: [[&str; 5]; 2] = [["m", "cR", "bR", "cL", "bL"], ["J", "cR", "bR", "cL", "bL"]];
+const NAMES: (&[&str], &[&str]) =
+    (&["m", "cR", "bR", "cL", "bL", "slope", "slope"], &["J", "cR", "bR", "cL", "bL", "yaw bias"]);
 
 /// Singular values below this share of the largest leave their direction undetermined.
 const RANK_TOLERANCE: f64 = 1e-9;
@@ -140,11 +147,7 @@ struct Fit {
 
 impl Fit {
     /// The fit of A θ = y; a direction A leaves undetermined is named from `names`.
-    fn of(
-        a: DMatrix<f64>,
-        y: &DVector<f64>,
-        names: [&'static str; 5],
-    ) -> Result<Fit, IdentifyError> {
+    fn of(a: DMatrix<f64>, y: &DVector<f64>, names: &[&'static str]) -> Result<Fit, IdentifyError> {
         let svd = a.clone().svd(true, true);
         let largest = svd.singular_values.max();
         let v_t = svd.v_t.as_ref().ok_or(IdentifyError::NotExcited(names[0]))?;
@@ -208,15 +211,16 @@ pub fn fit(
             return Err(IdentifyError::BadSetting(name));
         }
     }
-    let needed = NAMES[0].len() + 1;
+    let needed = NAMES.0.len() + 1;
     if samples.len() < needed {
         return Err(IdentifyError::TooFewSamples { got: samples.len(), needed });
     }
     let n = samples.len();
-    let (mut a1, mut a2) = (DMatrix::zeros(n, 5), DMatrix::zeros(n, 5));
+    let (mut a1, mut a2) = (DMatrix::zeros(n, NAMES.0.len()), DMatrix::zeros(n, NAMES.1.len()));
     let (mut y1, mut y2) = (DVector::zeros(n), DVector::zeros(n));
     for (k, s) in samples.iter().enumerate() {
-        let values = [s.torques.right, s.torques.left, s.v_mps, s.omega_radps, s.accel_mps2];
+        let values =
+            [s.torques.right, s.torques.left, s.v_mps, s.omega_radps, s.heading_rad, s.accel_mps2];
         if !values.iter().chain([&s.yaw_accel_radps2]).all(|v| v.is_finite()) {
             return Err(IdentifyError::NotFinite(k));
         }
@@ -231,10 +235,12 @@ pub fn fit(
             a2[(k, c)] = -side * half * sign[wheel] / r;
             a2[(k, b)] = -side * half * w[wheel] / r;
         }
+        (a1[(k, 5)], a1[(k, 6)]) = (s.heading_rad.cos(), s.heading_rad.sin());
+        a2[(k, 5)] = 1.0;
         y1[k] = s.accel_mps2;
         y2[k] = s.yaw_accel_radps2;
     }
-    let (straight, turning) = (Fit::of(a1, &y1, NAMES[0])?, Fit::of(a2, &y2, NAMES[1])?);
+    let (straight, turning) = (Fit::of(a1, &y1, NAMES.0)?, Fit::of(a2, &y2, NAMES.1)?);
     for (fit, name) in [(&straight, "m"), (&turning, "J")] {
         if fit.theta[0].partial_cmp(&0.0) != Some(std::cmp::Ordering::Greater) {
             return Err(IdentifyError::Unphysical { name, value: 1.0 / fit.theta[0] });
@@ -294,7 +300,7 @@ mod tests {
     /// The manoeuvre driven on the model at 1 kHz, sampled at 100 Hz; `noise` (m/s², rad/s²)
     /// is added to the measured accelerations, reproducibly.
     fn drive(noise: f64, until_s: f64, torques: impl Fn(f64) -> WheelTorques) -> Vec<Sample> {
-        let (mut v, mut omega, dt) = (0.0, 0.0, 1e-3);
+        let (mut v, mut omega, mut heading, dt) = (0.0, 0.0, 0.0, 1e-3);
         let mut seed: u64 = 0x9E37_79B9_7F4A_7C15;
         let mut uniform = move || {
             seed ^= seed << 13;
@@ -311,11 +317,12 @@ mod tests {
                     torques: t,
                     v_mps: v,
                     omega_radps: omega,
+                    heading_rad: heading,
                     accel_mps2: accel + noise * uniform(),
                     yaw_accel_radps2: yaw + noise * uniform(),
                 });
             }
-            (v, omega) = (v + accel * dt, omega + yaw * dt);
+            (v, omega, heading) = (v + accel * dt, omega + yaw * dt, heading + omega * dt);
         }
         samples
     }
@@ -373,7 +380,7 @@ mod tests {
         let mut samples = drive(0.0, 1.0, manoeuvre);
         assert_eq!(
             fit(&samples[..3], &ROVER, SMOOTHING).unwrap_err(),
-            IdentifyError::TooFewSamples { got: 3, needed: 6 }
+            IdentifyError::TooFewSamples { got: 3, needed: 8 }
         );
         samples[7].accel_mps2 = f64::NAN;
         assert_eq!(fit(&samples, &ROVER, SMOOTHING).unwrap_err(), IdentifyError::NotFinite(7));

@@ -76,6 +76,12 @@ impl Manoeuvre {
         Manoeuvre { speed, straight_s, yaw_rate, turn_s, sweep_period_s }
     }
 
+    /// The straight bumps' peak speed, m/s (what the room and acceleration leave of the
+    /// speed bound).
+    pub fn peak_speed_mps(&self) -> f64 {
+        self.speed
+    }
+
     /// How long the sweep lasts, s.
     fn sweep_s(&self) -> f64 {
         SWEEP_CYCLES * self.sweep_period_s

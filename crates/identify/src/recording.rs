@@ -22,6 +22,8 @@ pub struct Recorded {
     pub v_mps: f64,
     /// Yaw rate ω, rad/s.
     pub omega_radps: f64,
+    /// Heading θ, rad.
+    pub heading_rad: f64,
     /// Torques applied at the wheels, N·m.
     pub torques: WheelTorques,
 }
@@ -64,6 +66,7 @@ pub fn samples(
                 torques: a.torques,
                 v_mps: 0.5 * (a.v_mps + b.v_mps),
                 omega_radps: 0.5 * (a.omega_radps + b.omega_radps),
+                heading_rad: 0.5 * (a.heading_rad + b.heading_rad),
                 accel_mps2: slope(window.iter().map(|s| (s.t_s, s.v_mps))),
                 yaw_accel_radps2: slope(window.iter().map(|s| (s.t_s, s.omega_radps))),
             }
@@ -86,6 +89,7 @@ mod tests {
                     t_s: t,
                     v_mps: 1.0 + 2.0 * t + 3.0 * t * t,
                     omega_radps: -t,
+                    heading_rad: 0.0,
                     torques: WheelTorques { right: k as f64, left: 0.0 },
                 }
             })

@@ -83,6 +83,7 @@ fn identify(truth: Vehicle, torque: f64, friction: WheelFriction) -> (Identified
                 t_s: s.t,
                 v_mps: s.state.v + 0.005 * noise.next(),
                 omega_radps: s.state.omega + 0.005 * noise.next(),
+                heading_rad: s.state.theta,
                 torques,
             });
         },

@@ -201,7 +201,17 @@ fn main() -> anyhow::Result<()> {
                     right: wheel(0),
                     left: wheel(1),
                 });
-                y = rk4_step(&HeldInputs { vehicle, tau, tau_d: disturbance.at(t) }, t, &y, h);
+                y = rk4_step(
+                    &HeldInputs {
+                        vehicle,
+                        tau,
+                        tau_d: disturbance.at(t),
+                        wheel_friction: ugv_control::WheelFriction::NONE,
+                    },
+                    t,
+                    &y,
+                    h,
+                );
             } else {
                 // Brakes: v and ω decay with 0.2 s, the pose follows.
                 let s = State::from_array(y);

@@ -1,6 +1,7 @@
 //! The embedded simulator back end: the plant of eq. (1) integrated in real time on its own
 //! thread (RK4 at a fixed rate, default 1 kHz), under the newest wheel-torque command held
-//! over each step, with a configurable true uncertainty (τd1, τd2), optionally stepping.
+//! over each step, with a configurable true uncertainty (τd1, τd2), optionally stepping, and
+//! the wheels' friction (Coulomb and viscous, [`WheelFriction`]).
 //! Simulated time follows the wall clock: a thread woken late catches up step by step, and
 //! each sample is stamped with the instant it describes, so dt from stamps is the plant's dt.
 //!
@@ -21,7 +22,7 @@ use triple_buffer::{Input, Output, triple_buffer};
 use ugv_backend::{Backend, Command, Fault, StateSample};
 use ugv_control::integrate::{Ode, rk4_step};
 use ugv_control::plant::HeldInputs;
-use ugv_control::{Disturbance, State, Vehicle, WheelTorques};
+use ugv_control::{Disturbance, State, Vehicle, WheelFriction, WheelTorques};
 
 /// Settings of the simulated vehicle.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -30,6 +31,8 @@ pub struct SimSettings {
     pub vehicle: Vehicle,
     /// The true uncertainty (τd1, τd2), N·m.
     pub disturbance: Disturbance,
+    /// The wheels' true friction.
+    pub wheel_friction: WheelFriction,
     /// Where the vehicle starts.
     pub initial: State,
     /// Integration and state-publication rate, Hz.
@@ -102,7 +105,12 @@ impl Plant {
             let tau = Vehicle::generalised_inputs(torques);
             let tau_d = self.settings.disturbance.at(self.t);
             rk4_step(
-                &HeldInputs { vehicle: self.settings.vehicle, tau, tau_d },
+                &HeldInputs {
+                    vehicle: self.settings.vehicle,
+                    tau,
+                    tau_d,
+                    wheel_friction: self.settings.wheel_friction,
+                },
                 self.t,
                 &self.y,
                 dt,

@@ -64,6 +64,7 @@ impl RoverSettings {
                 initial: State::default(),
                 rate_hz: 1000.0,
                 brake_time_constant_s: 0.2,
+                wheel_friction: ugv_control::WheelFriction::NONE,
             },
             odometry_hz: 100.0,
             max_wheel_torque_nm: 100.0,

@@ -628,6 +628,13 @@ pub struct SimConfig {
     pub theta_rad: f64,
     /// Brake time constant of the disarmed vehicle, s.
     pub brake_time_constant_s: f64,
+    /// The wheels' true friction (none when absent).
+    #[serde(default)]
+    pub wheel_friction: ugv_control::WheelFriction,
+    /// The true vehicle, when it is not `[vehicle]` (the model the controller is given): a
+    /// rover to identify.
+    #[serde(default)]
+    pub vehicle: Option<Vehicle>,
 }
 
 impl MavlinkLinkConfig {
@@ -1044,6 +1051,17 @@ impl Config {
                 check("backend.y_m", s.y_m, -1e6, 1e6)?;
                 check("backend.theta_rad", s.theta_rad, -1e3, 1e3)?;
                 check("backend.brake_time_constant_s", s.brake_time_constant_s, 1e-3, 10.0)?;
+                if let Some(v) = &s.vehicle {
+                    v.validate().map_err(|e| {
+                        bad(&format!("backend.vehicle.{}", e.name), e.value.to_string(), e.allowed)
+                    })?;
+                }
+                let f = &s.wheel_friction;
+                for (i, wheel) in ["right", "left"].iter().enumerate() {
+                    let at = |what: &str| format!("backend.wheel_friction.{what}[{i}] ({wheel})");
+                    check(&at("coulomb_nm"), f.coulomb_nm[i], 0.0, 1e4)?;
+                    check(&at("viscous_nm_s_per_rad"), f.viscous_nm_s_per_rad[i], 0.0, 1e4)?;
+                }
                 match (s.step_time_s, s.step_tau_d_nm) {
                     (None, None) => {}
                     (Some(t), Some(after)) => {

@@ -35,6 +35,7 @@ use crate::http::error::ApiError;
 use crate::http::guard::Guard;
 use crate::http::rate_limit::RateLimit;
 use crate::service::error_body::ErrorBody;
+use crate::service::identify::{self, IdentifyFailure, IdentifyReport, IdentifyRequest, NotReady};
 use crate::service::params::{self, ParamError, ParamView};
 use crate::service::plan_path::PlanPath;
 use crate::service::refused_inputs::{Door, RefusedInputs};
@@ -123,6 +124,7 @@ pub fn router(app: Arc<App>, doors: &Doors) -> Router {
         .route("/v1/trajectories/{id}/path", get(trajectory_path))
         .route("/", get(crate::http::dashboard::index))
         .route("/ui/{file}", get(crate::http::dashboard::file))
+        .route("/v1/identify", post(identify))
         .route("/v1/arm", post(arm))
         .route("/v1/disarm", post(disarm))
         .route("/v1/estop", post(estop))
@@ -300,6 +302,47 @@ async fn mode_request(
 ) -> Result<Json<ModeReply>, ApiError> {
     authorize(app, headers, None)?;
     Ok(Json(ModeReply { mode: app.service.command(command).await? }))
+}
+
+/// Identify the rover: from rest, armed, drive a bounded excitation manoeuvre (about 30 s,
+/// within `room_m` of where it stands) and fit its mass, yaw inertia and each wheel's
+/// friction. Answers when done, with the `[vehicle]` section for the config; aborted (and
+/// the rover stopped) on a fault, an e-stop, a stop, another trajectory or teleop, or
+/// leaving its room.
+#[utoipa::path(post, path = "/v1/identify", request_body = IdentifyRequest, security(("bearer" = [])),
+    responses((status = 200, body = IdentifyReport), (status = 400, body = ErrorBody), (status = 401, body = ErrorBody), (status = 409, body = ErrorBody), (status = 415, body = ErrorBody), (status = 422, body = ErrorBody), (status = 503, body = ErrorBody)))]
+async fn identify(
+    State(app): State<Arc<App>>,
+    headers: HeaderMap,
+    body: Result<Bytes, BytesRejection>,
+) -> Result<Json<IdentifyReport>, ApiError> {
+    authorize(&app, &headers, None)?;
+    let request = identify::parse_request(json_body(&headers, body)?)?;
+    let geometry = app.service.params.vehicle();
+    let fitted = app.service.identify(&request, &geometry).await.map_err(identify_error)?;
+    Ok(Json(IdentifyReport::new(&fitted, &geometry)))
+}
+
+/// The HTTP face of an identification that gave no vehicle.
+fn identify_error(e: IdentifyFailure) -> ApiError {
+    let detail = e.to_string();
+    match e {
+        IdentifyFailure::Refused(s) => ApiError::from(s),
+        IdentifyFailure::NotReady(NotReady::BadBound(field)) => {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "bad_bound", detail).with_field(field)
+        }
+        IdentifyFailure::NotReady(NotReady::NoRoom { .. }) => {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "no_room", detail).with_field("room_m")
+        }
+        IdentifyFailure::NotReady(_) => ApiError::new(StatusCode::CONFLICT, "not_ready", detail),
+        IdentifyFailure::Aborted(_) => ApiError::new(StatusCode::CONFLICT, "aborted", detail),
+        IdentifyFailure::Silent => {
+            ApiError::new(StatusCode::SERVICE_UNAVAILABLE, "no_state", detail)
+        }
+        IdentifyFailure::Fit(_) => {
+            ApiError::new(StatusCode::UNPROCESSABLE_ENTITY, "fit_failed", detail)
+        }
+    }
 }
 
 /// Enable the drives (from Disarmed).
@@ -582,6 +625,7 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<Health>, ApiError> 
         current,
         stop,
         trajectory_path,
+        identify,
         arm,
         disarm,
         estop,
@@ -608,6 +652,8 @@ async fn healthz(State(app): State<Arc<App>>) -> Result<Json<Health>, ApiError> 
         ParamList,
         ParamChanges,
         PlanPath,
+        IdentifyRequest,
+        IdentifyReport,
         Mode,
         SubmitMode,
         crate::core::supervisor::Transition,

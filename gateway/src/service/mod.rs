@@ -15,6 +15,7 @@
 pub mod decimation;
 pub mod error_body;
 pub mod events;
+pub mod identify;
 pub mod params;
 pub mod parts;
 pub mod plan_path;

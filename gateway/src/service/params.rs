@@ -104,6 +104,11 @@ impl Params {
         Params { config: Lock::new(config), revision: AtomicU64::new(0), file }
     }
 
+    /// The vehicle model the gateway runs with.
+    pub fn vehicle(&self) -> ugv_control::Vehicle {
+        self.config.lock().vehicle
+    }
+
     /// The values now.
     pub fn tunables(&self) -> Tunables {
         self.config.lock().tunables()

@@ -226,13 +226,14 @@ pub fn python() -> PathBuf {
 /// An HTTP client as a script would be one: it says so with `X-UGV-Client` (the browser
 /// door lets a mutating request through with that header or a JSON content type).
 pub fn client() -> reqwest::Client {
+    client_within(Duration::from_secs(10))
+}
+
+/// [`client`] for requests that take up to `timeout` to answer.
+pub fn client_within(timeout: Duration) -> reqwest::Client {
     let mut headers = reqwest::header::HeaderMap::new();
     headers.insert("x-ugv-client", reqwest::header::HeaderValue::from_static("ugv-tests"));
-    reqwest::Client::builder()
-        .timeout(Duration::from_secs(10))
-        .default_headers(headers)
-        .build()
-        .expect("client")
+    reqwest::Client::builder().timeout(timeout).default_headers(headers).build().expect("client")
 }
 
 pub async fn state(gw: &Gateway) -> Value {
@@ -266,7 +267,17 @@ pub fn rss_kib(pid: u32) -> u64 {
 }
 
 pub async fn post_json(gw: &Gateway, path: &str, body: &str) -> (u16, Value) {
-    let r = client()
+    post_json_within(gw, path, body, Duration::from_secs(10)).await
+}
+
+/// [`post_json`] for a request that takes up to `timeout` to answer (an identification).
+pub async fn post_json_within(
+    gw: &Gateway,
+    path: &str,
+    body: &str,
+    timeout: Duration,
+) -> (u16, Value) {
+    let r = client_within(timeout)
         .post(gw.url(path))
         .header("content-type", "application/json")
         .body(body.to_string())

@@ -4,7 +4,7 @@
 //! rover tuning) with the case's vehicle model.
 #![allow(dead_code)] // the test and the benchmark each use a subset
 
-use std::process::{Command, Stdio};
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 
 use crate::common::*;
@@ -139,6 +139,31 @@ impl Run {
     }
 }
 
+/// The MuJoCo rover of `case` at `start` (x, y m, heading deg), on MAVLink at UDP `port`,
+/// for `seconds` of simulated time.
+pub fn mujoco_rover(case: &Case, port: u16, start: (f64, f64, f64), seconds: f64) -> Child {
+    let py = python();
+    assert!(py.exists(), "no Python at {}: run tests/run.sh or set UGV_PYTHON", py.display());
+    Command::new(py)
+        .arg(workspace().join("tests/physics/mujoco_rover.py"))
+        .args([
+            format!("--link=udpin:127.0.0.1:{port}"),
+            format!("--seconds={seconds}"),
+            format!("--mass={}", case.mass_kg),
+            format!("--inertia={}", case.inertia_kg_m2),
+            format!("--max-torque={}", case.torque_nm),
+            format!("--odom-hz={}", case.odom_hz),
+            format!("--x={}", start.0),
+            format!("--y={}", start.1),
+            format!("--theta={}", start.2),
+        ])
+        .args(case.rover_args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap()
+}
+
 /// Drives `case` from the arm to the end of its path (or its first fault).
 pub async fn drive(case: &Case) -> Run {
     let port = free_udp_port();
@@ -147,26 +172,8 @@ pub async fn drive(case: &Case) -> Run {
     let plan = ugv_planner::plan(&request, None, &ugv_planner::Bounds::default()).unwrap();
     let start = plan.start_pose();
     let (dx, dy, dtheta_deg) = case.start_offset;
-    let py = python();
-    assert!(py.exists(), "no Python at {}: run tests/run.sh or set UGV_PYTHON", py.display());
-    let rover = Command::new(py)
-        .arg(workspace().join("tests/physics/mujoco_rover.py"))
-        .args([
-            format!("--link=udpin:127.0.0.1:{port}"),
-            "--seconds=45".into(),
-            format!("--mass={}", case.mass_kg),
-            format!("--inertia={}", case.inertia_kg_m2),
-            format!("--max-torque={}", case.torque_nm),
-            format!("--odom-hz={}", case.odom_hz),
-            format!("--x={}", start.x + dx),
-            format!("--y={}", start.y + dy),
-            format!("--theta={}", start.theta.to_degrees() + dtheta_deg),
-        ])
-        .args(case.rover_args)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .unwrap();
+    let at = (start.x + dx, start.y + dy, start.theta.to_degrees() + dtheta_deg);
+    let rover = mujoco_rover(case, port, at, 45.0);
     let mut gw = Gateway::start_with_text(case.name, &config(case, port));
     arm_when_ready(&gw, Duration::from_secs(10)).await;
     let (status, body) = post_json(&gw, "/v1/trajectories", &path).await;

@@ -126,6 +126,7 @@ impl Rig {
             initial: State::default(),
             rate_hz: 1000.0,
             brake_time_constant_s: 0.2,
+            wheel_friction: ugv_control::WheelFriction::NONE,
         });
         let origin = Instant::now();
         let sim = SimSwitches::default();

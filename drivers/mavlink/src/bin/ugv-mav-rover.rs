@@ -113,6 +113,7 @@ fn main() -> anyhow::Result<()> {
             initial: State { x, y, theta, v: 0.0, omega: 0.0 },
             rate_hz: a.physics_hz,
             brake_time_constant_s: 0.2,
+            wheel_friction: ugv_control::WheelFriction::NONE,
         },
         odometry_hz: a.odometry_hz,
         max_wheel_torque_nm: a.max_wheel_torque,
