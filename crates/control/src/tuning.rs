@@ -13,12 +13,12 @@
 //!   the same way (s² + k s + μ φ²), so **μ = γ**;
 //! - law E's estimator, ξ̇ = −Γ Mᵀ W M ξ: each wheel parameter decays at 1/τe at the
 //!   design wheel speed ωd = v/r with the signs saturated, **γc = 1/(τe (1 + w))**,
-//!   **γb = γc/ωd²** (w = m R²/J), the lumped terms ten times slower,
-//!   **γd1 = 1/(10 τe r²), γd2 = R²/(10 τe w r²)**, and the cross term's slow root at 1/τe or
-//!   slower in both loops (s² + k s + μ a² g1, s² + k s + μ b² g2, one μ for both),
-//!   **μ = min(k4 / (a² g1 τe), k5 / (b² g2 τe))** with g1 τe = M1 Γ M1ᵀ τe = 0.1 + 4/(1 + w)
-//!   and g2 τe = w M2 Γ M2ᵀ τe = 0.1 + 4w/(1 + w) at ωd; the Coulomb sign is smoothed over
-//!   **ε = ωd / 10**.
+//!   **γb = γc/ωd²** (w = m R²/J), the lumped terms a hundred times slower,
+//!   **γd1 = 1/(100 τe r²), γd2 = R²/(100 τe w r²)**, and the cross term's slow root at 1/τe
+//!   or slower in both loops (s² + k s + μ a² g1, s² + k s + μ b² g2, one μ for both),
+//!   **μ = min(k4 / (a² g1 τe), k5 / (b² g2 τe))** with g1 τe = M1 Γ M1ᵀ τe ≤ 0.1 + 4/(1 + w)
+//!   and g2 τe = w M2 Γ M2ᵀ τe ≤ 0.1 + 4w/(1 + w) at ωd (0.1 bounds the lumped terms' 0.01);
+//!   the Coulomb sign is smoothed over **ε = ωd / 50**.
 
 use libm::sqrt;
 
