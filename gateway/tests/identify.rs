@@ -132,3 +132,51 @@ async fn the_subcommand_identifies_writes_the_section_and_exits() {
     assert!((m / 18.0 - 1.0).abs() < 0.1, "{section}");
     assert!(String::from_utf8_lossy(&done.stdout).contains(&section), "printed as written");
 }
+
+/// The RMS position error of the slalom on a gateway running `text`, m (from arm to end).
+async fn slalom_rms(name: &str, text: &str) -> f64 {
+    let gw = Gateway::start_with_text(name, text);
+    let path = std::fs::read_to_string(workspace().join("configs/paths/slalom.json")).unwrap();
+    arm_when_ready(&gw, Duration::from_secs(10)).await;
+    let (status, body) = post_json(&gw, "/v1/trajectories", &path).await;
+    assert_eq!(status, 201, "{body}");
+    let (mut sum, mut n) = (0.0, 0);
+    let end = wait_for(&gw, Duration::from_secs(40), "the slalom's end", |s| {
+        if s["mode"] == "tracking" {
+            sum += f(s, "xe_m").powi(2) + f(s, "ye_m").powi(2);
+            n += 1;
+        }
+        s["mode"] == "finished" || s["mode"] == "fault"
+    })
+    .await;
+    assert_eq!(end["mode"], "finished", "{end}");
+    (sum / n as f64).sqrt()
+}
+
+/// Using what was identified: the slalom on the simulated rover with the identified
+/// `[vehicle]` (and the gains `[control.tuning]` derives from it) tracks within 20 % of the
+/// run given the true model, and no worse than with the config's wrong one.
+#[tokio::test(flavor = "multi_thread")]
+async fn the_identified_model_tracks_as_well_as_the_true_one() {
+    let text = config();
+    let gw = Gateway::start_with_text("identify-use", &text);
+    arm_when_ready(&gw, Duration::from_secs(10)).await;
+    let (status, r) = identify(&gw, r#"{"room_m": 1.5}"#).await;
+    assert_eq!(status, 200, "{r}");
+    drop(gw);
+    let start = text.find("\n[vehicle]").unwrap() + 1;
+    let end = start + text[start..].find("\n[limits]").unwrap();
+    let with = |section: &str| format!("{}{}{}", &text[..start], section, &text[end..]);
+    let identified = slalom_rms("identified", &with(r["vehicle_toml"].as_str().unwrap())).await;
+    let true_section = "[vehicle]\nmass_kg = 18.0\ninertia_kg_m2 = 0.9\nwheel_radius_m = 0.127\nhalf_wheelbase_m = 0.25\n";
+    let truth = slalom_rms("true-model", &with(true_section)).await;
+    let wrong = slalom_rms("wrong-model", &text).await;
+    println!(
+        "slalom RMS: identified model {:.2} mm, true model {:.2} mm, the config's {:.2} mm",
+        identified * 1e3,
+        truth * 1e3,
+        wrong * 1e3
+    );
+    assert!(identified <= 1.2 * truth, "identified {identified} m against true {truth} m");
+    assert!(identified <= 1.2 * wrong, "identified {identified} m against the config's {wrong} m");
+}
